@@ -1,0 +1,159 @@
+"""Stage 3: the physics, written once in UFL (FORMULATION.md sections 2-4).
+
+The weak form (W) of a panel in its moving frame B,
+
+    int rho a . v dV + int S(E(u)) : dE(u; v) dV = 0,
+    a = a_O + alpha x (X + u) + omega x (omega x (X + u)) + 2 omega x u_t + u_tt,
+
+with Green-Lagrange strain E and St Venant-Kirchhoff stress S. The full-order model
+solves it; the reduced model projects its derivatives (mass, Coriolis, spin softening,
+rigid-body loads, elastic and geometric stiffness) onto the modes. Nothing here is
+hand-linearized: every operator is a UFL derivative of these few expressions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import ufl
+
+from . import compat
+from .scene import Material
+
+
+def quadrature_degree(order: int) -> int:
+    """Quadrature degree for Q``order`` hexahedra: full integration of the mass and
+    linear stiffness (Gauss with order + 1 points per direction). FFCx's automatic choice
+    for the Green-Lagrange terms is far higher and costs ~10x in assembly."""
+    return 2 * order
+
+
+def measure(mesh, order: int) -> ufl.Measure:
+    return ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": quadrature_degree(order)})
+
+
+@dataclass
+class MotionConstants:
+    """The frame's motion as mesh constants (B components), changed without recompiling."""
+
+    acc_origin: object
+    omega: object
+    alpha: object
+
+    @classmethod
+    def create(cls, mesh) -> "MotionConstants":
+        return cls(*(compat.constant(mesh, np.zeros(3)) for _ in range(3)))
+
+    def set(self, acc_origin=(0, 0, 0), omega=(0, 0, 0), alpha=(0, 0, 0)) -> None:
+        self.acc_origin.value[:] = acc_origin
+        self.omega.value[:] = omega
+        self.alpha.value[:] = alpha
+
+
+def lame(material: Material) -> tuple[float, float]:
+    """Lame parameters (lambda, mu) of an isotropic material."""
+    E, nu = material.E, material.nu
+    return E * nu / ((1 + nu) * (1 - 2 * nu)), E / (2 * (1 + nu))
+
+
+def green_lagrange(u):
+    """E = (F^T F - I) / 2 with F = I + grad u."""
+    F = ufl.Identity(3) + ufl.grad(u)
+    return 0.5 * (F.T * F - ufl.Identity(3))
+
+
+def strain_variation(u, v):
+    """dE(u; v), the directional derivative of E at u in the direction v."""
+    return ufl.derivative(green_lagrange(u), u, v)
+
+
+def svk_stress(E, material: Material):
+    """Second Piola-Kirchhoff stress of St Venant-Kirchhoff: lambda tr(E) I + 2 mu E."""
+    lmbda, mu = lame(material)
+    return lmbda * ufl.tr(E) * ufl.Identity(3) + 2 * mu * E
+
+
+def absolute_acceleration(X, u, u_t, u_tt, motion: MotionConstants):
+    """Acceleration of the material point X + u in B components (FORMULATION.md sec. 2)."""
+    w, al, a0 = motion.omega, motion.alpha, motion.acc_origin
+    r = X + u
+    return a0 + ufl.cross(al, r) + ufl.cross(w, ufl.cross(w, r)) + 2 * ufl.cross(w, u_t) + u_tt
+
+
+def inertia_work(material: Material, X, u, u_t, u_tt, v, motion: MotionConstants, dx):
+    """int rho a . v dV."""
+    return material.rho * ufl.dot(absolute_acceleration(X, u, u_t, u_tt, motion), v) * dx
+
+
+def internal_work(material: Material, u, v, dx):
+    """int S(E(u)) : dE(u; v) dV  (= int F S : grad v dV)."""
+    return ufl.inner(svk_stress(green_lagrange(u), material), strain_variation(u, v)) * dx
+
+
+def residual(material: Material, X, u, u_t, u_tt, v, motion: MotionConstants, dx):
+    """The weak form (W) with no external load."""
+    return inertia_work(material, X, u, u_t, u_tt, v, motion, dx) + internal_work(material, u, v, dx)
+
+
+@dataclass
+class PanelForms:
+    """UFL forms of one panel, built once from (W).
+
+    ``u0``, ``u0_t``, ``u0_tt`` are zero Functions: derivatives taken at them linearize (W)
+    about the undeformed state without writing a second, linear copy of the physics.
+    """
+
+    V: object
+    dx: object
+    material: Material
+    X: object
+    motion: MotionConstants
+    u0: object
+    u0_t: object
+    u0_tt: object
+    v: object
+    du: object
+
+    @classmethod
+    def create(cls, V, material: Material, order: int) -> "PanelForms":
+        from dolfinx import fem
+
+        mesh = V.mesh
+        return cls(V=V, dx=measure(mesh, order), material=material,
+                   X=ufl.SpatialCoordinate(mesh), motion=MotionConstants.create(mesh),
+                   u0=fem.Function(V), u0_t=fem.Function(V), u0_tt=fem.Function(V),
+                   v=ufl.TestFunction(V), du=ufl.TrialFunction(V))
+
+    def _inertia(self):
+        return inertia_work(self.material, self.X, self.u0, self.u0_t, self.u0_tt, self.v,
+                            self.motion, self.dx)
+
+    def elastic_stiffness(self):
+        """K_e: derivative of the internal work at u = 0."""
+        return ufl.derivative(internal_work(self.material, self.u0, self.v, self.dx), self.u0, self.du)
+
+    def mass(self):
+        """M: derivative of the inertia with respect to u_tt."""
+        return ufl.derivative(self._inertia(), self.u0_tt, self.du)
+
+    def inertia_stiffness(self):
+        """d(inertia)/du = int rho v . (alpha x du + omega x (omega x du)); depends on the
+        motion constants (set them to unit cases to get K_alpha and K_omega pieces)."""
+        return ufl.derivative(self._inertia(), self.u0, self.du)
+
+    def inertia_damping(self):
+        """d(inertia)/du_t = int rho v . (2 omega x du): the Coriolis operator."""
+        return ufl.derivative(self._inertia(), self.u0_t, self.du)
+
+    def rigid_inertia(self):
+        """int rho v . (a_O + alpha x X + omega x (omega x X)): the inertia of the
+        undeformed panel, i.e. (W) at u = 0 (its negative is the modal load)."""
+        return self._inertia()
+
+    def geometric_stiffness(self, u_static):
+        """int S_c : d2E(du, v) dV, the stress of a static solution u_c acting on the
+        second variation of E (= sigma_c : grad du^T grad v, sym.)."""
+        stress = svk_stress(ufl.derivative(green_lagrange(self.u0), self.u0, u_static), self.material)
+        second = ufl.derivative(strain_variation(self.u0, self.v), self.u0, self.du)
+        return ufl.inner(stress, second) * self.dx

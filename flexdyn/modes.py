@@ -1,0 +1,136 @@
+"""Stage 4: vibration modes of a clamped panel with SLEPc (shift-invert, MUMPS).
+
+K_e phi = lambda M phi, K assembled with 1 and M with 0 on the constrained diagonal so
+the constrained dofs give no spurious finite eigenvalues; modes are mass-normalized.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from mpi4py import MPI
+from petsc4py import PETSc
+from slepc4py import SLEPc
+
+from . import compat
+from .errors import NumericalError
+from .forms import PanelForms
+from .mesh import CLAMPED_TAG, PanelMesh, load_panel_mesh
+from .scene import Panel
+
+
+@dataclass
+class PanelModel:
+    """A panel's finite-element model: space, forms, clamped condition, K and M."""
+
+    panel: Panel
+    pmesh: PanelMesh
+    V: object
+    forms: PanelForms
+    bcs: list
+    K: PETSc.Mat
+    M: PETSc.Mat
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def comm(self) -> MPI.Comm:
+        return self.pmesh.mesh.comm
+
+    @property
+    def n_dofs(self) -> int:
+        return compat.global_size(self.V)
+
+
+def build_panel_model(panel: Panel, comm: MPI.Comm = MPI.COMM_WORLD) -> PanelModel:
+    """Mesh the panel, build its space and forms, assemble K_e and M."""
+    t0 = time.perf_counter()
+    pmesh = load_panel_mesh(panel, comm)
+    t1 = time.perf_counter()
+    V = compat.vector_space(pmesh.mesh, panel.mesh.order)
+    forms = PanelForms.create(V, panel.material, panel.mesh.order)
+    bcs = [compat.clamped_bc(V, pmesh.facet_tags, CLAMPED_TAG)]
+    K = compat.assemble_matrix(compat.compile_form(forms.elastic_stiffness()), bcs, diagonal=1.0)
+    M = compat.assemble_matrix(compat.compile_form(forms.mass()), bcs, diagonal=0.0)
+    t2 = time.perf_counter()
+    return PanelModel(panel, pmesh, V, forms, bcs, K, M,
+                      timings={"mesh": t1 - t0, "assemble": t2 - t1})
+
+
+@dataclass
+class Modes:
+    """Lowest ``n`` mass-normalized modes: eigenvalues (rad/s)^2 and owned dof values."""
+
+    panel: str
+    eigenvalues: np.ndarray  # (n,)
+    vectors: list            # n PETSc Vecs (distributed)
+    residuals: np.ndarray    # relative residual ||K phi - lambda M phi|| / ||K phi||
+    n_dofs: int
+    wall_time_s: float
+
+    @property
+    def frequencies_hz(self) -> np.ndarray:
+        return np.sqrt(np.maximum(self.eigenvalues, 0.0)) / (2 * np.pi)
+
+    def owned_matrix(self) -> np.ndarray:
+        """Phi restricted to this process's owned dofs, (n_owned, n)."""
+        return np.column_stack([v.array for v in self.vectors])
+
+
+def solve_modes(model: PanelModel, n: int, tol: float = 1e-10) -> Modes:
+    """The ``n`` lowest modes by shift-invert Krylov-Schur about zero."""
+    t0 = time.perf_counter()
+    eps = SLEPc.EPS().create(model.comm)
+    eps.setOperators(model.K, model.M)
+    eps.setProblemType(SLEPc.EPS.ProblemType.GHEP)
+    eps.setType(SLEPc.EPS.Type.KRYLOVSCHUR)
+    eps.setDimensions(nev=n, ncv=max(2 * n + 1, n + 15))
+    eps.setTolerances(tol, 500)
+    eps.setWhichEigenpairs(SLEPc.EPS.Which.TARGET_MAGNITUDE)
+    eps.setTarget(0.0)
+    st = eps.getST()
+    st.setType(SLEPc.ST.Type.SINVERT)
+    st.setShift(0.0)
+    ksp = st.getKSP()
+    ksp.setType("preonly")
+    pc = ksp.getPC()
+    pc.setType("lu")
+    pc.setFactorSolverType("mumps")
+    eps.solve()
+    nconv = eps.getConverged()
+    if nconv < n:
+        raise NumericalError(model.panel.name, None,
+                             f"SLEPc converged {nconv} of {n} requested modes "
+                             f"(reason {eps.getConvergedReason()})")
+    lam = np.empty(n)
+    vectors, residuals = [], np.empty(n)
+    Mphi = model.M.createVecRight()
+    Kphi = model.M.createVecRight()
+    for i in range(n):
+        vr = model.K.createVecRight()
+        lam[i] = eps.getEigenpair(i, vr).real
+        model.M.mult(vr, Mphi)
+        vr.scale(1.0 / np.sqrt(vr.dot(Mphi)))
+        _fix_sign(vr)
+        model.K.mult(vr, Kphi)
+        model.M.mult(vr, Mphi)
+        scale = Kphi.norm()
+        Kphi.axpy(-lam[i], Mphi)
+        residuals[i] = Kphi.norm() / max(scale, 1e-300)
+        vectors.append(vr)
+    order = np.argsort(lam)
+    if not np.all(np.isfinite(lam)) or lam[order[0]] <= 0:
+        raise NumericalError(model.panel.name, None,
+                             f"modal solve gave a non-positive eigenvalue {lam[order[0]]:.3g}: "
+                             "the panel is not properly clamped")
+    return Modes(model.panel.name, lam[order], [vectors[i] for i in order], residuals[order],
+                 model.n_dofs, time.perf_counter() - t0)
+
+
+def _fix_sign(vec: PETSc.Vec) -> None:
+    """Make the largest-magnitude entry positive, so mode signs agree across runs and ranks."""
+    lo_idx, lo_val = vec.min()
+    hi_idx, hi_val = vec.max()
+    if abs(lo_val) > abs(hi_val) * (1 + 1e-9):
+        vec.scale(-1.0)
