@@ -1,0 +1,236 @@
+"""The ``flexdyn`` command line: mesh, modes, run, campbell, compare, check.
+
+Bad input ends with one line naming file, key and reason (exit 2); numerical failure with
+one line naming panel, time and cause (exit 3). Only MPI rank 0 prints.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .errors import FlexdynError, InputError
+
+EXAMPLES = {
+    "mesh": "flexdyn mesh demos/paper_two_plates/scene.toml",
+    "modes": "flexdyn modes demos/paper_two_plates/scene.toml --n 6 --json",
+    "run": "flexdyn run demos/spinup_beam/scene.toml --model kg --n 8 --out results/beam",
+    "campbell": ("flexdyn campbell demos/spinup_beam/scene.toml --panel beam --axis 0,0,1 "
+                 "--speeds 0:10:11 --plot campbell.png"),
+}
+
+
+def _rank() -> int:
+    from mpi4py import MPI
+
+    return MPI.COMM_WORLD.rank
+
+
+def say(text: str = "") -> None:
+    if _rank() == 0:
+        print(text, flush=True)
+
+
+def _positive(name: str):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, not {text!r}")
+        if not np.isfinite(value) or value <= 0:
+            raise argparse.ArgumentTypeError(f"{name} must be positive and finite")
+        return value
+    return parse
+
+
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, not {text!r}")
+    if value < 1 or value > 2000:
+        raise argparse.ArgumentTypeError("the number of modes must be between 1 and 2000")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="flexdyn",
+        description="Flexible panels on bodies with prescribed large motion: reduced models "
+                    "(Kane's equations on assumed modes, with and without motion-induced "
+                    "geometric stiffness) and the full-order nonlinear finite-element model.",
+        epilog="Start with: make demo (the paper's two plates). Example: " + EXAMPLES["run"],
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quiet", action="store_true", help="no progress output")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    def command(name: str, help_text: str) -> argparse.ArgumentParser:
+        p = sub.add_parser(name, help=help_text, description=help_text,
+                           epilog=f"example: {EXAMPLES.get(name, '')}")
+        p.add_argument("scene", type=Path, help="scene file (TOML)")
+        return p
+
+    p = command("mesh", "write the panels' gmsh meshes under meshes/")
+    p.add_argument("--force", action="store_true", help="rewrite existing meshes")
+
+    p = command("modes", "vibration modes of every panel (SLEPc)")
+    p.add_argument("--n", type=_count, default=None, help="modes per panel (default: the scene's n_modes)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+    p = command("run", "simulate a scene with a reduced or the full-order model")
+    p.add_argument("--model", choices=["linear", "kg", "full"], default="kg",
+                   help="linear: modal model without K_G; kg: with K_G (default); full: nonlinear FE")
+    p.add_argument("--n", type=_count, default=None, help="modes per panel")
+    p.add_argument("--dt", type=_positive("--dt"), default=None, help="time step (s)")
+    p.add_argument("--t-end", type=_positive("--t-end"), default=None, help="end time (s)")
+    p.add_argument("--output-dt", type=_positive("--output-dt"), default=None,
+                   help="interval between history rows (s)")
+    p.add_argument("--rho-inf", type=float, default=None, help="generalized-alpha spectral radius in [0, 1]")
+    p.add_argument("--out", type=Path, default=None, help="run directory (default results/SCENE-MODEL)")
+    p.add_argument("--no-cache", action="store_true", help="recompute the reduced operators")
+    p.add_argument("--no-plots", action="store_true", help="skip plots/")
+    p.add_argument("--fields", action="store_true", help="write the displacement field (XDMF)")
+    p.add_argument("--resume", type=Path, default=None, metavar="DIR",
+                   help="continue an interrupted full-order run in DIR")
+    p.add_argument("--json", action="store_true", help="print summary.json on stdout")
+
+    p = command("campbell", "natural frequencies against steady spin rate")
+    p.add_argument("--panel", required=True, help="panel name")
+    p.add_argument("--axis", required=True, help="spin axis a1,a2,a3 in the panel's frame")
+    p.add_argument("--speeds", required=True, help="START:STOP:COUNT (rad/s)")
+    p.add_argument("--n", type=_count, default=None, help="modes")
+    p.add_argument("--gyroscopic", action="store_true", help="include Coriolis coupling (quadratic eigenproblem)")
+    p.add_argument("--linear", action="store_true", help="without geometric stiffness")
+    p.add_argument("--no-cache", action="store_true")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--plot", type=Path, default=None, metavar="FILE", help="write the diagram (PNG)")
+    return parser
+
+
+def cmd_mesh(args, scene) -> int:
+    from .mesh import write_mesh
+
+    if _rank() == 0:
+        for panel in scene.panels.values():
+            path = write_mesh(panel, force=args.force)
+            say(f"{panel.name}: {path}")
+    return 0
+
+
+def cmd_modes(args, scene) -> int:
+    from .modes import build_panel_model, solve_modes
+
+    result = {}
+    for panel in scene.panels.values():
+        n = args.n or panel.n_modes
+        model = build_panel_model(panel)
+        modes = solve_modes(model, n)
+        result[panel.name] = {"frequencies_hz": modes.frequencies_hz.tolist(),
+                              "n_dofs": modes.n_dofs,
+                              "residuals": modes.residuals.tolist()}
+    if args.json:
+        say(json.dumps({"panels": {k: {"frequencies_hz": v["frequencies_hz"], "n_dofs": v["n_dofs"]}
+                                   for k, v in result.items()}}))
+        return 0
+    for name, r in result.items():
+        say(f"panel {name}: {r['n_dofs']} dofs")
+        say(f"  {'mode':>4}  {'f (Hz)':>12}  {'omega (rad/s)':>14}  {'residual':>9}")
+        for i, (f, res) in enumerate(zip(r["frequencies_hz"], r["residuals"])):
+            say(f"  {i + 1:>4}  {f:12.6g}  {2 * np.pi * f:14.6g}  {res:9.2e}")
+    return 0
+
+
+def cmd_run(args, scene) -> int:
+    from .run import RunOptions, run_reduced
+
+    if args.rho_inf is not None and not 0 <= args.rho_inf <= 1:
+        raise InputError("--rho-inf", "must lie in [0, 1]")
+    opts = RunOptions(model=args.model, n=args.n, dt=args.dt, t_end=args.t_end, out=args.out,
+                      use_cache=not args.no_cache, rho_inf=args.rho_inf,
+                      output_dt=args.output_dt, quiet=args.quiet or args.json,
+                      plots=not args.no_plots, fields=args.fields)
+    if args.model == "full" or args.resume:
+        from .full import run_full
+        result = run_full(scene, opts, resume=args.resume)
+    else:
+        if args.fields:
+            opts.fields = True
+        result = run_reduced(scene, opts)
+    s = result.summary
+    if args.json:
+        say(json.dumps(s, indent=2))
+    else:
+        say(f"{scene.name}: model {s['model']}, t = 0..{s['t_reached']:.4g} s, dt = {s['dt']:.4g} s, "
+            f"offline {s['wall_time_s']['offline']:.3g} s, online {s['wall_time_s']['online']:.3g} s")
+        for w in s.get("warnings", []):
+            say(f"warning: {w}")
+        if not s["stable"]:
+            say(f"unstable: {s['reason']}")
+        say(f"results in {result.out}/ (history.csv, summary.json, plots/)")
+    return result.status
+
+
+def cmd_campbell(args, scene) -> int:
+    from .campbell import campbell, needed_cases, parse_speeds
+    from .reduce import reduced_operators
+    from .viz import plot_campbell
+
+    panel = scene.panels.get(args.panel)
+    if panel is None:
+        raise InputError("--panel", f"no panel {args.panel!r} in {scene.path} "
+                         f"(panels: {', '.join(scene.panels)})")
+    try:
+        axis = np.array([float(x) for x in args.axis.split(",")])
+        if axis.shape != (3,) or not np.isfinite(axis).all() or np.linalg.norm(axis) == 0:
+            raise ValueError
+    except ValueError:
+        raise InputError("--axis", "expected three numbers a1,a2,a3, not all zero")
+    try:
+        speeds = parse_speeds(args.speeds)
+    except ValueError as exc:
+        raise InputError("--speeds", str(exc))
+    axis_panel = panel.rotation.T @ (axis / np.linalg.norm(axis))
+    cases = () if args.linear else needed_cases(axis_panel)
+    red = reduced_operators(panel, args.n or panel.n_modes, cases, use_cache=not args.no_cache)
+    freqs = campbell(red, axis_panel, speeds, gyroscopic=args.gyroscopic, with_kg=not args.linear)
+    result = {"panel": panel.name, "axis": axis.tolist(), "speeds": speeds.tolist(),
+              "frequencies_hz": freqs.tolist()}
+    if args.plot and _rank() == 0:
+        plot_campbell(speeds, freqs, args.plot, title=f"{scene.name}: panel {panel.name}")
+    if args.json:
+        say(json.dumps(result))
+    else:
+        say(f"panel {panel.name}, spin axis {axis.tolist()} (frame), frequencies in Hz")
+        for Om, row in zip(speeds, freqs):
+            say(f"  {Om:8.4g} rad/s: " + " ".join(f"{f:9.4g}" for f in row))
+    return 0
+
+
+COMMANDS = {"mesh": cmd_mesh, "modes": cmd_modes, "run": cmd_run, "campbell": cmd_campbell}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        from .scene import load_scene
+
+        scene = load_scene(args.scene)
+        status = COMMANDS[args.command](args, scene)
+    except FlexdynError as exc:
+        if _rank() == 0:
+            print(f"flexdyn: error: {exc}", file=sys.stderr, flush=True)
+        return exc.exit_status
+    except KeyboardInterrupt:
+        if _rank() == 0:
+            print("flexdyn: interrupted; output written so far is kept", file=sys.stderr)
+        return 130
+    return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())

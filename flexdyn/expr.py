@@ -1,0 +1,549 @@
+"""Expressions of time ``t``: parsed into a tree, never executed.
+
+Motion profiles (hinge rates and angles, body angular velocities) are given in the scene
+file as numbers or as strings such as ``"spinup(4, 15)"`` or ``"0.1*sin(2*pi*t/40)"``.
+A string is parsed with :mod:`ast` and translated, through a strict whitelist, into a small
+tree of node objects; nothing is ever passed to ``eval``/``exec``. The tree is evaluated
+vectorized over numpy arrays of ``t`` in truncated Taylor ("jet") arithmetic, so the first
+and second time derivatives are exact (FORMULATION.md section 1: never finite differences).
+
+Grammar: numbers, the names ``t``, ``pi``, ``e``; ``+ - * / **``; unary ``+ -``;
+parentheses; comparisons ``< <= > >= == !=`` (value 1.0 if true, else 0.0; chains such as
+``0 < t < 1`` allowed); and the functions
+
+- ``sin cos tan exp log sqrt abs`` (one argument), ``min max`` (two or more);
+- ``where(cond, a, b)``: ``a`` where ``cond`` is non-zero, else ``b`` (value and
+  derivatives both from the selected branch);
+- ``spinup(Omega, T)``: ``(Omega/T) (t - (T/(2 pi)) sin(2 pi t/T))`` for ``t < T``,
+  ``Omega`` afterwards (Kane, Ryan & Banerjee 1987);
+- ``ramp(a, T)``: ``a t/T`` for ``t < T``, ``a`` afterwards.
+
+At a switching point (``t = T`` exactly, ``a == b`` in ``min``/``max``, ``x = 0`` in
+``abs``) the value and derivatives are those of one branch: the ``t >= T`` branch for
+``spinup``/``ramp``, the first argument for ``min``/``max``, ``+x`` for ``abs``.
+"""
+
+from __future__ import annotations
+
+import ast
+import difflib
+import math
+import warnings
+from typing import Callable, NamedTuple
+
+import numpy as np
+
+from flexdyn.errors import InputError
+
+MAX_LENGTH = 10_000
+MAX_DEPTH = 100
+NAMES = ("t", "pi", "e")
+UNARY_FUNCTIONS = ("sin", "cos", "tan", "exp", "log", "sqrt", "abs")
+FUNCTIONS = UNARY_FUNCTIONS + ("min", "max", "where", "spinup", "ramp")
+
+
+# --- jet arithmetic -------------------------------------------------------------------
+
+
+class Jet(NamedTuple):
+    """Value and first two derivatives with respect to ``t`` (arrays or scalars)."""
+
+    f: np.ndarray
+    d1: np.ndarray
+    d2: np.ndarray
+
+
+def _times(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Product in which an exact zero wins (``0 * inf = 0``): a zero derivative is structural."""
+    return np.where((a == 0) | (b == 0), 0.0, a * b)
+
+
+def _constant_jet(c: float) -> Jet:
+    return Jet(np.float64(c), np.float64(0.0), np.float64(0.0))
+
+
+def _add(a: Jet, b: Jet) -> Jet:
+    return Jet(a.f + b.f, a.d1 + b.d1, a.d2 + b.d2)
+
+
+def _sub(a: Jet, b: Jet) -> Jet:
+    return Jet(a.f - b.f, a.d1 - b.d1, a.d2 - b.d2)
+
+
+def _mul(a: Jet, b: Jet) -> Jet:
+    """Leibniz rule: (ab)'' = a''b + 2a'b' + ab''."""
+    d1 = _times(a.d1, b.f) + _times(a.f, b.d1)
+    d2 = _times(a.d2, b.f) + 2.0 * _times(a.d1, b.d1) + _times(a.f, b.d2)
+    return Jet(a.f * b.f, d1, d2)
+
+
+def compose(g: Jet, f0: np.ndarray, f1: np.ndarray, f2: np.ndarray) -> Jet:
+    """Chain rule for F(g) given F, F', F'' at g: F(g)'' = F''(g) g'^2 + F'(g) g''."""
+    return Jet(f0, _times(f1, g.d1), _times(f2, g.d1 * g.d1) + _times(f1, g.d2))
+
+
+def _div(a: Jet, b: Jet) -> Jet:
+    x = b.f
+    return _mul(a, compose(b, 1.0 / x, -1.0 / (x * x), 2.0 / (x * x * x)))
+
+
+def _pow_constant(a: Jet, c: float) -> Jet:
+    """``a**c`` for a constant exponent; exact for integer ``c`` and negative base."""
+    x = a.f
+    f1 = c * x ** (c - 1.0) if c != 0.0 else np.zeros_like(x)
+    f2 = c * (c - 1.0) * x ** (c - 2.0) if c not in (0.0, 1.0) else np.zeros_like(x)
+    return compose(a, x**c, f1, f2)
+
+
+def _pow(a: Jet, b: Jet) -> Jet:
+    """General ``a**b = exp(b log a)`` (real only for ``a > 0``)."""
+    return _exp(_mul(b, _log(a)))
+
+
+def _exp(g: Jet) -> Jet:
+    v = np.exp(g.f)
+    return compose(g, v, v, v)
+
+
+def _log(g: Jet) -> Jet:
+    x = g.f
+    return compose(g, np.log(x), 1.0 / x, -1.0 / (x * x))
+
+
+def _sin(g: Jet) -> Jet:
+    s, c = np.sin(g.f), np.cos(g.f)
+    return compose(g, s, c, -s)
+
+
+def _cos(g: Jet) -> Jet:
+    s, c = np.sin(g.f), np.cos(g.f)
+    return compose(g, c, -s, -c)
+
+
+def _tan(g: Jet) -> Jet:
+    v = np.tan(g.f)
+    sec2 = 1.0 + v * v
+    return compose(g, v, sec2, 2.0 * v * sec2)
+
+
+def _sqrt(g: Jet) -> Jet:
+    r = np.sqrt(g.f)
+    return compose(g, r, 0.5 / r, -0.25 / (r * r * r))
+
+
+def _abs(g: Jet) -> Jet:
+    s = np.where(g.f < 0, -1.0, 1.0)
+    return Jet(s * g.f, s * g.d1, s * g.d2)
+
+
+def select(mask: np.ndarray, a: Jet, b: Jet) -> Jet:
+    """Elementwise branch choice: value and derivatives of ``a`` where ``mask``, else ``b``."""
+    return Jet(*(np.where(mask, x, y) for x, y in zip(a, b)))
+
+
+_UNARY: dict[str, Callable[[Jet], Jet]] = {
+    "sin": _sin, "cos": _cos, "tan": _tan, "exp": _exp, "log": _log, "sqrt": _sqrt,
+    "abs": _abs,
+}
+_BINARY: dict[str, Callable[[Jet, Jet], Jet]] = {
+    "+": _add, "-": _sub, "*": _mul, "/": _div, "**": _pow,
+}
+_COMPARE: dict[str, Callable[[np.ndarray, np.ndarray], np.ndarray]] = {
+    "<": np.less, "<=": np.less_equal, ">": np.greater, ">=": np.greater_equal,
+    "==": np.equal, "!=": np.not_equal,
+}
+
+
+# --- expression tree ------------------------------------------------------------------
+
+
+class Node:
+    """A node of the expression tree; ``jet(t)`` evaluates it with two derivatives."""
+
+    depends_on_t: bool = True
+
+    def jet(self, t: np.ndarray) -> Jet:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+class Const(Node):
+    """A number."""
+
+    depends_on_t = False
+
+    def __init__(self, value: float):
+        self.value = float(value)
+
+    def jet(self, t: np.ndarray) -> Jet:
+        return _constant_jet(self.value)
+
+
+class Time(Node):
+    """The variable ``t``."""
+
+    def jet(self, t: np.ndarray) -> Jet:
+        return Jet(t, np.ones_like(t), np.zeros_like(t))
+
+
+class Chain(Node):
+    """Binary operators folded left: ``((first op1 x1) op2 x2) ...``."""
+
+    def __init__(self, first: Node, steps: tuple[tuple[str, Node], ...]):
+        self.first, self.steps = first, steps
+        self.depends_on_t = first.depends_on_t or any(n.depends_on_t for _, n in steps)
+
+    def jet(self, t: np.ndarray) -> Jet:
+        acc = self.first.jet(t)
+        for op, node in self.steps:
+            if op == "**" and isinstance(node, Const):
+                acc = _pow_constant(acc, node.value)
+            else:
+                acc = _BINARY[op](acc, node.jet(t))
+        return acc
+
+
+class Negate(Node):
+    """Unary minus."""
+
+    def __init__(self, arg: Node):
+        self.arg = arg
+        self.depends_on_t = arg.depends_on_t
+
+    def jet(self, t: np.ndarray) -> Jet:
+        return Jet(*(-x for x in self.arg.jet(t)))
+
+
+class Function(Node):
+    """A one-argument function: ``sin cos tan exp log sqrt abs``."""
+
+    def __init__(self, name: str, arg: Node):
+        self.name, self.arg = name, arg
+        self.depends_on_t = arg.depends_on_t
+
+    def jet(self, t: np.ndarray) -> Jet:
+        return _UNARY[self.name](self.arg.jet(t))
+
+
+class Compare(Node):
+    """A (chained) comparison, 1.0 where true and 0.0 elsewhere, zero derivatives."""
+
+    def __init__(self, operands: tuple[Node, ...], ops: tuple[str, ...]):
+        self.operands, self.ops = operands, ops
+        self.depends_on_t = any(n.depends_on_t for n in operands)
+
+    def jet(self, t: np.ndarray) -> Jet:
+        values = [n.jet(t).f for n in self.operands]
+        truth = np.ones(np.shape(t), dtype=bool)
+        for op, left, right in zip(self.ops, values, values[1:]):
+            truth = truth & _COMPARE[op](left, right)
+        value = truth.astype(float)
+        return Jet(value, np.zeros_like(value), np.zeros_like(value))
+
+
+class Where(Node):
+    """``where(cond, a, b)``: branch ``a`` where ``cond != 0``, else ``b``."""
+
+    def __init__(self, cond: Node, a: Node, b: Node):
+        self.cond, self.a, self.b = cond, a, b
+        self.depends_on_t = cond.depends_on_t or a.depends_on_t or b.depends_on_t
+
+    def jet(self, t: np.ndarray) -> Jet:
+        return select(self.cond.jet(t).f != 0, self.a.jet(t), self.b.jet(t))
+
+
+class Extremum(Node):
+    """``min``/``max`` of two or more arguments; ties go to the earlier argument."""
+
+    def __init__(self, name: str, args: tuple[Node, ...]):
+        self.name, self.args = name, args
+        self.depends_on_t = any(n.depends_on_t for n in args)
+
+    def jet(self, t: np.ndarray) -> Jet:
+        better = np.less_equal if self.name == "min" else np.greater_equal
+        acc = self.args[0].jet(t)
+        for node in self.args[1:]:
+            other = node.jet(t)
+            acc = select(better(acc.f, other.f), acc, other)
+        return acc
+
+
+def _binary(op: str, a: Node, b: Node) -> Node:
+    return Chain(a, ((op, b),))
+
+
+def spinup_node(omega: Node, period: Node) -> Node:
+    """Spin-up profile: ``(Omega/T)(t - T/(2 pi) sin(2 pi t/T))`` for ``t < T``, else ``Omega``.
+
+    At ``t = T`` exactly the ``t >= T`` branch (``Omega``, zero derivatives) is used.
+    """
+    t, two_pi = Time(), Const(2.0 * math.pi)
+    phase = _binary("/", _binary("*", two_pi, t), period)
+    lag = _binary("*", _binary("/", period, two_pi), Function("sin", phase))
+    rising = _binary("*", _binary("/", omega, period), _binary("-", t, lag))
+    return Where(Compare((t, period), ("<",)), rising, omega)
+
+
+def ramp_node(level: Node, period: Node) -> Node:
+    """Linear ramp ``a t/T`` for ``t < T``, else ``a`` (the ``t >= T`` branch at ``t = T``)."""
+    t = Time()
+    rising = _binary("/", _binary("*", level, t), period)
+    return Where(Compare((t, period), ("<",)), rising, level)
+
+
+# --- public interface -----------------------------------------------------------------
+
+
+class Expr:
+    """A parsed expression of time ``t``.
+
+    Attributes
+    ----------
+    text
+        The source as written (numbers as ``str(x)``).
+    """
+
+    def __init__(self, text: str, root: Node):
+        self.text = text
+        self._root = root
+
+    def derivatives(self, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Exact ``(f, df/dt, d2f/dt2)`` at ``t``, float arrays of the shape of ``t``.
+
+        NaN or inf results are returned as they are (callers check them).
+        """
+        t = np.asarray(t, dtype=float)
+        with np.errstate(all="ignore"):
+            jet = self._root.jet(t)
+        f, d1, d2 = (np.array(np.broadcast_to(x, t.shape), dtype=float) for x in jet)
+        return f, d1, d2
+
+    def value(self, t: np.ndarray | float) -> np.ndarray:
+        """Value at ``t``, a float array of the shape of ``t``."""
+        return self.derivatives(t)[0]
+
+    def is_constant(self) -> bool:
+        """True if the expression does not involve ``t``."""
+        return not self._root.depends_on_t
+
+    def is_identically_zero(self, t0: float, t1: float) -> bool:
+        """True if ``|f| < 1e-300`` on ``[t0, t1]`` (2001 samples incl. ends, unless constant)."""
+        samples = np.array([t0]) if self.is_constant() else np.linspace(t0, t1, 2001)
+        return bool(np.all(np.abs(self.value(samples)) < 1e-300))
+
+    def __repr__(self) -> str:
+        return f"Expr({self.text!r})"
+
+
+def constant(x: float) -> Expr:
+    """The constant expression ``x``."""
+    return Expr(str(x), Const(x))
+
+
+def parse(source: str | int | float, where: str) -> Expr:
+    """Parse a number or an expression string of ``t``.
+
+    Parameters
+    ----------
+    source
+        A TOML number, or a string in the grammar of this module's docstring.
+    where
+        ``"FILE: KEY"`` for error messages.
+
+    Raises
+    ------
+    InputError
+        For anything outside the grammar, naming the offending construct.
+    """
+    if isinstance(source, bool) or not isinstance(source, (int, float, str)):
+        raise InputError(where, f"expected a number or an expression string, got "
+                                f"{type(source).__name__}")
+    if not isinstance(source, str):
+        return Expr(str(source), Const(_finite_number(source, where)))
+    tree = _parse_ast(source, where)
+    return Expr(source.strip(), _Builder(where).build(tree.body))
+
+
+def _finite_number(x: int | float, where: str) -> float:
+    try:
+        value = float(x)
+    except OverflowError:
+        raise InputError(where, "number too large") from None
+    if not math.isfinite(value):
+        raise InputError(where, f"number must be finite, got {value}")
+    return value
+
+
+def _bracket_depth(source: str) -> int:
+    depth = deepest = 0
+    for ch in source:
+        if ch in "([{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif ch in ")]}":
+            depth -= 1
+    return deepest
+
+
+def _parse_ast(source: str, where: str) -> ast.Expression:
+    """Length and nesting checks, then :func:`ast.parse` (mode ``"eval"``), errors as InputError."""
+    if len(source) > MAX_LENGTH:
+        raise InputError(where, f"expression longer than {MAX_LENGTH} characters")
+    if _bracket_depth(source) > MAX_DEPTH:
+        raise InputError(where, f"expression nested deeper than {MAX_DEPTH} levels")
+    if not source.strip():
+        raise InputError(where, "empty expression")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return ast.parse(source.strip(), mode="eval")
+    except SyntaxError as err:
+        raise InputError(where, f"invalid expression {_short(source)}: {err.msg}") from None
+    except (RecursionError, MemoryError):
+        raise InputError(where, "expression too deeply nested") from None
+    except ValueError as err:
+        raise InputError(where, f"invalid expression {_short(source)}: {err}") from None
+
+
+def _short(source: str, limit: int = 60) -> str:
+    text = source if len(source) <= limit else source[:limit] + "..."
+    return repr(text)
+
+
+_OPERATORS = {
+    ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.Pow: "**",
+    ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==", ast.NotEq: "!=",
+}
+_OPERATOR_SYMBOLS = {
+    ast.Mod: "%", ast.FloorDiv: "//", ast.MatMult: "@", ast.BitAnd: "&", ast.BitOr: "|",
+    ast.BitXor: "^", ast.LShift: "<<", ast.RShift: ">>", ast.Not: "not", ast.Invert: "~",
+    ast.Is: "is", ast.IsNot: "is not", ast.In: "in", ast.NotIn: "not in",
+}
+_FORBIDDEN = {
+    ast.Attribute: "attribute access", ast.Subscript: "subscripts", ast.Slice: "slices",
+    ast.Lambda: "lambda", ast.ListComp: "comprehensions", ast.SetComp: "comprehensions",
+    ast.DictComp: "comprehensions", ast.GeneratorExp: "comprehensions",
+    ast.BoolOp: "'and'/'or' (use where(...) or products of comparisons)",
+    ast.IfExp: "'a if c else b' (use where(c, a, b))", ast.NamedExpr: "assignment ':='",
+    ast.Starred: "starred arguments", ast.List: "lists", ast.Tuple: "tuples",
+    ast.Set: "sets", ast.Dict: "dicts", ast.JoinedStr: "f-strings",
+    ast.FormattedValue: "f-strings", ast.Await: "await", ast.Yield: "yield",
+    ast.YieldFrom: "yield",
+}
+_ALLOWED = "allowed: " + ", ".join(NAMES + FUNCTIONS)
+
+
+class _Builder:
+    """Translates a whitelisted :mod:`ast` tree into :class:`Node` objects."""
+
+    def __init__(self, where: str):
+        self.where = where
+        self.depth = 0
+        self.handlers: dict[type, Callable[[ast.AST], Node]] = {
+            ast.Constant: self._constant, ast.Name: self._name, ast.BinOp: self._binop,
+            ast.UnaryOp: self._unaryop, ast.Compare: self._compare, ast.Call: self._call,
+        }
+
+    def fail(self, reason: str) -> InputError:
+        return InputError(self.where, reason)
+
+    def build(self, node: ast.AST) -> Node:
+        """Build one node, folding subtrees that do not involve ``t`` into constants."""
+        self.depth += 1
+        if self.depth > MAX_DEPTH:
+            raise self.fail(f"expression nested deeper than {MAX_DEPTH} levels")
+        handler = self.handlers.get(type(node))
+        if handler is None:
+            raise self.fail(f"forbidden syntax: {_FORBIDDEN.get(type(node), type(node).__name__)}")
+        built = handler(node)
+        self.depth -= 1
+        if built.depends_on_t or isinstance(built, Const):
+            return built
+        with np.errstate(all="ignore"):
+            return Const(float(built.jet(np.float64(0.0)).f))
+
+    def _operator(self, op: ast.AST) -> str:
+        if type(op) in _OPERATORS:
+            return _OPERATORS[type(op)]
+        symbol = _OPERATOR_SYMBOLS.get(type(op), type(op).__name__)
+        raise self.fail(f"forbidden operator '{symbol}'")
+
+    def _constant(self, node: ast.Constant) -> Node:
+        value = node.value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            kind = {bool: "booleans", str: "strings", bytes: "bytes", complex: "complex numbers"}
+            raise self.fail(f"forbidden syntax: {kind.get(type(value), type(value).__name__)}")
+        return Const(_finite_number(value, self.where))
+
+    def _name(self, node: ast.Name) -> Node:
+        if node.id == "t":
+            return Time()
+        if node.id in ("pi", "e"):
+            return Const(math.pi if node.id == "pi" else math.e)
+        if node.id in FUNCTIONS:
+            raise self.fail(f"'{node.id}' is a function: call it as {node.id}(...)")
+        raise self.fail(f"unknown name {node.id!r} in expression{_suggest(node.id)} ({_ALLOWED})")
+
+    def _binop(self, node: ast.BinOp) -> Node:
+        steps = []
+        while isinstance(node, ast.BinOp):
+            steps.append((self._operator(node.op), node.right))
+            node = node.left
+        first = self.build(node)
+        return Chain(first, tuple((op, self.build(right)) for op, right in reversed(steps)))
+
+    def _unaryop(self, node: ast.UnaryOp) -> Node:
+        negative = False
+        while isinstance(node, ast.UnaryOp):
+            if not isinstance(node.op, (ast.UAdd, ast.USub)):
+                self._operator(node.op)
+            negative ^= isinstance(node.op, ast.USub)
+            node = node.operand
+        arg = self.build(node)
+        return Negate(arg) if negative else arg
+
+    def _compare(self, node: ast.Compare) -> Node:
+        ops = tuple(self._operator(op) for op in node.ops)
+        operands = tuple(self.build(n) for n in (node.left, *node.comparators))
+        return Compare(operands, ops)
+
+    def _call(self, node: ast.Call) -> Node:
+        name = self._function_name(node)
+        if node.keywords:
+            raise self.fail(f"forbidden syntax: keyword arguments in {name}(...)")
+        args = tuple(self.build(arg) for arg in node.args)
+        self._check_arity(name, len(args))
+        if name in UNARY_FUNCTIONS:
+            return Function(name, args[0])
+        if name in ("min", "max"):
+            return Extremum(name, args)
+        if name == "where":
+            return Where(*args)
+        self._check_period(name, args[1])
+        return spinup_node(*args) if name == "spinup" else ramp_node(*args)
+
+    def _function_name(self, node: ast.Call) -> str:
+        func = node.func
+        if not isinstance(func, ast.Name):
+            reason = _FORBIDDEN.get(type(func), "calls of anything but a named function")
+            raise self.fail(f"forbidden syntax: {reason}")
+        if func.id not in FUNCTIONS:
+            if func.id in NAMES:
+                raise self.fail(f"'{func.id}' is not a function")
+            raise self.fail(f"unknown function {func.id!r}{_suggest(func.id)} ({_ALLOWED})")
+        return func.id
+
+    def _check_arity(self, name: str, count: int) -> None:
+        expected = {"min": 2, "max": 2, "where": 3, "spinup": 2, "ramp": 2}.get(name, 1)
+        at_least = name in ("min", "max")
+        if count < expected or (count != expected and not at_least):
+            wanted = f"at least {expected}" if at_least else str(expected)
+            raise self.fail(f"{name}(...) takes {wanted} argument(s), got {count}")
+
+    def _check_period(self, name: str, period: Node) -> None:
+        if isinstance(period, Const) and not (math.isfinite(period.value) and period.value > 0):
+            raise self.fail(f"{name}(..., T) needs a finite T > 0, got T = {period.value:g}")
+
+
+def _suggest(name: str) -> str:
+    match = difflib.get_close_matches(name, NAMES + FUNCTIONS, n=1)
+    return f" (did you mean '{match[0]}'?)" if match else ""

@@ -1,0 +1,134 @@
+"""Run outputs that survive faults: appended history, atomic JSON, writable-dir checks.
+
+Only rank 0 writes; every function here is a no-op on other ranks.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+from .errors import InputError
+
+
+def is_root() -> bool:
+    return MPI.COMM_WORLD.rank == 0
+
+
+def prepare_output_dir(path: Path) -> Path:
+    """Create ``path`` and prove it writable before any work starts (else InputError)."""
+    path = Path(path)
+    ok, reason = True, ""
+    if is_root():
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+            probe = path / f".write-test-{os.getpid()}"
+            probe.write_text("")
+            probe.unlink()
+        except OSError as exc:
+            ok, reason = False, exc.strerror or str(exc)
+    ok, reason = MPI.COMM_WORLD.bcast((ok, reason), root=0)
+    if not ok:
+        raise InputError(str(path), f"output directory cannot be written ({reason})")
+    return path
+
+
+def write_json_atomic(path: Path, data: dict) -> None:
+    """Write JSON through a temporary file and a rename: never a truncated file."""
+    if not is_root():
+        return
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "w") as fh:
+        json.dump(data, fh, indent=2, default=_json_default)
+        fh.write("\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _json_default(obj):
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    raise TypeError(f"not JSON serializable: {type(obj)}")
+
+
+def monitor_columns(panels) -> list[str]:
+    """``PANEL.MONITOR.uK`` for every monitor of every panel, in scene order."""
+    return [f"{p.name}.{m}.u{k}" for p in panels for m in p.monitors for k in (1, 2, 3)]
+
+
+class HistoryWriter:
+    """``history.csv``: column t, then the monitor displacement components; rows are
+    appended and flushed as they are computed, so a killed run keeps what it did."""
+
+    def __init__(self, path: Path, columns: list[str], append: bool = False):
+        self.path = Path(path)
+        self.columns = columns
+        self._fh = None
+        if is_root():
+            mode = "a" if append and self.path.exists() else "w"
+            self._fh = open(self.path, mode, newline="")
+            if mode == "w":
+                self._fh.write(",".join(["t"] + columns) + "\n")
+                self._fh.flush()
+
+    def append(self, t: np.ndarray, values: np.ndarray) -> None:
+        if self._fh is None or len(t) == 0:
+            return
+        block = np.column_stack([np.asarray(t), np.asarray(values)])
+        np.savetxt(self._fh, block, delimiter=",", fmt="%.12e")
+        self._fh.flush()
+
+    def close(self) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+
+def read_history(path: Path) -> tuple[list[str], np.ndarray]:
+    """Columns (without t) and the data array (rows, 1 + columns) of a history file."""
+    with open(path) as fh:
+        header = next(csv.reader(fh))
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return header[1:], data
+
+
+def truncate_history(path: Path, t_last: float) -> None:
+    """Drop history rows after ``t_last`` (used when resuming from a checkpoint)."""
+    if not is_root() or not Path(path).exists():
+        return
+    lines = Path(path).read_text().splitlines(keepends=True)
+    keep = [lines[0]]
+    for line in lines[1:]:
+        try:
+            t = float(line.split(",", 1)[0])
+        except ValueError:
+            break
+        if t > t_last * (1 + 1e-12) + 1e-300 or not line.endswith("\n"):
+            break
+        keep.append(line)
+    tmp = Path(path).with_name(f".{Path(path).name}.tmp")
+    tmp.write_text("".join(keep))
+    os.replace(tmp, path)
+
+
+def peaks(columns: list[str], data: np.ndarray) -> dict:
+    """Peak absolute value of each column and the time it occurs."""
+    out = {}
+    if data.shape[0] == 0:
+        return out
+    for j, name in enumerate(columns):
+        col = np.abs(data[:, j + 1])
+        i = int(np.nanargmax(col)) if np.isfinite(col).any() else 0
+        out[name] = {"value": float(col[i]), "time": float(data[i, 0])}
+    return out

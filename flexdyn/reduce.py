@@ -1,0 +1,316 @@
+"""Stage 5: reduced operators of a panel, projected from the UFL forms of (W).
+
+FORMULATION.md section 4. With Phi the mass-normalized modes and the 12 motion scalars
+s = (a_O,1..3, alpha_1..3, omega_1^2, omega_2^2, omega_3^2, omega_1 omega_2, omega_1 omega_3,
+omega_2 omega_3), the reduced equations are
+
+    q'' + G(t) q' + [K_r + K_alpha(t) + K_omega(t) + K_G(t)] q = Q(t),
+    G = sum_k omega_k G_k,  K_alpha = sum_k alpha_k S_k,  K_omega + K_G = sum_c s_c (W_c + K_G^c),
+    Q = sum_c s_c Q_c   (c over all 12 scalars; W_c = 0 for the a_O, alpha cases).
+
+Every matrix is Phi^T A Phi with A assembled from a derivative of (W) (``forms.PanelForms``)
+at a unit value of the motion constants; the pair cases (omega_k omega_l, k < l) follow by
+polarization, A(e_k + e_l) - A(e_k) - A(e_l).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from . import compat
+from .errors import NumericalError
+from .modes import Modes, PanelModel, build_panel_model, solve_modes
+from .scene import Panel
+
+SCALARS = ("a1", "a2", "a3", "alpha1", "alpha2", "alpha3",
+           "w11", "w22", "w33", "w12", "w13", "w23")
+PAIRS = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+CACHE_VERSION = 3
+CACHE_ENV = "FLEXDYN_CACHE_DIR"
+
+
+@dataclass
+class ReducedPanel:
+    """Fixed reduced matrices of one panel (plain numpy), in panel components."""
+
+    panel: str
+    key: str
+    eigenvalues: np.ndarray          # (n,)  K_r = diag
+    gyroscopic: np.ndarray           # (3, n, n)  G_k (omega_k = 1)
+    coupling: np.ndarray             # (3, n, n)  S_k (alpha_k = 1)
+    spin: np.ndarray                 # (6, n, n)  W_c for the omega-product cases
+    load: np.ndarray                 # (12, n)    Q_c
+    geometric: np.ndarray            # (12, n, n) K_G^c (zero where not computed)
+    load_cases: tuple                # scalars whose K_G^c was computed
+    monitor_modes: dict              # monitor -> (3, n) mode values at the point
+    mode_peak: np.ndarray            # (n,) max |phi_i| over the mesh
+    mass: float                      # panel mass
+    n_dofs: int
+    modal_residuals: np.ndarray
+    static_residuals: dict
+    timings: dict = field(default_factory=dict)
+    from_cache: bool = False
+
+    @property
+    def n(self) -> int:
+        return len(self.eigenvalues)
+
+    @property
+    def frequencies_hz(self) -> np.ndarray:
+        return np.sqrt(np.maximum(self.eigenvalues, 0)) / (2 * np.pi)
+
+    def truncated(self, n: int) -> "ReducedPanel":
+        """The same operators on the first ``n`` modes."""
+        s = slice(0, n)
+        return ReducedPanel(
+            self.panel, self.key, self.eigenvalues[s], self.gyroscopic[:, s, s],
+            self.coupling[:, s, s], self.spin[:, s, s], self.load[:, s],
+            self.geometric[:, s, s], self.load_cases,
+            {k: v[:, s] for k, v in self.monitor_modes.items()}, self.mode_peak[s], self.mass,
+            self.n_dofs, self.modal_residuals[s], self.static_residuals, dict(self.timings),
+            self.from_cache)
+
+
+def cache_directory() -> Path:
+    env = os.environ.get(CACHE_ENV)
+    return Path(env) if env else Path.home() / ".cache" / "flexdyn" / "operators"
+
+
+def operator_key(panel: Panel, n: int) -> str:
+    """Hash of everything the operators depend on (geometry, material, mesh, monitors, n).
+
+    The panel's offset and orientation in its frame do not enter: the operators are in
+    panel components and the offset is carried by the panel's motion (``motion``)."""
+    m, mat = panel.mesh, panel.material
+    blob = {"L": panel.length, "W": panel.width, "H": panel.thickness,
+            "E": mat.E, "nu": mat.nu, "rho": mat.rho, "mesh": [m.nx, m.ny, m.layers, m.order],
+            "monitors": {k: list(map(float, v)) for k, v in sorted(panel.monitors.items())},
+            "n": n, "version": CACHE_VERSION}
+    return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:20]
+
+
+def project(A: PETSc.Mat, vectors: list, comm: MPI.Comm) -> np.ndarray:
+    """Phi^T A Phi for distributed mode vectors."""
+    phi = np.column_stack([v.array for v in vectors])
+    y = vectors[0].duplicate()
+    out = np.empty((len(vectors), len(vectors)))
+    for j, v in enumerate(vectors):
+        A.mult(v, y)
+        out[:, j] = phi.T @ y.array
+    return comm.allreduce(out, op=MPI.SUM)
+
+
+def project_vector(b: PETSc.Vec, vectors: list, comm: MPI.Comm) -> np.ndarray:
+    phi = np.column_stack([v.array for v in vectors])
+    return comm.allreduce(phi.T @ b.array, op=MPI.SUM)
+
+
+def unit_motion(index: int) -> dict:
+    """Motion constants that make scalar ``index`` one (the pair cases need polarization)."""
+    e = np.eye(3)
+    if index < 3:
+        return {"acc_origin": e[index]}
+    if index < 6:
+        return {"alpha": e[index - 3]}
+    k, l = PAIRS[index - 6]
+    return {"omega": e[k] + e[l] if k != l else e[k]}
+
+
+class _Assembler:
+    """Assembles a form at given motion constants, with polarization for omega pairs."""
+
+    def __init__(self, model: PanelModel):
+        self.model = model
+
+    def matrix(self, form, **motion) -> PETSc.Mat:
+        self.model.forms.motion.set(**motion)
+        return compat.assemble_matrix(form, [], diagonal=0.0)
+
+    def vector(self, form, **motion) -> PETSc.Vec:
+        self.model.forms.motion.set(**motion)
+        return compat.assemble_vector(form, self.model.bcs)
+
+    def polarized(self, kind: str, form, index: int):
+        """A(e_k + e_l) - A(e_k) - A(e_l) for pair cases, A(unit) otherwise."""
+        get = self.matrix if kind == "matrix" else self.vector
+        A = get(form, **unit_motion(index))
+        if index >= 6:
+            k, l = PAIRS[index - 6]
+            if k != l:
+                e = np.eye(3)
+                A.axpy(-1.0, get(form, omega=e[k]))
+                A.axpy(-1.0, get(form, omega=e[l]))
+        self.model.forms.motion.set()
+        return A
+
+
+def reduce_panel(model: PanelModel, modes: Modes, load_cases: tuple[str, ...]) -> ReducedPanel:
+    """All reduced operators of a panel; K_G^c only for the ``load_cases`` named."""
+    comm, forms, vecs = model.comm, model.forms, modes.vectors
+    n = len(vecs)
+    asm = _Assembler(model)
+    t0 = time.perf_counter()
+    stiff_u = compat.compile_form(forms.inertia_stiffness())
+    damp_u = compat.compile_form(forms.inertia_damping())
+    rigid = compat.compile_form(forms.rigid_inertia())
+    gyro = np.array([project(asm.matrix(damp_u, omega=np.eye(3)[k]), vecs, comm) for k in range(3)])
+    coupling = np.array([project(asm.matrix(stiff_u, alpha=np.eye(3)[k]), vecs, comm)
+                         for k in range(3)])
+    spin = np.array([project(asm.polarized("matrix", stiff_u, 6 + p), vecs, comm)
+                     for p in range(6)])
+    forces = [asm.polarized("vector", rigid, c) for c in range(12)]
+    load = -np.array([project_vector(b, vecs, comm) for b in forces])
+    forms.motion.set()
+    t1 = time.perf_counter()
+    geometric, residuals = _geometric_stiffness(model, vecs, forces, load_cases)
+    t2 = time.perf_counter()
+    monitor_modes = _monitor_modes(model, vecs)
+    peak = np.array([comm.allreduce(np.abs(v.array).max() if v.array.size else 0.0, op=MPI.MAX)
+                     for v in vecs])
+    p = model.panel
+    total_mass = p.material.rho * p.length * p.width * p.thickness  # the box
+    t3 = time.perf_counter()
+    return ReducedPanel(
+        panel=model.panel.name, key=operator_key(model.panel, n), eigenvalues=modes.eigenvalues,
+        gyroscopic=gyro, coupling=coupling, spin=spin, load=load, geometric=geometric,
+        load_cases=tuple(c for c in SCALARS if c in load_cases), monitor_modes=monitor_modes,
+        mode_peak=peak, mass=total_mass, n_dofs=modes.n_dofs, modal_residuals=modes.residuals,
+        static_residuals=residuals,
+        timings={"projections": (t1 - t0) + (t3 - t2), "static_solves": t2 - t1})
+
+
+def _geometric_stiffness(model: PanelModel, vecs: list, forces: list, load_cases) -> tuple:
+    """K_G^c from the static solution K_e u_c = f_c of each needed unit load case."""
+    from dolfinx import fem
+
+    n = len(vecs)
+    geometric = np.zeros((12, n, n))
+    residuals = {}
+    if not load_cases:
+        return geometric, residuals
+    ksp = compat.lu_solver(model.K, model.comm)
+    u_c = fem.Function(model.V)
+    kg_form = compat.compile_form(model.forms.geometric_stiffness(u_c))
+    f = model.K.createVecRight()
+    r = model.K.createVecRight()
+    for c, name in enumerate(SCALARS):
+        if name not in load_cases:
+            continue
+        forces[c].copy(f)
+        f.scale(-1.0)
+        compat.zero_constrained(f, model.bcs)
+        ksp.solve(f, u_c.vector)
+        if ksp.getConvergedReason() < 0 or not np.isfinite(u_c.vector.norm()):
+            raise NumericalError(model.panel.name, None,
+                                 f"static solve of load case {name} failed (singular stiffness?)")
+        compat.scatter_forward(u_c)
+        model.K.mult(u_c.vector, r)
+        r.axpy(-1.0, f)
+        residuals[name] = r.norm() / max(f.norm(), 1e-300)
+        geometric[c] = project(compat.assemble_matrix(kg_form, [], diagonal=0.0), vecs, model.comm)
+    ksp.destroy()
+    return geometric, residuals
+
+
+def _monitor_modes(model: PanelModel, vecs: list) -> dict:
+    """Mode values (3, n) at each monitor point, gathered from the owning process."""
+    from dolfinx import fem
+
+    panel, comm = model.panel, model.comm
+    names = list(panel.monitors)
+    if not names:
+        return {}
+    points = np.array([panel.monitors[k] for k in names], dtype=float)
+    cells = compat.locate_points(model.pmesh.mesh, points)
+    found = comm.allgather(cells >= 0)
+    owner = [next(r for r in range(comm.size) if found[r][i]) if any(f[i] for f in found) else -1
+             for i in range(len(names))]
+    mine = np.array([o == comm.rank for o in owner])
+    values = np.zeros((len(names), 3, len(vecs)))
+    phi = fem.Function(model.V)
+    for j, v in enumerate(vecs):
+        v.copy(phi.vector)
+        compat.scatter_forward(phi)
+        vals = compat.evaluate(phi, points, np.where(mine, cells, -1))
+        values[mine, :, j] = vals[mine]
+    values = comm.allreduce(values, op=MPI.SUM)
+    return {k: values[i] for i, k in enumerate(names)}
+
+
+# --- cache -----------------------------------------------------------------------------
+
+_ARRAYS = ("eigenvalues", "gyroscopic", "coupling", "spin", "load", "geometric", "mode_peak",
+           "modal_residuals")
+
+
+def save_reduced(red: ReducedPanel, path: Path) -> None:
+    """Write the operators as ``.npz`` (atomically; no pickled objects)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    names = list(red.monitor_modes)
+    data = {k: getattr(red, k) for k in _ARRAYS}
+    data["monitor_values"] = (np.array([red.monitor_modes[k] for k in names])
+                              if names else np.zeros((0, 3, red.n)))
+    meta = {"panel": red.panel, "key": red.key, "load_cases": list(red.load_cases),
+            "monitors": names, "mass": red.mass, "n_dofs": red.n_dofs,
+            "static_residuals": red.static_residuals, "timings": red.timings}
+    data["meta"] = np.array(json.dumps(meta))
+    tmp = path.with_name(path.name + f".{os.getpid()}.tmp.npz")
+    np.savez(tmp, **data)
+    os.replace(tmp, path)
+
+
+def load_reduced(path: Path) -> ReducedPanel:
+    with np.load(path, allow_pickle=False) as z:
+        meta = json.loads(str(z["meta"]))
+        arrays = {k: z[k] for k in _ARRAYS}
+        monitors = {k: z["monitor_values"][i] for i, k in enumerate(meta["monitors"])}
+    return ReducedPanel(panel=meta["panel"], key=meta["key"], load_cases=tuple(meta["load_cases"]),
+                        monitor_modes=monitors, mass=meta["mass"], n_dofs=meta["n_dofs"],
+                        static_residuals=meta["static_residuals"], timings=meta["timings"],
+                        from_cache=True, **arrays)
+
+
+def reduced_operators(panel: Panel, n: int, load_cases: tuple[str, ...], *,
+                      comm: MPI.Comm = MPI.COMM_WORLD, use_cache: bool = True,
+                      cache_dir: Path | None = None) -> ReducedPanel:
+    """The panel's reduced operators with ``n`` modes, from the cache when possible.
+
+    A cached entry is used when it holds every requested load case; otherwise the
+    finite-element work is redone for the union of cached and requested cases.
+    """
+    key = operator_key(panel, n)
+    path = (cache_dir or cache_directory()) / f"{panel.name}-{key}.npz"
+    cached = None
+    if use_cache and path.exists():
+        try:
+            cached = load_reduced(path)
+        except (OSError, ValueError, KeyError):
+            cached = None
+        if cached is not None and set(load_cases) <= set(cached.load_cases):
+            t0 = time.perf_counter()
+            cached.timings = {"cache_load": time.perf_counter() - t0}
+            return cached
+    wanted = tuple(sorted(set(load_cases) | set(cached.load_cases if cached else ()),
+                          key=SCALARS.index))
+    t0 = time.perf_counter()
+    model = build_panel_model(panel, comm)
+    modes = solve_modes(model, n)
+    red = reduce_panel(model, modes, wanted)
+    red.timings.update(model.timings)
+    red.timings["modes"] = modes.wall_time_s
+    red.timings["total"] = time.perf_counter() - t0
+    if comm.rank == 0:
+        try:
+            save_reduced(red, path)
+        except OSError:
+            pass  # a read-only cache only costs time
+    return red

@@ -1,0 +1,120 @@
+"""Stage 7: the reduced models ``linear`` and ``kg`` in time (FORMULATION.md section 4).
+
+Both share every operator but K_G: ``linear`` is the conventional modal model (spin
+softening without the motion-induced geometric stiffness), ``kg`` the paper's.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .motion import panel_motion
+from .reduce import SCALARS, ReducedPanel
+from .scene import Panel, Scene
+
+MODELS = ("linear", "kg")
+
+
+class ReducedSystem:
+    """q'' + G(t) q' + K(t) q = Q(t) of one panel, evaluated vectorized over t."""
+
+    def __init__(self, red: ReducedPanel, scene: Scene, panel: Panel, with_kg: bool):
+        self.n = red.n
+        self.mass = np.eye(red.n)
+        self.red, self.scene, self.panel, self.with_kg = red, scene, panel, with_kg
+        stiff = _spin12(red)
+        if with_kg:
+            stiff = stiff + red.geometric
+        # K(t) = diag(lambda) + sum_k alpha_k S_k + sum_c s_c (W_c + K_G^c)
+        self._k_stack = np.concatenate([red.coupling, stiff]).reshape(15, -1)
+        self._g_stack = red.gyroscopic.reshape(3, -1)
+        self._k0 = np.diag(red.eigenvalues).ravel()
+
+    def motion_scalars(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        m = panel_motion(self.scene, self.panel, t)
+        return m.omega, m.scalars()
+
+    def evaluate(self, t: np.ndarray):
+        omega, s = self.motion_scalars(t)
+        n = self.n
+        coeff = np.concatenate([s[:, 3:6], s], axis=1)
+        K = (self._k0 + coeff @ self._k_stack).reshape(-1, n, n)
+        C = (omega @ self._g_stack).reshape(-1, n, n)
+        Q = s @ self.red.load
+        return C, K, Q
+
+    def stiffness(self, t: np.ndarray) -> np.ndarray:
+        return self.evaluate(t)[1]
+
+
+def _spin12(red: ReducedPanel) -> np.ndarray:
+    """W_c for all 12 scalars (zero for the a_O and alpha cases)."""
+    return np.concatenate([np.zeros((6, red.n, red.n)), red.spin])
+
+
+@dataclass
+class Definiteness:
+    """Lowest eigenvalue of the symmetric effective stiffness over the run."""
+
+    panel: str
+    min_eigenvalue: float      # (rad/s)^2
+    time_of_min: float
+    first_negative: float | None
+    mode: int                  # mode most involved in the lowest eigenvector (0-based)
+    spin: float                # |omega| at the time of the minimum
+    with_kg: bool
+
+    @property
+    def definite(self) -> bool:
+        return self.first_negative is None
+
+    def message(self, eigenvalues: np.ndarray) -> str:
+        if self.definite:
+            return ""
+        f = np.sqrt(max(eigenvalues[self.mode], 0.0))
+        what = ("and no geometric stiffness is included" if not self.with_kg
+                else "even with the geometric stiffness")
+        return (f"panel {self.panel}: effective stiffness loses definiteness from "
+                f"t = {self.first_negative:.4g} s (lowest eigenvalue {self.min_eigenvalue:.4g} "
+                f"(rad/s)^2 at t = {self.time_of_min:.4g} s): spin {self.spin:.4g} rad/s "
+                f"exceeds the frequency {f:.4g} rad/s of mode {self.mode + 1} {what}")
+
+
+def definiteness(system: ReducedSystem, t_end: float, samples: int = 801) -> Definiteness:
+    """Sample the symmetric part of K(t) on [0, t_end] and find where it is indefinite."""
+    t = np.linspace(0.0, t_end, samples)
+    K = system.stiffness(t)
+    Ks = 0.5 * (K + np.swapaxes(K, 1, 2))
+    lam, vec = np.linalg.eigh(Ks)
+    low = lam[:, 0]
+    i = int(np.argmin(low))
+    scale = max(system.red.eigenvalues[0], 1e-300)
+    neg = np.nonzero(low < -1e-9 * scale)[0]
+    omega, _ = system.motion_scalars(t[i:i + 1])
+    return Definiteness(system.panel.name, float(low[i]), float(t[i]),
+                        float(t[neg[0]]) if len(neg) else None,
+                        int(np.argmax(np.abs(vec[i, :, 0]))), float(np.linalg.norm(omega[0])),
+                        system.with_kg)
+
+
+def default_dt(reduced: list[ReducedPanel], t_end: float) -> float:
+    """A twentieth of the period of the highest retained mode, at most t_end / 200."""
+    w_max = max(float(np.sqrt(max(r.eigenvalues.max(), 0.0))) for r in reduced)
+    dt = 2 * np.pi / w_max / 20 if w_max > 0 else t_end / 200
+    return float(min(dt, t_end / 200))
+
+
+def response_bound(red: ReducedPanel, panel: Panel) -> float:
+    """A modal amplitude whose displacement is as large as the panel itself: past it the
+    linearized model means nothing and the response is taken as unbounded."""
+    return float(panel.length / max(red.mode_peak.max(), 1e-300))
+
+
+def monitor_matrix(red: ReducedPanel, panel: Panel) -> np.ndarray:
+    """(3 * monitors, n): monitor displacement components (panel axes) from q."""
+    if not panel.monitors:
+        return np.zeros((0, red.n))
+    return np.concatenate([red.monitor_modes[m] for m in panel.monitors])

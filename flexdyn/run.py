@@ -1,0 +1,133 @@
+"""Running a scene: offline stage, time integration, and the run directory's files.
+
+A run directory holds ``history.csv`` (monitor displacements in panel axes),
+``summary.json`` and ``plots/``; full-order runs add ``fields.xdmf`` and a checkpoint.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+from . import output
+from .errors import NumericalError
+from .integrate import integrate
+from .motion import active_scalars
+from .reduce import reduced_operators
+from .reduced import (ReducedSystem, default_dt, definiteness, monitor_matrix,
+                      response_bound)
+from .scene import Scene
+
+
+@dataclass
+class RunOptions:
+    model: str = "kg"
+    n: int | None = None
+    dt: float | None = None
+    t_end: float | None = None
+    out: Path | None = None
+    use_cache: bool = True
+    rho_inf: float | None = None
+    output_dt: float | None = None
+    quiet: bool = False
+    plots: bool = True
+    fields: bool = False
+    resume: bool = False
+
+
+@dataclass
+class RunResult:
+    summary: dict
+    out: Path
+    status: int = 0
+    columns: list = field(default_factory=list)
+    history: np.ndarray | None = None
+
+
+def default_out(scene: Scene, model: str) -> Path:
+    return Path("results") / f"{scene.name}-{model}"
+
+
+def n_modes(scene: Scene, panel, opts: RunOptions) -> int:
+    return opts.n if opts.n is not None else panel.n_modes
+
+
+def output_every(dt: float, t_end: float, output_dt: float | None) -> int:
+    """Steps between outputs: the requested interval, else about 2000 rows per run."""
+    interval = output_dt if output_dt else max(dt, t_end / 2000)
+    return max(1, int(round(interval / dt)))
+
+
+def offline_reduced(scene: Scene, opts: RunOptions, t_end: float) -> tuple[dict, dict, float]:
+    """Reduced operators of every panel; K_G load cases only where the motion needs them."""
+    t0 = time.perf_counter()
+    reduced, cases = {}, {}
+    for panel in scene.panels.values():
+        active = active_scalars(scene, panel, t_end)
+        cases[panel.name] = active if opts.model == "kg" else ()
+        reduced[panel.name] = reduced_operators(panel, n_modes(scene, panel, opts),
+                                                cases[panel.name], use_cache=opts.use_cache)
+    return reduced, cases, time.perf_counter() - t0
+
+
+def run_reduced(scene: Scene, opts: RunOptions) -> RunResult:
+    """Offline and online stages of a reduced model; writes the run directory."""
+    t_end = opts.t_end or scene.t_end
+    out = output.prepare_output_dir(opts.out or default_out(scene, opts.model))
+    reduced, cases, t_offline = offline_reduced(scene, opts, t_end)
+    dt = opts.dt or scene.dt or default_dt(list(reduced.values()), t_end)
+    rho_inf = opts.rho_inf if opts.rho_inf is not None else scene.rho_inf
+    every = output_every(dt, t_end, opts.output_dt or scene.output_dt)
+
+    t1 = time.perf_counter()
+    warnings, reasons, blocks, stop = [], [], [], t_end
+    times, dt_used = None, dt
+    for panel in scene.panels.values():
+        red = reduced[panel.name]
+        system = ReducedSystem(red, scene, panel, with_kg=opts.model == "kg")
+        check = definiteness(system, t_end)
+        message = check.message(red.eigenvalues)
+        if message:
+            warnings.append(message)
+        traj = integrate(system, t_end, dt, rho_inf=rho_inf, output_every=every,
+                         bound=response_bound(red, panel))
+        dt_used = traj.dt
+        if not traj.completed:
+            stop = min(stop, float(traj.final.t))
+            cause = traj.reason
+            if "non-finite" in cause:
+                reasons.append(str(NumericalError(panel.name, float(traj.final.t), cause)))
+            else:
+                reasons.append(f"panel {panel.name}: response grows without bound ({cause})"
+                               + (f"; {message}" if message else ""))
+        blocks.append(traj.d @ monitor_matrix(red, panel).T)
+        times = traj.t if times is None or len(traj.t) < len(times) else times
+    t_online = time.perf_counter() - t1
+
+    keep = times <= stop * (1 + 1e-12)
+    data = np.column_stack([times[keep]] + [b[:keep.sum()] for b in blocks])
+    columns = output.monitor_columns(scene.panels.values())
+    writer = output.HistoryWriter(out / "history.csv", columns)
+    writer.append(data[:, 0], data[:, 1:])
+    writer.close()
+    stable = not reasons
+    summary = {
+        "scene": scene.name, "model": opts.model, "stable": stable,
+        "reason": "; ".join(reasons), "warnings": warnings,
+        "n_modes": {p: r.n for p, r in reduced.items()},
+        "dt": dt_used, "t_end": t_end, "t_reached": float(data[-1, 0]), "rho_inf": rho_inf,
+        "load_cases": {p: list(c) for p, c in cases.items()},
+        "frequencies_hz": {p: r.frequencies_hz.tolist() for p, r in reduced.items()},
+        "operators_from_cache": {p: r.from_cache for p, r in reduced.items()},
+        "wall_time_s": {"offline": t_offline, "online": t_online},
+        "peaks": output.peaks(columns, data),
+    }
+    output.write_json_atomic(out / "summary.json", summary)
+    if opts.plots and output.is_root():
+        from .viz import plot_histories
+        plot_histories(columns, data, out / "plots", title=f"{scene.name}: {opts.model}")
+    return RunResult(summary, out, 0 if stable else 3, columns, data)

@@ -1,0 +1,489 @@
+"""Scene loader: a TOML scene file validated against :mod:`flexdyn.schema` into dataclasses.
+
+Every problem is an :class:`~flexdyn.errors.InputError` whose ``where`` is
+``"FILE: dotted.key"`` (``"FILE"`` for file-level problems) and whose reason is one line.
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+import math
+import re
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from flexdyn import expr, schema
+from flexdyn.errors import InputError
+from flexdyn.expr import Expr
+from flexdyn.schema import Key, Table
+
+GROUND = "ground"
+
+
+# --- data objects ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class Material:
+    """Isotropic St Venant-Kirchhoff material: ``E`` (Pa), ``nu``, ``rho`` (kg/m^3)."""
+
+    name: str
+    E: float
+    nu: float
+    rho: float
+
+
+@dataclass(frozen=True, eq=False)
+class Hinge:
+    """Rotation about a fixed unit ``axis`` (child coordinates); one of angle/rate is set."""
+
+    axis: np.ndarray
+    angle: Expr | None
+    rate: Expr | None
+
+
+@dataclass(frozen=True, eq=False)
+class Frame:
+    """A body frame (FORMULATION.md section 1).
+
+    ``rotation`` is child-to-parent at zero hinge angle and ``origin`` is in parent
+    coordinates. ``omega`` and ``velocity`` (body components) are either both ``None``
+    or both set (a missing one is zero); they occur only on root frames.
+    """
+
+    name: str
+    parent: str
+    origin: np.ndarray
+    rotation: np.ndarray
+    hinge: Hinge | None
+    omega: tuple[Expr, Expr, Expr] | None
+    velocity: tuple[Expr, Expr, Expr] | None
+
+
+@dataclass(frozen=True, eq=False)
+class MeshSpec:
+    """Structured hexahedral mesh: elements along x1, x2, x3 and the polynomial order."""
+
+    nx: int
+    ny: int
+    layers: int
+    order: int
+
+
+@dataclass(frozen=True, eq=False)
+class Panel:
+    """A panel clamped at x1 = 0 to ``frame``; ``origin``/``rotation`` place it in the frame."""
+
+    name: str
+    frame: str
+    origin: np.ndarray
+    rotation: np.ndarray
+    length: float
+    width: float
+    thickness: float
+    material: Material
+    mesh: MeshSpec
+    monitors: dict[str, np.ndarray]
+    n_modes: int
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """A validated scene; ``frames`` is ordered so that parents come before children."""
+
+    name: str
+    path: Path
+    t_end: float
+    dt: float | None
+    output_dt: float | None
+    rho_inf: float
+    description: str
+    materials: dict[str, Material]
+    frames: dict[str, Frame]
+    panels: dict[str, Panel]
+
+
+# --- locations and messages -----------------------------------------------------------
+
+
+def _one_line(text: str) -> str:
+    return text.replace("\r", "\\r").replace("\n", "\\n")
+
+
+def _key_text(name: str) -> str:
+    """A key as written in a dotted TOML path (quoted if it is not a bare key)."""
+    return name if re.fullmatch(r"[A-Za-z0-9_-]+", name) else json.dumps(name)
+
+
+@dataclass(frozen=True)
+class Loc:
+    """A place in a scene file: the file as given and a dotted key path."""
+
+    file: str
+    dotted: str = ""
+
+    def child(self, name: str) -> Loc:
+        part = _key_text(name)
+        return Loc(self.file, f"{self.dotted}.{part}" if self.dotted else part)
+
+    def index(self, i: int) -> Loc:
+        return Loc(self.file, f"{self.dotted}[{i}]")
+
+    def __str__(self) -> str:
+        return _one_line(f"{self.file}: {self.dotted}" if self.dotted else self.file)
+
+    def error(self, reason: str) -> InputError:
+        return InputError(str(self), _one_line(reason))
+
+
+def _toml_type(value: Any) -> str:
+    kinds = ((bool, "boolean"), (int, "integer"), (float, "float"), (str, "string"),
+             (list, "array"), (dict, "table"))
+    return next((name for kind, name in kinds if isinstance(value, kind)), "date/time")
+
+
+def _got(value: Any) -> str:
+    if isinstance(value, (dict, list)):
+        return f"got {_toml_type(value)}"
+    text = repr(value) if not isinstance(value, bool) else str(value).lower()
+    return f"got {_toml_type(value)} {text[:40]}"
+
+
+def _length(value: Any) -> str:
+    return f" of length {len(value)}" if isinstance(value, list) else ""
+
+
+def _did_you_mean(name: str, known: list[str]) -> str:
+    match = difflib.get_close_matches(name, known, n=1)
+    if match:
+        return f" (did you mean '{match[0]}'?)"
+    return f" (known: {', '.join(known)})" if known else " (none defined)"
+
+
+# --- conversion of single values ------------------------------------------------------
+
+
+def _frozen(array: np.ndarray) -> np.ndarray:
+    array.setflags(write=False)
+    return array
+
+
+def _string(value: Any, key: Key, loc: Loc) -> str:
+    if not isinstance(value, str):
+        raise loc.error(f"expected a string, {_got(value)}")
+    return value
+
+
+def _valid_name(value: Any, loc: Loc) -> str:
+    if not isinstance(value, str):
+        raise loc.error(f"expected a name (a string), {_got(value)}")
+    if not re.fullmatch(schema.NAME_PATTERN, value):
+        raise loc.error(f"invalid name {value!r} (letters, digits, '_', '-'; not first digit)")
+    return value
+
+
+def _name(value: Any, key: Key, loc: Loc) -> str:
+    return _valid_name(value, loc)
+
+
+def _number(value: Any, loc: Loc) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise loc.error(f"expected a number, {_got(value)}")
+    try:
+        number = float(value)
+    except OverflowError:
+        raise loc.error("number too large") from None
+    if not math.isfinite(number):
+        raise loc.error(f"expected a finite number, got {number}")
+    return number
+
+
+def _check_bounds(number: float, key: Key, loc: Loc) -> None:
+    if key.bounds is not None and not key.bounds.contains(number):
+        raise loc.error(f"must be {key.bounds}, got {number:g}")
+    if key.choices is not None and number not in key.choices:
+        raise loc.error(f"must be one of {', '.join(map(str, key.choices))}, got {number:g}")
+
+
+def _float(value: Any, key: Key, loc: Loc) -> float:
+    number = _number(value, loc)
+    _check_bounds(number, key, loc)
+    return number
+
+
+def _int(value: Any, key: Key, loc: Loc) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise loc.error(f"expected an integer, {_got(value)}")
+    _check_bounds(value, key, loc)
+    return value
+
+
+def _numbers(value: Any, count: int, loc: Loc) -> np.ndarray:
+    if not isinstance(value, list) or len(value) != count:
+        raise loc.error(f"expected an array of {count} numbers, {_got(value)}{_length(value)}")
+    return np.array([_number(x, loc.index(i)) for i, x in enumerate(value)])
+
+
+def _vec3(value: Any, key: Key, loc: Loc) -> np.ndarray:
+    return _frozen(_numbers(value, 3, loc))
+
+
+def _axis(value: Any, key: Key, loc: Loc) -> np.ndarray:
+    axis = _numbers(value, 3, loc)
+    norm = float(np.linalg.norm(axis))
+    if not (norm > 0 and math.isfinite(norm)):
+        raise loc.error("axis must be non-zero")
+    return _frozen(axis / norm)
+
+
+def _rotation(value: Any, key: Key, loc: Loc) -> np.ndarray:
+    if not isinstance(value, list) or len(value) != 3:
+        raise loc.error(f"expected a 3x3 array (3 rows of 3 numbers), {_got(value)}")
+    matrix = np.array([_numbers(row, 3, loc.index(i)) for i, row in enumerate(value)])
+    deviation = float(np.max(np.abs(matrix.T @ matrix - np.eye(3))))
+    det = float(np.linalg.det(matrix))
+    tol = schema.ROTATION_TOLERANCE
+    if deviation > tol or abs(det - 1.0) > tol:
+        raise loc.error(f"not a rotation matrix (orthonormal with det +1 within {tol:g}): "
+                        f"max |R^T R - I| = {deviation:.3g}, det = {det:.6g}")
+    return _frozen(matrix)
+
+
+def _expr(value: Any, key: Key, loc: Loc) -> Expr:
+    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+        raise loc.error(f"expected a number or an expression string, {_got(value)}")
+    try:
+        return expr.parse(value, str(loc))
+    except InputError as err:
+        raise loc.error(err.reason) from None
+
+
+def _expr3(value: Any, key: Key, loc: Loc) -> tuple[Expr, Expr, Expr]:
+    if not isinstance(value, list) or len(value) != 3:
+        raise loc.error(f"expected an array of 3 expressions, {_got(value)}{_length(value)}")
+    x, y, z = (_expr(v, key, loc.index(i)) for i, v in enumerate(value))
+    return x, y, z
+
+
+def _points(value: Any, key: Key, loc: Loc) -> dict[str, np.ndarray]:
+    if not isinstance(value, dict):
+        raise loc.error(f"expected a table of NAME = [x1, x2, x3], {_got(value)}")
+    if not value:
+        raise loc.error("no monitors given (omit the key for the default tip monitor)")
+    return {_valid_name(name, loc.child(name)): _vec3(point, key, loc.child(name))
+            for name, point in value.items()}
+
+
+_CONVERTERS: dict[str, Callable[[Any, Key, Loc], Any]] = {
+    "string": _string, "name": _name, "float": _float, "int": _int, "vec3": _vec3,
+    "axis": _axis, "rotation": _rotation, "expr": _expr, "expr3": _expr3, "points": _points,
+}
+
+
+# --- generic table validation ---------------------------------------------------------
+
+
+def _check_unknown(data: dict, table: Table, loc: Loc) -> None:
+    for name in data:
+        if name not in table.names():
+            hint = difflib.get_close_matches(name, table.names(), n=1)
+            more = f"did you mean '{hint[0]}'?" if hint else f"allowed: {', '.join(table.names())}"
+            raise loc.child(name).error(f"unknown key {name!r} ({more})")
+
+
+def check_table(data: Any, table: Table, loc: Loc) -> dict[str, Any]:
+    """Validate ``data`` against ``table``: converted values, defaults filled, absent is None."""
+    if not isinstance(data, dict):
+        raise loc.error(f"expected a table, {_got(data)}")
+    _check_unknown(data, table, loc)
+    values = {}
+    for key in table.keys:
+        if key.name in data:
+            values[key.name] = _convert(data[key.name], key, loc.child(key.name))
+        elif key.required:
+            raise loc.child(key.name).error(f"missing required key '{key.name}'")
+        else:
+            values[key.name] = (None if key.default is None
+                                else _convert(key.default, key, loc.child(key.name)))
+    return values
+
+
+def _check_named_tables(data: Any, table: Table, loc: Loc) -> dict[str, dict[str, Any]]:
+    if not isinstance(data, dict):
+        raise loc.error(f"expected tables [{loc.dotted}.NAME], {_got(data)}")
+    return {_valid_name(name, loc.child(name)):
+            check_table(entry, table, loc.child(name)) for name, entry in data.items()}
+
+
+def _convert(value: Any, key: Key, loc: Loc) -> Any:
+    if key.kind == "table":
+        return check_table(value, key.table, loc)
+    if key.kind == "tables":
+        return _check_named_tables(value, key.table, loc)
+    return _CONVERTERS[key.kind](value, key, loc)
+
+
+# --- frames ---------------------------------------------------------------------------
+
+
+def _check_parents(raw: dict[str, dict], loc: Loc) -> None:
+    for name, values in raw.items():
+        if name == GROUND:
+            raise loc.child(name).error("a frame may not be called 'ground' (the inertial root)")
+        parent = values["parent"]
+        if parent != GROUND and parent not in raw:
+            known = [GROUND, *raw]
+            raise loc.child(name).child("parent").error(
+                f"unknown frame {parent!r}{_did_you_mean(parent, known)}")
+
+
+def _parents_first(raw: dict[str, dict], loc: Loc) -> list[str]:
+    """Frame names ordered parents first; a cycle of parent links is an error naming it."""
+    order: list[str] = []
+    for name in raw:
+        walk = []
+        node = name
+        while node != GROUND and node not in order:
+            if node in walk:
+                cycle = walk[walk.index(node):] + [node]
+                raise loc.child(node).child("parent").error(
+                    f"cycle in the frame tree: {' -> '.join(cycle)}")
+            walk.append(node)
+            node = raw[node]["parent"]
+        order += reversed(walk)
+    return order
+
+
+def _hinge(values: dict[str, Any] | None, loc: Loc) -> Hinge | None:
+    if values is None:
+        return None
+    if (values["rate"] is None) == (values["angle"] is None):
+        raise loc.error("give exactly one of 'rate' and 'angle'")
+    return Hinge(values["axis"], values["angle"], values["rate"])
+
+
+_ZERO3 = (expr.constant(0.0), expr.constant(0.0), expr.constant(0.0))
+
+
+def _frame(name: str, values: dict[str, Any], loc: Loc) -> Frame:
+    omega, velocity = values["omega"], values["velocity"]
+    if omega is not None or velocity is not None:
+        given = "omega" if omega is not None else "velocity"
+        if values["hinge"] is not None:
+            raise loc.child("hinge").error(f"'hinge' cannot be combined with '{given}'")
+        if values["parent"] != GROUND:
+            raise loc.child(given).error(
+                f"'{given}' is allowed only when parent = \"ground\" (parent is "
+                f"{values['parent']!r}); use a hinge")
+        omega, velocity = omega or _ZERO3, velocity or _ZERO3
+    return Frame(name, values["parent"], values["origin"], values["rotation"],
+                 _hinge(values["hinge"], loc.child("hinge")), omega, velocity)
+
+
+def _frames(raw: dict[str, dict], loc: Loc) -> dict[str, Frame]:
+    _check_parents(raw, loc)
+    return {name: _frame(name, raw[name], loc.child(name))
+            for name in _parents_first(raw, loc)}
+
+
+# --- panels ---------------------------------------------------------------------------
+
+
+def _reference(name: str, known: dict, what: str, loc: Loc) -> None:
+    if name not in known:
+        raise loc.error(f"unknown {what} {name!r}{_did_you_mean(name, list(known))}")
+
+
+def _mesh(values: dict[str, Any], loc: Loc) -> MeshSpec:
+    cells = values["nx"] * values["ny"] * values["layers"]
+    if cells > schema.MAX_CELLS:
+        raise loc.error(f"mesh too large: nx*ny*layers = {cells} cells "
+                        f"(limit {schema.MAX_CELLS})")
+    return MeshSpec(values["nx"], values["ny"], values["layers"], values["order"])
+
+
+def _monitors(values: dict[str, Any], loc: Loc) -> dict[str, np.ndarray]:
+    length, width, thickness = values["length"], values["width"], values["thickness"]
+    points = values["monitors"]
+    if points is None:
+        return {"tip": _frozen(np.array([length, 0.0, 0.0]))}
+    tol = schema.MONITOR_TOLERANCE * max(length, width, thickness)
+    for name, (x1, x2, x3) in points.items():
+        if not (-tol <= x1 <= length + tol and abs(x2) <= width / 2 + tol
+                and abs(x3) <= thickness / 2 + tol):
+            raise loc.child(name).error(
+                f"monitor ({x1:g}, {x2:g}, {x3:g}) lies outside the panel "
+                f"0 <= x1 <= {length:g}, |x2| <= {width / 2:g}, |x3| <= {thickness / 2:g}")
+    return points
+
+
+def _panel(name: str, values: dict[str, Any], materials: dict[str, Material],
+           frames: dict[str, Frame], loc: Loc) -> Panel:
+    _reference(values["frame"], frames, "frame", loc.child("frame"))
+    _reference(values["material"], materials, "material", loc.child("material"))
+    return Panel(name, values["frame"], values["origin"], values["rotation"],
+                 values["length"], values["width"], values["thickness"],
+                 materials[values["material"]], _mesh(values["mesh"], loc.child("mesh")),
+                 _monitors(values, loc.child("monitors")), values["n_modes"])
+
+
+# --- entry points ---------------------------------------------------------------------
+
+
+def _read_toml(path: str | Path) -> dict[str, Any]:
+    loc = Loc(str(path))
+    try:
+        text = Path(path).read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise loc.error("file not found") from None
+    except IsADirectoryError:
+        raise loc.error("is a directory, not a scene file") from None
+    except OSError as err:
+        raise loc.error(f"cannot read file: {err.strerror or err}") from None
+    except UnicodeDecodeError as err:
+        raise loc.error(f"not UTF-8 text (bad byte at offset {err.start})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise loc.error(f"TOML syntax error: {err}") from None
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read and validate a scene file.
+
+    Parameters
+    ----------
+    path
+        The TOML file; error messages name it as given.
+
+    Raises
+    ------
+    InputError
+        For any problem, with ``where = "PATH: dotted.key"`` and a one-line reason.
+    """
+    loc = Loc(str(path))
+    top = check_table(_read_toml(path), schema.SCENE, loc)
+    if not top["panels"]:
+        raise loc.child("panels").error("at least one panel is required")
+    materials = {name: Material(name, **values) for name, values in top["materials"].items()}
+    frames = _frames(top["frames"], loc.child("frames"))
+    panels = {name: _panel(name, values, materials, frames, loc.child("panels").child(name))
+              for name, values in top["panels"].items()}
+    return Scene(top["name"], Path(path), top["t_end"], top["dt"], top["output_dt"],
+                 top["rho_inf"], top["description"], materials, frames, panels)
+
+
+def frame_chain(scene: Scene, frame_name: str) -> list[Frame]:
+    """The frames from the root down to ``frame_name`` (root first)."""
+    chain = []
+    name = frame_name
+    while name != GROUND:
+        frame = scene.frames[name]
+        chain.append(frame)
+        name = frame.parent
+    return chain[::-1]

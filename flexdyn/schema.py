@@ -1,0 +1,272 @@
+"""The scene-file schema as data: one source of truth for the loader and the reference.
+
+Every key of a scene file (TOML) is a :class:`Key` in a :class:`Table`. The loader
+(:mod:`flexdyn.scene`) validates against :data:`SCENE`; :func:`reference_markdown`
+renders the same description for the README. Rules that tie several keys together
+(references between tables, exclusive motion forms) are stated in ``Table.rules`` and
+enforced by the loader.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from flexdyn import expr
+
+NAME_PATTERN = r"[A-Za-z_][A-Za-z0-9_-]*"
+MAX_CELLS = 2_000_000
+ROTATION_TOLERANCE = 1e-6
+MONITOR_TOLERANCE = 1e-9
+
+KIND_DOC = {
+    "string": "string",
+    "name": "string (a name)",
+    "float": "number",
+    "int": "integer",
+    "vec3": "3 numbers",
+    "axis": "3 numbers, non-zero",
+    "rotation": "3x3 numbers",
+    "expr": "expression",
+    "expr3": "3 expressions",
+    "points": "table of NAME = [x1, x2, x3]",
+    "table": "inline table",
+    "tables": "tables [..NAME]",
+}
+
+
+@dataclass(frozen=True)
+class Range:
+    """An interval of allowed numbers; ``lo_open``/``hi_open`` exclude the bound."""
+
+    lo: float = -math.inf
+    hi: float = math.inf
+    lo_open: bool = False
+    hi_open: bool = False
+
+    def contains(self, x: float) -> bool:
+        """True if ``x`` lies in the interval."""
+        above = x > self.lo if self.lo_open else x >= self.lo
+        below = x < self.hi if self.hi_open else x <= self.hi
+        return above and below
+
+    def __str__(self) -> str:
+        if self.hi == math.inf:
+            return f"{'>' if self.lo_open else '>='} {self.lo:g}"
+        left, right = "(" if self.lo_open else "[", ")" if self.hi_open else "]"
+        return f"in {left}{self.lo:g}, {self.hi:g}{right}"
+
+
+POSITIVE = Range(0.0, lo_open=True)
+AT_LEAST_ONE = Range(1.0)
+
+
+@dataclass(frozen=True)
+class Key:
+    """One key of a scene table.
+
+    Parameters
+    ----------
+    name
+        The TOML key.
+    kind
+        One of :data:`KIND_DOC`'s keys; decides the conversion in the loader.
+    doc
+        Meaning, with units.
+    required
+        Whether the key must be present.
+    default
+        Plain TOML-like default used when absent (``None``: no value).
+    default_doc
+        How to show the default when ``default`` cannot show it.
+    bounds
+        Allowed interval for numbers.
+    choices
+        Allowed values, if only a few are.
+    table
+        The sub-table for kinds ``table`` and ``tables``.
+    """
+
+    name: str
+    kind: str
+    doc: str
+    required: bool = False
+    default: object = None
+    default_doc: str | None = None
+    bounds: Range | None = None
+    choices: tuple | None = None
+    table: Table | None = None
+
+
+@dataclass(frozen=True)
+class Table:
+    """A table of keys; ``title`` is its TOML header, ``rules`` its cross-key rules."""
+
+    title: str
+    keys: tuple[Key, ...]
+    doc: str = ""
+    rules: tuple[str, ...] = field(default_factory=tuple)
+
+    def key(self, name: str) -> Key:
+        """The key called ``name``."""
+        return next(k for k in self.keys if k.name == name)
+
+    def names(self) -> list[str]:
+        """All key names, in order."""
+        return [k.name for k in self.keys]
+
+
+IDENTITY = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+ZEROS = [0.0, 0.0, 0.0]
+
+MATERIAL = Table("[materials.NAME]", (
+    Key("E", "float", "Young's modulus, Pa (finite)", required=True, bounds=POSITIVE),
+    Key("nu", "float", "Poisson's ratio", required=True,
+        bounds=Range(-1.0, 0.5, lo_open=True, hi_open=True)),
+    Key("rho", "float", "density, kg/m^3", required=True, bounds=POSITIVE),
+), doc="An isotropic St Venant-Kirchhoff material.")
+
+HINGE = Table("[frames.NAME].hinge", (
+    Key("axis", "axis", "hinge axis in the frame's (child) coordinates; normalized on load",
+        required=True),
+    Key("rate", "expr", "hinge rate theta_dot(t), rad/s (theta(0) = 0)"),
+    Key("angle", "expr", "hinge angle theta(t), rad"),
+), doc="Rotation Rot(axis, theta(t)) after the fixed `rotation`.",
+    rules=("exactly one of `rate` and `angle`",))
+
+FRAME = Table("[frames.NAME]", (
+    Key("parent", "name", "parent frame: \"ground\" or the name of a frame", default="ground"),
+    Key("origin", "vec3", "origin in parent coordinates, m", default=ZEROS),
+    Key("rotation", "rotation",
+        "child-to-parent rotation at zero hinge angle (orthonormal, det +1)", default=IDENTITY),
+    Key("hinge", "table", "prescribed rotation about a fixed axis", table=HINGE),
+    Key("omega", "expr3", "angular velocity, body components, rad/s (root frames only)"),
+    Key("velocity", "expr3", "origin velocity, body components, m/s (root frames only)",
+        default_doc="[0, 0, 0]"),
+), doc="A body frame whose motion relative to its parent is prescribed.", rules=(
+    "at most one motion form: `hinge`, or `omega`/`velocity`; with neither the frame "
+    "is fixed to its parent",
+    "`omega` and `velocity` only when `parent = \"ground\"`; either may be given alone "
+    "(the other is then zero)",
+    "a frame may not be called \"ground\"; the parent links may not form a cycle",
+))
+
+MESH = Table("[panels.NAME].mesh", (
+    Key("nx", "int", "elements along the length x1", default=8, bounds=AT_LEAST_ONE),
+    Key("ny", "int", "elements across the width x2", default=4, bounds=AT_LEAST_ONE),
+    Key("layers", "int", "element layers through the thickness x3", default=1,
+        bounds=AT_LEAST_ONE),
+    Key("order", "int", "polynomial degree of the hexahedra", default=2, choices=(1, 2)),
+), doc="Structured hexahedral mesh of the panel.",
+    rules=(f"nx*ny*layers <= {MAX_CELLS} cells",))
+
+PANEL = Table("[panels.NAME]", (
+    Key("frame", "name", "the frame the panel is clamped to", required=True),
+    Key("origin", "vec3", "midpoint of the clamped edge in frame coordinates, m",
+        default=ZEROS),
+    Key("rotation", "rotation", "panel-to-frame rotation (orthonormal, det +1)",
+        default=IDENTITY),
+    Key("length", "float", "length along x1, m; clamped face at x1 = 0", required=True,
+        bounds=POSITIVE),
+    Key("width", "float", "width along x2 (centred), m", required=True, bounds=POSITIVE),
+    Key("thickness", "float", "thickness along x3 (centred), m", required=True,
+        bounds=POSITIVE),
+    Key("material", "name", "the name of a material", required=True),
+    Key("mesh", "table", "mesh resolution", default={}, table=MESH),
+    Key("monitors", "points", "monitored points in panel coordinates, m",
+        default_doc="tip = [length, 0, 0]"),
+    Key("n_modes", "int", "number of modes of the reduced model", default=10,
+        bounds=AT_LEAST_ONE),
+), doc="A rectangular panel, clamped at x1 = 0 to a frame.", rules=(
+    "monitors lie in the panel: 0 <= x1 <= length, |x2| <= width/2, |x3| <= thickness/2",
+))
+
+SCENE = Table("top level", (
+    Key("name", "string", "scene name", required=True),
+    Key("description", "string", "free text", default=""),
+    Key("t_end", "float", "end time, s", required=True, bounds=POSITIVE),
+    Key("dt", "float", "time step, s", bounds=POSITIVE, default_doc="chosen by the solver"),
+    Key("output_dt", "float", "output interval, s", bounds=POSITIVE,
+        default_doc="every step"),
+    Key("rho_inf", "float", "generalized-alpha spectral radius at infinite frequency",
+        default=0.9, bounds=Range(0.0, 1.0)),
+    Key("materials", "tables", "materials by name", default={}, table=MATERIAL),
+    Key("frames", "tables", "body frames by name", default={}, table=FRAME),
+    Key("panels", "tables", "flexible panels by name", required=True, table=PANEL),
+), doc="A scene: materials, a tree of moving frames and the panels clamped to them.", rules=(
+    f"names of materials, frames, panels and monitors match `{NAME_PATTERN}`",
+    "at least one panel",
+))
+
+
+def _type_doc(key: Key) -> str:
+    if key.kind == "tables":
+        return f"tables `{key.table.title}`"
+    text = KIND_DOC[key.kind]
+    if key.bounds is not None:
+        text += f" {key.bounds}"
+    if key.choices is not None:
+        text += " in {" + ", ".join(str(c) for c in key.choices) + "}"
+    return text
+
+
+def _default_doc(key: Key) -> str:
+    if key.required:
+        return "required"
+    if key.default_doc is not None:
+        return f"default {key.default_doc}"
+    if key.default is None:
+        return "optional"
+    if key.default == {}:
+        return "optional (defaults below)" if key.kind == "table" else "optional"
+    if key.default == IDENTITY:
+        return "default identity"
+    return f"default {_show(key.default)}"
+
+
+def _show(value: object) -> str:
+    if isinstance(value, str):
+        return f'"{value}"'
+    if isinstance(value, list):
+        return "[" + ", ".join(_show(x) for x in value) + "]"
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _table_markdown(table: Table) -> list[str]:
+    lines = [f"### `{table.title}`", "", table.doc, "",
+             "| key | type | required/default | meaning |", "|---|---|---|---|"]
+    lines += [f"| `{k.name}` | {_type_doc(k)} | {_default_doc(k)} | {k.doc} |"
+              for k in table.keys]
+    if table.rules:
+        lines += [""] + [f"- {rule}" for rule in table.rules]
+    return lines + [""]
+
+
+def _tables(table: Table) -> list[Table]:
+    """``table`` and its sub-tables, depth first."""
+    found = [table]
+    for key in table.keys:
+        if key.table is not None:
+            found += _tables(key.table)
+    return found
+
+
+def _expression_markdown() -> list[str]:
+    return [
+        "### Expressions", "",
+        "A number, or a string in `t` (time, s) with " + ", ".join(
+            f"`{n}`" for n in expr.NAMES[1:]) + ", `+ - * / **`, comparisons "
+        "(1 if true, else 0) and the functions " + ", ".join(
+            f"`{f}`" for f in expr.FUNCTIONS) + ". `where(c, a, b)` is `a` where `c` is "
+        "non-zero, else `b`; `spinup(Omega, T)` is (Omega/T)(t - T/(2 pi) sin(2 pi t/T)) "
+        "for t < T and Omega afterwards; `ramp(a, T)` is a t/T for t < T and a afterwards. "
+        "Expressions are parsed, never executed; their derivatives are exact.", "",
+    ]
+
+
+def reference_markdown() -> str:
+    """Markdown reference of every scene key (one table per scene table)."""
+    lines = ["## Scene file reference", ""]
+    for table in _tables(SCENE):
+        lines += _table_markdown(table)
+    return "\n".join(lines + _expression_markdown())

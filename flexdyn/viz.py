@@ -1,0 +1,87 @@
+"""Stage 10: pictures. Monitor histories, Campbell diagrams, error against cost.
+
+One style for all: matplotlib's Agg backend (headless), labelled axes with units,
+displacement components named in the panel's own axes.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    plt.rcParams.update({"figure.dpi": 110, "axes.grid": True, "grid.alpha": 0.3,
+                         "axes.spines.top": False, "axes.spines.right": False,
+                         "font.size": 9, "legend.fontsize": 8})
+    return plt
+
+
+def _by_panel(columns: list[str]) -> dict:
+    panels: dict = {}
+    for j, name in enumerate(columns):
+        panel = name.split(".")[0]
+        panels.setdefault(panel, []).append((j, name))
+    return panels
+
+
+def plot_histories(columns: list[str], data: np.ndarray, directory: Path, title: str = "",
+                   overlays: dict | None = None) -> list[Path]:
+    """One figure per panel: every monitor component against time (the paper's Figs. 4-5).
+
+    ``overlays`` maps a label to (columns, data) of other runs drawn dashed on the same axes.
+    """
+    plt = _pyplot()
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    written = []
+    for panel, cols in _by_panel(columns).items():
+        fig, axes = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
+        for k, ax in enumerate(axes):
+            for j, name in cols:
+                if not name.endswith(f".u{k + 1}"):
+                    continue
+                monitor = name.split(".")[1]
+                ax.plot(data[:, 0], data[:, j + 1], lw=1.2, label=monitor)
+                for label, (ocols, odata) in (overlays or {}).items():
+                    if name in ocols:
+                        i = ocols.index(name)
+                        ax.plot(odata[:, 0], odata[:, i + 1], "--", lw=1, label=f"{monitor} ({label})")
+            ax.set_ylabel(f"u{k + 1} (m)\npanel x{k + 1}")
+            if ax.lines:
+                ax.legend(loc="best")
+        axes[-1].set_xlabel("t (s)")
+        fig.suptitle(f"{title} - panel {panel}" if title else f"panel {panel}")
+        fig.tight_layout()
+        path = directory / f"{panel}.png"
+        fig.savefig(path)
+        plt.close(fig)
+        written.append(path)
+    return written
+
+
+def plot_campbell(speeds: np.ndarray, freqs_hz: np.ndarray, path: Path, title: str = "") -> Path:
+    """Frequencies (Hz) against spin rate (rad/s) with the 1x and 2x spin lines."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    for i in range(freqs_hz.shape[1]):
+        ax.plot(speeds, freqs_hz[:, i], "o-", ms=3, lw=1.2, color=f"C{i % 10}")
+    spin_hz = speeds / (2 * np.pi)
+    for m, style in ((1, ":"), (2, "-.")):
+        ax.plot(speeds, m * spin_hz, style, color="k", lw=1, label=f"{m}x spin")
+    ax.set_xlabel("spin rate (rad/s)")
+    ax.set_ylabel("frequency (Hz)")
+    ax.set_ylim(bottom=0)
+    ax.legend(loc="upper left")
+    ax.set_title(title or "Campbell diagram")
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)
