@@ -20,7 +20,8 @@ from dolfinx.io import gmshio
 import dolfinx.fem.petsc  # noqa: F401  (registers fem.petsc)
 
 DOLFINX_VERSION = dolfinx.__version__
-logging.getLogger().setLevel(logging.WARNING)  # FFCx JIT logs compiler calls at INFO
+# The JIT's C build (setuptools) resets the root logger to INFO on every compile: filter.
+logging.getLogger().addFilter(lambda record: record.levelno >= logging.WARNING)
 
 
 def mesh_from_gmsh(model, comm: MPI.Comm, rank: int = 0):

@@ -38,6 +38,7 @@ from __future__ import annotations
 import math
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from itertools import repeat
 from typing import Callable, Protocol
 
 import numpy as np
@@ -167,23 +168,41 @@ def _step_operators(mass: np.ndarray, C: np.ndarray, K: np.ndarray, Q: np.ndarra
                     coef: GeneralizedAlpha, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """S_k^-1 (nt, n, n) and G_k (nt, n, 3n+1) with S_k a_{k+1} = G_k @ [1, d_k, v_k, a_k].
 
-    C, K, Q are the operators at the intermediate times t_k + (1 - alpha_f) dt.
+    C, K (nt, n, n) and Q (nt, n) are the operators at the intermediate times
+    t_k + (1 - alpha_f) dt (module docstring).
     """
     nt, n = Q.shape
     am, af, b, g = coef.alpha_m, coef.alpha_f, coef.beta, coef.gamma
     h = (1.0 - af) * dt
-    S = (1.0 - am) * mass + (h * g) * C + (h * dt * b) * K
+    work = np.empty_like(K)
+    S = np.multiply(C, h * g)
+    S += np.multiply(K, h * dt * b, out=work)
+    S += (1.0 - am) * mass
     G = np.empty((nt, n, 3 * n + 1))
     G[:, :, 0] = Q
     np.negative(K, out=G[:, :, 1:n + 1])
-    G[:, :, n + 1:2 * n + 1] = -(C + h * K)
-    G[:, :, 2 * n + 1:] = -(am * mass + (h * (1.0 - g)) * C + (h * dt * (0.5 - b)) * K)
+    Gv = G[:, :, n + 1:2 * n + 1]
+    np.multiply(K, -h, out=Gv)
+    Gv -= C
+    Ga = G[:, :, 2 * n + 1:]
+    np.multiply(C, -h * (1.0 - g), out=Ga)
+    Ga -= np.multiply(K, h * dt * (0.5 - b), out=work)
+    Ga -= am * mass
     return np.linalg.inv(S), G
+
+
+def _is_constant(X: np.ndarray) -> bool:
+    """Whether all rows X[k] equal X[0] exactly."""
+    return bool((X == X[:1]).all())
 
 
 def _chunk_operators(system: LinearSystem, mass: np.ndarray, coef: GeneralizedAlpha,
                      t0: float, dt: float, k_a: int, k_b: int):
-    """Operators of steps k_a..k_b-1; S^-1 of shape (1, n, n) when C and K are constant."""
+    """S^-1 and G of steps k_a..k_b-1 (:func:`_step_operators`).
+
+    Either has leading dimension 1 when it does not change over the chunk: S^-1 when C and
+    K are constant, G when Q is constant too.
+    """
     t_mid = t0 + (np.arange(k_a, k_b) + (1.0 - coef.alpha_f)) * dt
     C, K, Q = system.evaluate(t_mid)
     C, K, Q = np.asarray(C, float), np.asarray(K, float), np.asarray(Q, float)
@@ -191,40 +210,37 @@ def _chunk_operators(system: LinearSystem, mass: np.ndarray, coef: GeneralizedAl
     if C.shape != (nt, n, n) or K.shape != (nt, n, n) or Q.shape != (nt, n):
         raise ValueError(f"evaluate returned shapes {C.shape}, {K.shape}, {Q.shape} for "
                          f"{nt} times and n = {n}")
-    if nt > 1 and np.array_equal(C, np.broadcast_to(C[0], C.shape)) \
-            and np.array_equal(K, np.broadcast_to(K[0], K.shape)):
-        S_inv, G1 = _step_operators(mass, C[:1], K[:1], Q[:1], coef, dt)
-        G = np.broadcast_to(G1, (nt,) + G1.shape[1:]).copy()
-        G[:, :, 0] = Q
-        return S_inv, G
-    return _step_operators(mass, C, K, Q, coef, dt)
+    if not (_is_constant(C) and _is_constant(K)):
+        return _step_operators(mass, C, K, Q, coef, dt)
+    S_inv, G1 = _step_operators(mass, C[:1], K[:1], Q[:1], coef, dt)
+    if _is_constant(Q):
+        return S_inv, G1
+    G = np.repeat(G1, nt, axis=0)
+    G[:, :, 0] = Q
+    return S_inv, G
 
 
 def _advance(Z: np.ndarray, S_inv: np.ndarray, G: np.ndarray, newmark: np.ndarray) -> None:
     """Run the steps of one chunk in place.
 
     Z (nt+1, 4n+1) holds rows [1, d_k, v_k, a_k, a_{k+1}]; row 0 holds the chunk's initial
-    state on entry, the other rows are filled.
+    state on entry, the other rows are filled. S_inv and G may have leading dimension 1
+    (the same for every step).
     """
-    nt = G.shape[0]
+    nt = Z.shape[0] - 1
     n = G.shape[1]
     heads = Z[:-1, :3 * n + 1]                        # [1, d, v, a]
     quads = Z[:-1, 1:].reshape(nt, 4, n)              # [d, v, a, a1]
     a_next = Z[:-1, 3 * n + 1:]                       # a1, written by the solve
     nexts = Z[1:, 1:3 * n + 1].reshape(nt, 3, n)      # [d1, v1, a1] of the next row
+    Gs = repeat(G[0], nt) if G.shape[0] == 1 else G
+    Ss = repeat(S_inv[0], nt) if S_inv.shape[0] == 1 else S_inv
     rhs = np.empty(n)
     matmul = np.matmul
-    if S_inv.shape[0] == 1:
-        S0 = S_inv[0]
-        for Gk, zh, an, z4, zn in zip(G, heads, a_next, quads, nexts):
-            matmul(Gk, zh, out=rhs)
-            matmul(S0, rhs, out=an)
-            matmul(newmark, z4, out=zn)
-    else:
-        for Gk, Sk, zh, an, z4, zn in zip(G, S_inv, heads, a_next, quads, nexts):
-            matmul(Gk, zh, out=rhs)
-            matmul(Sk, rhs, out=an)
-            matmul(newmark, z4, out=zn)
+    for Gk, Sk, zh, an, z4, zn in zip(Gs, Ss, heads, a_next, quads, nexts):
+        matmul(Gk, zh, out=rhs)
+        matmul(Sk, rhs, out=an)
+        matmul(newmark, z4, out=zn)
 
 
 def _first_failure(Z: np.ndarray, n: int, bound: float | None) -> tuple[int, str] | None:
@@ -245,7 +261,7 @@ def integrate(system: LinearSystem, t_end: float, dt: float, *, rho_inf: float =
               bound: float | None = None,
               on_output: Callable[[np.ndarray, np.ndarray], None] | None = None,
               chunk: int | None = None, t0: float = 0.0,
-              prefetch: bool = True) -> Trajectory:
+              prefetch: bool = False) -> Trajectory:
     """Integrate M q'' + C(t) q' + K(t) q = Q(t) from t0 (or ``start``) to t_end.
 
     Parameters
@@ -279,7 +295,8 @@ def integrate(system: LinearSystem, t_end: float, dt: float, *, rho_inf: float =
     t0
         Start time when not resuming.
     prefetch
-        Build the next chunk's operators in a second thread while stepping this one.
+        Build the next chunk's operators in a second thread while stepping this one (the
+        results are identical; it pays only with a free core and an optimized BLAS).
 
     Returns
     -------
@@ -343,12 +360,16 @@ def integrate(system: LinearSystem, t_end: float, dt: float, *, rho_inf: float =
                           A[:rows].copy(), final, completed, reason, h,
                           out_steps[:rows].copy())
 
-    def emit(lo: int, hi: int) -> None:
-        if on_output is not None and hi > lo:
-            on_output(T[lo:hi].copy(), D[lo:hi].copy())
+    emitted = 0                               # output rows passed to on_output
+
+    def emit(hi: int) -> None:
+        nonlocal emitted
+        if on_output is not None and hi > emitted:
+            on_output(T[emitted:hi].copy(), D[emitted:hi].copy())
+        emitted = hi
 
     if not (np.isfinite(d0).all() and np.isfinite(vel0).all() and np.isfinite(acc0).all()):
-        emit(0, 1)
+        emit(1)
         return finish(k_start, 1, False, f"non-finite state at t = {t_start:.6g} s")
 
     edges = [k_start] + list(range((k_start // L + 1) * L, k_end, L)) + [k_end]
@@ -382,7 +403,7 @@ def integrate(system: LinearSystem, t_end: float, dt: float, *, rho_inf: float =
             X = Z[out_steps[lo:rows] - k_a, 1:3 * n + 1]
             D[lo:rows], V[lo:rows], A[lo:rows] = X[:, :n], X[:, n:2 * n], X[:, 2 * n:]
             if fail is None:
-                emit(lo, rows)
+                emit(rows)
                 z = Z[-1, :3 * n + 1].copy()
                 continue
             if out_steps[rows - 1] != k_last:     # the last step reached is always output
@@ -390,7 +411,7 @@ def integrate(system: LinearSystem, t_end: float, dt: float, *, rho_inf: float =
                 X = Z[k_last - k_a, 1:3 * n + 1]
                 D[rows], V[rows], A[rows] = X[:n], X[n:2 * n], X[2 * n:]
                 rows += 1
-            emit(lo, rows)
+            emit(rows)
             t_fail = grid_t0 + (k_a + j + 1) * h
             reason = (f"non-finite state at t = {t_fail:.6g} s" if what == "non-finite"
                       else f"response exceeded bound {bound:g} at t = {t_fail:.6g} s")

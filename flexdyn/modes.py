@@ -78,7 +78,7 @@ class Modes:
         return np.column_stack([v.array for v in self.vectors])
 
 
-def solve_modes(model: PanelModel, n: int, tol: float = 1e-10) -> Modes:
+def solve_modes(model: PanelModel, n: int, tol: float = 1e-13) -> Modes:
     """The ``n`` lowest modes by shift-invert Krylov-Schur about zero."""
     t0 = time.perf_counter()
     eps = SLEPc.EPS().create(model.comm)
@@ -115,6 +115,9 @@ def solve_modes(model: PanelModel, n: int, tol: float = 1e-10) -> Modes:
         _fix_sign(vr)
         model.K.mult(vr, Kphi)
         model.M.mult(vr, Mphi)
+        # Rayleigh quotient: second-order accurate in the eigenvector, so the eigenvalue
+        # does not carry the round-off of the shift-invert solves (serial == parallel)
+        lam[i] = vr.dot(Kphi) / vr.dot(Mphi)
         scale = Kphi.norm()
         Kphi.axpy(-lam[i], Mphi)
         residuals[i] = Kphi.norm() / max(scale, 1e-300)

@@ -107,10 +107,22 @@ def default_dt(reduced: list[ReducedPanel], t_end: float) -> float:
     return float(min(dt, t_end / 200))
 
 
+RUNAWAY = 100.0  # response bound, in panel lengths
+
+
 def response_bound(red: ReducedPanel, panel: Panel) -> float:
-    """A modal amplitude whose displacement is as large as the panel itself: past it the
-    linearized model means nothing and the response is taken as unbounded."""
-    return float(panel.length / max(red.mode_peak.max(), 1e-300))
+    """A modal amplitude whose displacement is ``RUNAWAY`` times the panel's length: a
+    linearized model that gets there is growing without bound, not deflecting."""
+    return float(RUNAWAY * panel.length / max(red.mode_peak.max(), 1e-300))
+
+
+def range_warning(panel: Panel, peak: float) -> str:
+    """Say when the linearized model is used far outside its range (deflection ~ size)."""
+    if peak <= 0.1 * panel.length:
+        return ""
+    return (f"panel {panel.name}: peak monitored displacement {peak:.3g} m is "
+            f"{100 * peak / panel.length:.0f} % of its length; a model linearized in q is "
+            "outside its range there (compare with --model full)")
 
 
 def monitor_matrix(red: ReducedPanel, panel: Panel) -> np.ndarray:

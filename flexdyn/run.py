@@ -19,7 +19,7 @@ from .integrate import integrate
 from .motion import active_scalars
 from .reduce import reduced_operators
 from .reduced import (ReducedSystem, default_dt, definiteness, monitor_matrix,
-                      response_bound)
+                      range_warning, response_bound)
 from .scene import Scene
 
 
@@ -102,9 +102,14 @@ def run_reduced(scene: Scene, opts: RunOptions) -> RunResult:
             if "non-finite" in cause:
                 reasons.append(str(NumericalError(panel.name, float(traj.final.t), cause)))
             else:
-                reasons.append(f"panel {panel.name}: response grows without bound ({cause})"
-                               + (f"; {message}" if message else ""))
-        blocks.append(traj.d @ monitor_matrix(red, panel).T)
+                reasons.append(message or f"panel {panel.name}: response grows without bound "
+                               f"({cause}) although the effective stiffness stays definite")
+        block = traj.d @ monitor_matrix(red, panel).T
+        if block.size and np.isfinite(block).all():
+            warning = range_warning(panel, float(np.abs(block).max()))
+            if warning and traj.completed:
+                warnings.append(warning)
+        blocks.append(block)
         times = traj.t if times is None or len(traj.t) < len(times) else times
     t_online = time.perf_counter() - t1
 
