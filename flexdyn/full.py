@@ -548,12 +548,12 @@ def run_full(scene: Scene, opts: RunOptions, resume: Path | None = None) -> RunR
     chunk = 256
     try:
         while step < n_steps:
-            k1 = min(n_steps, step + chunk)
-            t_mid = (np.arange(step, k1) + (1 - coeffs.alpha_f)) * dt
+            k0, k1 = step, min(n_steps, step + chunk)
+            t_mid = (np.arange(k0, k1) + (1 - coeffs.alpha_f)) * dt
             motions = {n: _motion_at(scene, st.panel, t_mid) for n, st in steppers.items()}
             for k in range(step, k1):
                 for name, st in steppers.items():
-                    st.advance(k * dt, dt, motions[name][k - step], scene)
+                    st.advance(k * dt, dt, motions[name][k - k0], scene)
                 step = k + 1
                 t = step * dt
                 progress.update(t)

@@ -75,12 +75,16 @@ class Definiteness:
         if self.definite:
             return ""
         f = np.sqrt(max(eigenvalues[self.mode], 0.0))
-        what = ("and no geometric stiffness is included" if not self.with_kg
-                else "even with the geometric stiffness")
-        return (f"panel {self.panel}: effective stiffness loses definiteness from "
+        head = (f"panel {self.panel}: effective stiffness loses definiteness from "
                 f"t = {self.first_negative:.4g} s (lowest eigenvalue {self.min_eigenvalue:.4g} "
-                f"(rad/s)^2 at t = {self.time_of_min:.4g} s): spin {self.spin:.4g} rad/s "
-                f"exceeds the frequency {f:.4g} rad/s of mode {self.mode + 1} {what}")
+                f"(rad/s)^2 at t = {self.time_of_min:.4g} s): ")
+        if not self.with_kg:
+            return head + (f"spin {self.spin:.4g} rad/s exceeds the frequency {f:.4g} rad/s "
+                           f"of mode {self.mode + 1} and no geometric stiffness is included")
+        return head + (f"even with the geometric stiffness the motion-induced loads (spin "
+                       f"{self.spin:.4g} rad/s and the frame's acceleration) overcome the "
+                       f"stiffness of mode {self.mode + 1} ({f:.4g} rad/s): the panel is "
+                       "loaded past buckling")
 
 
 def definiteness(system: ReducedSystem, t_end: float, samples: int = 801) -> Definiteness:

@@ -1,0 +1,142 @@
+"""Reduced model: operators, Campbell diagram and the spin-up beam, each against an
+independent reference (mass, a 1D rotating-beam Ritz model, the published behaviour)."""
+
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from scipy.linalg import eigh
+
+from conftest import DEMOS, ROOT, beam_scene, run_cli, write_scene
+from flexdyn.reduce import SCALARS, reduced_operators
+from flexdyn.scene import load_scene
+
+
+def test_modal_mass_participation_approaches_panel_mass(tmp_path):
+    scene = load_scene(write_scene(tmp_path, beam_scene(length=0.5, width=0.1, thickness=0.01,
+                                                        nx=10, ny=2)))
+    panel = scene.panels["beam"]
+    mass = panel.material.rho * panel.length * panel.width * panel.thickness
+    red = reduced_operators(panel, 24, ())
+    totals = []
+    for n in (2, 6, 12, 24):
+        q = red.load[SCALARS.index("a3"), :n]      # -Phi^T M r_3 for a unit a_O,3
+        totals.append(float(np.sum(q ** 2)))
+    assert all(b >= a for a, b in zip(totals, totals[1:]))
+    assert totals[0] > 0.55 * mass                 # first bending mode: ~61 % of the mass
+    assert 0.9 * mass < totals[-1] <= mass * (1 + 1e-9)
+
+
+def rotating_beam_ritz(EI, rho_a, L, Omega, n_terms=10):
+    """Independent 1D Rayleigh-Ritz model of a cantilever spinning about an axis through its
+    root (hub radius 0), bending out of the plane of rotation: w = sum c_j (x/L)^(j+1),
+    centrifugal tension T(x) = rho A Omega^2 (L^2 - x^2) / 2."""
+    x, w = np.polynomial.legendre.leggauss(40)
+    x, w = 0.5 * L * (x + 1), 0.5 * L * w
+    j = np.arange(2, n_terms + 2)
+    s = x[:, None] / L
+    f, df = s ** j, j * s ** (j - 1) / L
+    d2f = j * (j - 1) * s ** (j - 2) / L ** 2
+    T = rho_a * Omega ** 2 * (L ** 2 - x ** 2) / 2
+    K = EI * (d2f * w[:, None]).T @ d2f + (df * (T * w)[:, None]).T @ df
+    M = rho_a * (f * w[:, None]).T @ f
+    return np.sqrt(eigh(K, M, eigvals_only=True))
+
+
+def test_campbell_flapwise_and_chordwise_against_rotating_beam(tmp_path, cache_env):
+    L, W, H, E, rho = 1.0, 0.02, 0.01, 2e11, 7800.0
+    path = write_scene(tmp_path, beam_scene(L, W, H, nx=40, E=E, rho=rho))
+    speeds = [0.0, 40.0, 80.0]
+    result = run_cli(["campbell", path, "--panel", "beam", "--axis", "0,0,1",
+                      "--speeds", "0:80:3", "--n", "12", "--json"], cache_env)
+    assert result.returncode == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert data["speeds"] == speeds and data["panel"] == "beam"
+    rho_a = rho * W * H
+    for Om, freqs in zip(speeds, data["frequencies_hz"]):
+        fe = np.array(freqs) * 2 * np.pi
+        flap = rotating_beam_ritz(E * W * H ** 3 / 12, rho_a, L, Om)[:2]
+        # chordwise (in the plane of rotation): the flapwise law with the chordwise EI,
+        # softened by Omega^2
+        chord = np.sqrt(rotating_beam_ritz(E * H * W ** 3 / 12, rho_a, L, Om)[:2] ** 2 - Om ** 2)
+        np.testing.assert_allclose(fe[:4], np.sort(np.concatenate([flap, chord])), rtol=6e-3)
+
+
+def test_campbell_without_geometric_stiffness_diverges(tmp_path, cache_env):
+    path = write_scene(tmp_path, beam_scene(1.0, 0.02, 0.01, nx=20))
+    result = run_cli(["campbell", path, "--panel", "beam", "--axis", "0,0,1", "--speeds",
+                      "0:150:4", "--n", "6", "--linear", "--json", "--plot", tmp_path / "c.png"],
+                     cache_env)
+    assert result.returncode == 0, result.stderr
+    low = np.array(json.loads(result.stdout)["frequencies_hz"])[:, 0]
+    assert low[0] > 0 and low[-1] < 0   # chordwise mode (103 rad/s) lost past Omega = 103
+    assert (tmp_path / "c.png").stat().st_size > 1000
+
+
+@pytest.fixture(scope="module")
+def spinup_runs(tmp_path_factory, cache_env):
+    out = tmp_path_factory.mktemp("spinup")
+    scene = DEMOS / "spinup_beam" / "scene.toml"
+    runs = {}
+    for model in ("linear", "kg"):
+        r = run_cli(["run", scene, "--model", model, "--out", out / model, "--json"], cache_env)
+        runs[model] = (r, out / model)
+    return runs
+
+
+def test_spinup_beam_linear_model_is_reported_unstable(spinup_runs):
+    result, out = spinup_runs["linear"]
+    assert result.returncode == 3, result.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stable"] is False
+    assert "no geometric stiffness" in summary["reason"] and "beam" in summary["reason"]
+    assert summary["load_cases"] == {"beam": []}
+    history = np.loadtxt(out / "history.csv", delimiter=",", skiprows=1)
+    assert 11.0 < history[-1, 0] < 30.0          # kept up to the divergence
+    assert np.isfinite(history).all()
+
+
+def test_spinup_beam_kg_model_stays_bounded(spinup_runs):
+    result, out = spinup_runs["kg"]
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    assert summary["stable"] is True and summary["t_reached"] == pytest.approx(30.0)
+    # only the scalars this motion excites: spin about x3 and its rate
+    assert summary["load_cases"] == {"beam": ["alpha3", "w33"]}
+    t, u2 = np.loadtxt(out / "history.csv", delimiter=",", skiprows=1, usecols=(0, 2)).T
+    during = np.abs(u2[t <= 15]).max()
+    after = np.abs(u2[t >= 17]).max()
+    assert 0.1 < during < 1.0      # tenths of a metre during the spin-up
+    assert 1e-4 < after < 2e-2     # millimetres after it
+    assert (out / "plots" / "beam.png").exists()
+
+
+def test_operators_are_cached(tmp_path, cache_env):
+    path = write_scene(tmp_path, beam_scene(nx=8, rate="spinup(4, 1)", t_end=0.5))
+    first = json.loads(run_cli(["run", path, "--out", tmp_path / "a", "--json"], cache_env).stdout)
+    second = json.loads(run_cli(["run", path, "--out", tmp_path / "b", "--json"], cache_env).stdout)
+    third = json.loads(run_cli(["run", path, "--out", tmp_path / "c", "--json", "--no-cache"],
+                               cache_env).stdout)
+    assert first["operators_from_cache"] == {"beam": False}
+    assert second["operators_from_cache"] == {"beam": True}
+    assert third["operators_from_cache"] == {"beam": False}
+    assert first["peaks"] == second["peaks"]
+
+
+def test_paper_demo_runs_end_to_end_coarse(tmp_path, cache_env):
+    result = subprocess.run([sys.executable, str(DEMOS / "paper_two_plates" / "run_demo.py"),
+                             "--coarse", "--out", str(tmp_path)], env=cache_env,
+                            capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stdout + result.stderr
+    for model in ("linear", "kg"):
+        summary = json.loads((tmp_path / model / "summary.json").read_text())
+        assert set(summary["n_modes"]) == {"plate1", "plate2"}
+        assert (tmp_path / model / "plots" / "plate1.png").exists()
+    # plate 1 spins at 4 rad/s about an in-plane axis, above its first bending frequency
+    # (2.65 rad/s): the conventional model must lose it, the K_G model must not
+    linear = json.loads((tmp_path / "linear" / "summary.json").read_text())
+    assert linear["stable"] is False and "plate1" in linear["reason"]
+    assert "plots" in result.stdout
