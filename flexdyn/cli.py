@@ -19,6 +19,8 @@ EXAMPLES = {
     "mesh": "flexdyn mesh demos/paper_two_plates/scene.toml",
     "modes": "flexdyn modes demos/paper_two_plates/scene.toml --n 6 --json",
     "run": "flexdyn run demos/spinup_beam/scene.toml --model kg --n 8 --out results/beam",
+    "check": "flexdyn check demos/spinup_beam/scene.toml",
+    "compare": "flexdyn compare demos/spinup_beam/scene.toml --models kg,full --modes 4,8 --t-end 3",
     "campbell": ("flexdyn campbell demos/spinup_beam/scene.toml --panel beam --axis 0,0,1 "
                  "--speeds 0:10:11 --plot campbell.png"),
 }
@@ -108,7 +110,54 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-cache", action="store_true")
     p.add_argument("--json", action="store_true")
     p.add_argument("--plot", type=Path, default=None, metavar="FILE", help="write the diagram (PNG)")
+    p = command("compare", "reduced models against the full-order reference: error and cost")
+    p.add_argument("--models", default="linear,kg,full", help="comma-separated (default linear,kg,full)")
+    p.add_argument("--modes", default="4,8,16", help="mode counts, comma-separated (default 4,8,16)")
+    p.add_argument("--t-end", type=_positive("--t-end"), default=None, help="end time (s)")
+    p.add_argument("--dt", type=_positive("--dt"), default=None, help="time step of every model (s)")
+    p.add_argument("--out", type=Path, default=None, help="report directory (default results/SCENE-compare)")
+    p.add_argument("--no-cache", action="store_true")
+    p.add_argument("--json", action="store_true", help="print report.json")
+    p = command("check", "stability and accuracy report before a run")
+    p.add_argument("--n", type=_count, default=None, help="modes per panel")
+    p.add_argument("--dt", type=_positive("--dt"), default=None, help="the step you plan to use (s)")
+    p.add_argument("--no-cache", action="store_true")
+    p.add_argument("--json", action="store_true")
     return parser
+
+
+def cmd_check(args, scene) -> int:
+    from .check import check_scene, format_report
+
+    report = check_scene(scene, n=args.n, use_cache=not args.no_cache, dt=args.dt or scene.dt)
+    say(json.dumps(report, indent=2) if args.json else format_report(report))
+    return 0
+
+
+def cmd_compare(args, scene) -> int:
+    from .compare import compare
+
+    models = [m.strip() for m in args.models.split(",") if m.strip()]
+    bad = [m for m in models if m not in ("linear", "kg", "full")]
+    if bad or not models:
+        raise InputError("--models", f"unknown model {bad[0]!r} (choose from linear, kg, full)"
+                         if bad else "no model given")
+    try:
+        counts = [int(x) for x in args.modes.split(",")]
+        if not counts or min(counts) < 1:
+            raise ValueError
+    except ValueError:
+        raise InputError("--modes", "expected positive whole numbers, comma-separated")
+    out = args.out or Path("results") / f"{scene.name}-compare"
+    report = compare(scene, models, counts, out, t_end=args.t_end, dt=args.dt,
+                     use_cache=not args.no_cache)
+    if args.json:
+        say(json.dumps(report, indent=2))
+    else:
+        from .compare import report_markdown
+        say(report_markdown(report))
+        say(f"report in {out}/ (report.md, report.json, error_vs_runtime.png, overlays/)")
+    return 0
 
 
 def cmd_mesh(args, scene) -> int:
@@ -210,7 +259,8 @@ def cmd_campbell(args, scene) -> int:
     return 0
 
 
-COMMANDS = {"mesh": cmd_mesh, "modes": cmd_modes, "run": cmd_run, "campbell": cmd_campbell}
+COMMANDS = {"mesh": cmd_mesh, "modes": cmd_modes, "run": cmd_run, "campbell": cmd_campbell,
+            "compare": cmd_compare, "check": cmd_check}
 
 
 def main(argv: list[str] | None = None) -> int:

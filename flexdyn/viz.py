@@ -85,3 +85,44 @@ def plot_campbell(speeds: np.ndarray, freqs_hz: np.ndarray, path: Path, title: s
     fig.savefig(path)
     plt.close(fig)
     return Path(path)
+
+
+def plot_error_vs_runtime(report: dict, path: Path) -> Path:
+    """Worst relative L2 error of each stable reduced run against its online and total
+    wall time (log-log), one marker per model; unstable runs are listed in the legend."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(9, 4), sharey=True)
+    markers = {"linear": "s", "kg": "o"}
+    for key, ax, label in (("online", axes[0], "online wall time (s)"),
+                           ("total", axes[1], "offline + online wall time (s)")):
+        for model in sorted({e["model"] for e in report["entries"]}):
+            pts = []
+            for e in report["entries"]:
+                if e["model"] != model or not e["stable"]:
+                    continue
+                rel = [v["rel_l2"] for v in e["errors"].values() if v["rel_l2"]]
+                if not rel:
+                    continue
+                w = e["wall_time_s"]
+                pts.append((w["online"] if key == "online" else w["online"] + w["offline"],
+                            max(rel), e["n_modes"]))
+            if pts:
+                x, y, n = zip(*sorted(pts))
+                ax.loglog(x, y, marker=markers.get(model, "^"), label=model)
+                for xi, yi, ni in pts:
+                    ax.annotate(f"n={ni}", (xi, yi), fontsize=7, xytext=(3, 3),
+                                textcoords="offset points")
+        ref = report["reference"]["wall_time_s"]
+        ax.axvline(ref["online"] if key == "online" else ref["online"] + ref["offline"],
+                   color="k", ls=":", label="full model")
+        ax.set_xlabel(label)
+    axes[0].set_ylabel("worst relative L2 error")
+    unstable = [f"{e['model']} n={e['n_modes']}" for e in report["entries"] if not e["stable"]]
+    if unstable:
+        axes[1].plot([], [], " ", label="unstable: " + ", ".join(unstable))
+    axes[1].legend(loc="best")
+    fig.suptitle(f"{report['scene']}: error against cost")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)

@@ -1,0 +1,103 @@
+"""``flexdyn check``: stability and accuracy report of a scene before a run.
+
+Per panel: the lowest eigenvalue of the symmetric effective stiffness over [0, t_end]
+with and without K_G, the spin rate about the panel's main spin axis at which the model
+without K_G loses definiteness, the step that resolves the retained modes, the elements'
+aspect ratio, and the residual norms of the modal and static solves; with warnings for
+anything that will spoil a result.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .mesh import element_aspect_ratio
+from .motion import active_scalars, panel_motion
+from .reduce import reduced_operators
+from .reduced import ReducedSystem, definiteness
+from .campbell import spin_stiffness
+from .scene import Scene
+
+
+def critical_spin(red, axis: np.ndarray) -> float | None:
+    """Smallest steady spin about ``axis`` at which K_r + Omega^2 K_omega loses
+    definiteness (no K_G), or None if spin softening never wins."""
+    Kw = spin_stiffness(red, axis, with_kg=False)
+    Kw = 0.5 * (Kw + Kw.T)
+    lam = np.linalg.eigvals(np.linalg.solve(np.diag(red.eigenvalues), -Kw)).real
+    top = lam.max()
+    return float(1 / np.sqrt(top)) if top > 0 else None
+
+
+def check_scene(scene: Scene, n: int | None = None, use_cache: bool = True,
+                dt: float | None = None) -> dict:
+    t_end = scene.t_end
+    report = {"scene": scene.name, "t_end": t_end, "panels": {}, "warnings": []}
+    for panel in scene.panels.values():
+        cases = active_scalars(scene, panel, t_end)
+        red = reduced_operators(panel, n or panel.n_modes, cases, use_cache=use_cache)
+        with_kg = definiteness(ReducedSystem(red, scene, panel, True), t_end)
+        without = definiteness(ReducedSystem(red, scene, panel, False), t_end)
+        t = np.linspace(0, t_end, 2001)
+        omega = panel_motion(scene, panel, t).omega
+        i = int(np.argmax(np.linalg.norm(omega, axis=1)))
+        spin_max = float(np.linalg.norm(omega[i]))
+        axis = omega[i] / spin_max if spin_max > 0 else None
+        crit = critical_spin(red, axis) if axis is not None else None
+        w_max = float(np.sqrt(red.eigenvalues.max()))
+        resolving_dt = 2 * np.pi / w_max / 20
+        aspect = element_aspect_ratio(panel)
+        entry = {
+            "n_modes": red.n, "load_cases": list(cases),
+            "frequencies_hz": red.frequencies_hz.tolist(),
+            "min_eigenvalue_kg": with_kg.min_eigenvalue, "time_of_min_kg": with_kg.time_of_min,
+            "min_eigenvalue_linear": without.min_eigenvalue,
+            "time_of_min_linear": without.time_of_min,
+            "max_spin_rad_s": spin_max,
+            "spin_axis": axis.tolist() if axis is not None else None,
+            "critical_spin_linear_rad_s": crit,
+            "dt_resolving_modes": resolving_dt,
+            "element_aspect_ratio": aspect,
+            "modal_residual_max": float(np.max(red.modal_residuals)),
+            "static_residuals": red.static_residuals,
+        }
+        warnings = []
+        if not with_kg.definite:
+            warnings.append(with_kg.message(red.eigenvalues))
+        if not without.definite:
+            warnings.append(without.message(red.eigenvalues) + " (use --model kg)")
+        if dt is not None and dt > resolving_dt:
+            warnings.append(f"panel {panel.name}: dt = {dt:.3g} s does not resolve mode {red.n} "
+                            f"(needs <= {resolving_dt:.3g} s); rho_inf damps what it misses")
+        if aspect > 50:
+            warnings.append(f"panel {panel.name}: element aspect ratio {aspect:.0f} > 50 "
+                            "(refine nx/ny or add layers)")
+        if entry["modal_residual_max"] > 1e-4:
+            warnings.append(f"panel {panel.name}: modal residual {entry['modal_residual_max']:.2g} "
+                            "(ill-conditioned stiffness: very thin panel)")
+        entry["warnings"] = warnings
+        report["panels"][panel.name] = entry
+        report["warnings"] += warnings
+    return report
+
+
+def format_report(report: dict) -> str:
+    lines = [f"check {report['scene']} over 0..{report['t_end']:.4g} s"]
+    for name, e in report["panels"].items():
+        crit = e["critical_spin_linear_rad_s"]
+        lines += [
+            f"panel {name}: {e['n_modes']} modes, f = {e['frequencies_hz'][0]:.4g}..{e['frequencies_hz'][-1]:.4g} Hz",
+            f"  lowest stiffness eigenvalue with K_G   {e['min_eigenvalue_kg']:.4g} (rad/s)^2 at t = {e['time_of_min_kg']:.4g} s",
+            f"  lowest stiffness eigenvalue without    {e['min_eigenvalue_linear']:.4g} (rad/s)^2 at t = {e['time_of_min_linear']:.4g} s",
+            f"  peak spin {e['max_spin_rad_s']:.4g} rad/s; without K_G definiteness is lost above "
+            + (f"{crit:.4g} rad/s" if crit else "no spin rate"),
+            f"  step resolving the retained modes      {e['dt_resolving_modes']:.3g} s",
+            f"  element aspect ratio                   {e['element_aspect_ratio']:.3g}",
+            f"  residuals: modal {e['modal_residual_max']:.2g}, static "
+            + (", ".join(f"{k} {v:.2g}" for k, v in e["static_residuals"].items()) or "-"),
+        ]
+    for w in report["warnings"]:
+        lines.append(f"warning: {w}")
+    if not report["warnings"]:
+        lines.append("no warnings")
+    return "\n".join(lines)

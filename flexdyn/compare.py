@@ -1,0 +1,109 @@
+"""Stage 9: reduced models against the full-order reference (FORMULATION.md section 6).
+
+For each model and mode count: per monitored component the relative L2 error over the
+history ||u - u_ref|| / ||u_ref|| and the peak error max |u - u_ref|, offline and online
+wall time, and the speed-up over the full model. An unstable reduced model is reported as
+unstable with its reason, not as an error number.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from . import output
+from .run import RunOptions, run_reduced
+from .scene import Scene
+
+
+def history_errors(columns: list[str], data: np.ndarray, ref_columns: list[str],
+                   ref: np.ndarray) -> dict:
+    """Relative L2 and peak error of each column against the reference history, on the
+    reference's times (the model's history is interpolated linearly in t)."""
+    out = {}
+    t_ref = ref[:, 0]
+    for j, name in enumerate(columns):
+        if name not in ref_columns:
+            continue
+        u_ref = ref[:, ref_columns.index(name) + 1]
+        u = np.interp(t_ref, data[:, 0], data[:, j + 1])
+        diff = u - u_ref
+        norm = np.sqrt(np.trapz(u_ref ** 2, t_ref))
+        out[name] = {"rel_l2": float(np.sqrt(np.trapz(diff ** 2, t_ref)) / norm) if norm > 0 else None,
+                     "peak": float(np.abs(diff).max())}
+    return out
+
+
+def compare(scene: Scene, models: list[str], mode_counts: list[int], out: Path,
+            t_end: float | None = None, dt: float | None = None,
+            use_cache: bool = True) -> dict:
+    """Run the full reference once and every reduced model at every mode count; write
+    ``report.json``, ``report.md``, ``error_vs_runtime.png`` and overlay plots."""
+    from .full import run_full
+
+    out = output.prepare_output_dir(out)
+    base = RunOptions(t_end=t_end, dt=dt, use_cache=use_cache, plots=False, quiet=True)
+    ref = run_full(scene, replace(base, model="full", out=out / "full", plots=True))
+    t_ref_end = ref.summary["t_reached"]
+    ref_dt = ref.summary["dt"]
+    output_dt = float(ref.history[1, 0] - ref.history[0, 0]) if len(ref.history) > 1 else None
+    entries, overlays = [], {}
+    ref_time = sum(ref.summary["wall_time_s"].values())
+    for model in [m for m in models if m != "full"]:
+        for n in mode_counts:
+            opts = replace(base, model=model, n=n, out=out / f"{model}-n{n}", t_end=t_ref_end,
+                           dt=dt or ref_dt, output_dt=output_dt)
+            res = run_reduced(scene, opts)
+            s = res.summary
+            total = s["wall_time_s"]["offline"] + s["wall_time_s"]["online"]
+            entry = {"model": model, "n_modes": n, "stable": s["stable"], "reason": s["reason"],
+                     "wall_time_s": s["wall_time_s"],
+                     "speedup": {"online": ref.summary["wall_time_s"]["online"] / max(s["wall_time_s"]["online"], 1e-12),
+                                 "total": ref_time / max(total, 1e-12)},
+                     "history": str(Path(res.out.name) / "history.csv")}
+            entry["errors"] = (history_errors(res.columns, res.history, ref.columns, ref.history)
+                               if s["stable"] else {})
+            entries.append(entry)
+            overlays[f"{model} n={n}"] = (res.columns, res.history)
+    report = {"scene": scene.name,
+              "reference": {"model": "full", "wall_time_s": ref.summary["wall_time_s"],
+                            "history": "full/history.csv", "t_end": t_ref_end,
+                            "stable": ref.summary["stable"]},
+              "entries": entries}
+    output.write_json_atomic(out / "report.json", report)
+    if output.is_root():
+        (out / "report.md").write_text(report_markdown(report))
+        from .viz import plot_error_vs_runtime, plot_histories
+        plot_error_vs_runtime(report, out / "error_vs_runtime.png")
+        plot_histories(ref.columns, ref.history, out / "overlays", title=f"{scene.name}: full (solid)",
+                       overlays=overlays)
+    return report
+
+
+def report_markdown(report: dict) -> str:
+    ref = report["reference"]
+    w = ref["wall_time_s"]
+    lines = [f"# Comparison report: {report['scene']}", "",
+             f"Reference: full-order nonlinear model, t = 0..{ref['t_end']:.4g} s, "
+             f"offline {w['offline']:.3g} s, online {w['online']:.3g} s.", "",
+             "| model | modes | stable | offline (s) | online (s) | speed-up (online) | "
+             "worst rel. L2 | worst peak error (m) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for e in report["entries"]:
+        if e["stable"]:
+            rel = [v["rel_l2"] for v in e["errors"].values() if v["rel_l2"] is not None]
+            worst = f"{max(rel):.3g}" if rel else "-"
+            peak = f"{max(v['peak'] for v in e['errors'].values()):.3g}" if e["errors"] else "-"
+        else:
+            worst, peak = "unstable", "unstable"
+        lines.append(f"| {e['model']} | {e['n_modes']} | {e['stable']} | {e['wall_time_s']['offline']:.3g} | "
+                     f"{e['wall_time_s']['online']:.3g} | {e['speedup']['online']:.3g} | {worst} | {peak} |")
+    lines += ["", "Errors per monitored component (relative L2 over the history; peak in m):", ""]
+    for e in report["entries"]:
+        lines.append(f"- **{e['model']}, n = {e['n_modes']}**: " + (
+            ", ".join(f"{k}: {v['rel_l2']:.3g} / {v['peak']:.3g}" if v["rel_l2"] is not None
+                      else f"{k}: - / {v['peak']:.3g}" for k, v in e["errors"].items())
+            if e["stable"] else f"unstable: {e['reason']}"))
+    return "\n".join(lines) + "\n"
