@@ -220,7 +220,7 @@ def _chunk_operators(system: LinearSystem, mass: np.ndarray, coef: GeneralizedAl
     return S_inv, G
 
 
-def _advance(Z: np.ndarray, S_inv: np.ndarray, G: np.ndarray, newmark: np.ndarray) -> None:
+def _advance_numpy(Z: np.ndarray, S_inv: np.ndarray, G: np.ndarray, newmark: np.ndarray) -> None:
     """Run the steps of one chunk in place.
 
     Z (nt+1, 4n+1) holds rows [1, d_k, v_k, a_k, a_{k+1}]; row 0 holds the chunk's initial
@@ -241,6 +241,81 @@ def _advance(Z: np.ndarray, S_inv: np.ndarray, G: np.ndarray, newmark: np.ndarra
         matmul(Gk, zh, out=rhs)
         matmul(Sk, rhs, out=an)
         matmul(newmark, z4, out=zn)
+
+
+
+def _advance_kernel(Z, S_inv, G, newmark):  # pragma: no cover - compiled by numba
+    """The loop of :func:`_advance_numpy` written out for numba (same arithmetic)."""
+    nt = Z.shape[0] - 1
+    n = G.shape[1]
+    m = 3 * n + 1
+    const_s = S_inv.shape[0] == 1
+    const_g = G.shape[0] == 1
+    rhs = np.empty(n)
+    for k in range(nt):
+        gk = G[0] if const_g else G[k]
+        sk = S_inv[0] if const_s else S_inv[k]
+        for i in range(n):
+            acc = 0.0
+            for j in range(m):
+                acc += gk[i, j] * Z[k, j]
+            rhs[i] = acc
+        for i in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += sk[i, j] * rhs[j]
+            Z[k, m + i] = acc
+        for r in range(3):
+            for i in range(n):
+                acc = 0.0
+                for c in range(4):
+                    acc += newmark[r, c] * Z[k, 1 + c * n + i]
+                Z[k + 1, 1 + r * n + i] = acc
+
+
+def _compiled_advance():
+    """numba-compiled step loop (numba ships with Debian's DOLFINx, through basix), or None.
+
+    ``FLEXDYN_NO_NUMBA=1`` disables it."""
+    import os
+
+    if os.environ.get("FLEXDYN_NO_NUMBA"):
+        return None
+    try:
+        import numba
+    except ImportError:
+        return None
+    return numba.njit(cache=True, nogil=True)(_advance_kernel)
+
+
+_COMPILED = None
+_TRIED = False
+
+
+def prepare() -> None:
+    """Load (or compile, once per machine) the step loop, outside any timed stage."""
+    global _COMPILED, _TRIED
+    if _TRIED:
+        return
+    _TRIED = True
+    try:
+        _COMPILED = _compiled_advance()
+        if _COMPILED is not None:
+            n = 1
+            _COMPILED(np.zeros((2, 4 * n + 1)), np.zeros((1, n, n)), np.zeros((1, n, 3 * n + 1)),
+                      np.zeros((3, 4)))
+    except Exception:  # a broken numba only costs speed
+        _COMPILED = None
+
+
+def _advance(Z: np.ndarray, S_inv: np.ndarray, G: np.ndarray, newmark: np.ndarray) -> None:
+    """Run the steps of one chunk in place (compiled loop when numba is available)."""
+    prepare()
+    if _COMPILED is not None:
+        _COMPILED(Z, np.ascontiguousarray(S_inv), np.ascontiguousarray(G),
+                  np.ascontiguousarray(newmark))
+    else:
+        _advance_numpy(Z, S_inv, G, newmark)
 
 
 def _first_failure(Z: np.ndarray, n: int, bound: float | None) -> tuple[int, str] | None:

@@ -66,22 +66,23 @@ def hinge_angle(hinge, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 
 def _integral(expr, t: np.ndarray, h: float = 0.05) -> np.ndarray:
+    """Cumulative integral of ``expr`` from 0 to each t (vectorized: every interval between
+    sorted times is split into panels of at most h, 8 Gauss points each)."""
     order = np.argsort(t, kind="stable")
     ts = t[order]
     edges = np.concatenate([[0.0], ts])
     a, b = edges[:-1], edges[1:]
+    m = np.maximum(1, np.ceil(np.abs(b - a) / h).astype(int))
+    owner = np.repeat(np.arange(len(ts)), m)
+    first = np.repeat(np.cumsum(m) - m, m)
+    local = np.arange(owner.size) - first
+    width = ((b - a) / m)[owner]
+    lo = a[owner] + local * width
     xg, wg = np.polynomial.legendre.leggauss(8)
-    pieces = np.empty(len(ts))
-    short = np.abs(b - a) <= h
-    mid, half = 0.5 * (a[short] + b[short]), 0.5 * (b[short] - a[short])
-    values = expr.value((mid[:, None] + half[:, None] * xg).ravel()).reshape(-1, 8)
-    pieces[short] = (values * wg).sum(axis=1) * half
-    for i in np.nonzero(~short)[0]:
-        m = int(np.ceil(abs(b[i] - a[i]) / h))
-        nodes = np.linspace(a[i], b[i], m + 1)
-        mid_i, half_i = 0.5 * (nodes[1:] + nodes[:-1]), 0.5 * np.diff(nodes)
-        x = (mid_i[:, None] + half_i[:, None] * xg).ravel()
-        pieces[i] = float(np.sum(expr.value(x).reshape(m, 8) * wg * half_i[:, None]))
+    half = 0.5 * width
+    x = ((lo + half)[:, None] + half[:, None] * xg).ravel()
+    panels = (expr.value(x).reshape(-1, 8) * wg).sum(axis=1) * half
+    pieces = np.bincount(owner, weights=panels, minlength=len(ts))
     result = np.empty(len(ts))
     result[order] = np.cumsum(pieces)
     return result

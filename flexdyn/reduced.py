@@ -41,8 +41,10 @@ class ReducedSystem:
         omega, s = self.motion_scalars(t)
         n = self.n
         coeff = np.concatenate([s[:, 3:6], s], axis=1)
-        K = (self._k0 + coeff @ self._k_stack).reshape(-1, n, n)
-        C = (omega @ self._g_stack).reshape(-1, n, n)
+        used = np.any(coeff != 0, axis=0)          # most scenes excite few scalars
+        K = (self._k0 + coeff[:, used] @ self._k_stack[used]).reshape(-1, n, n)
+        axes = np.any(omega != 0, axis=0)
+        C = (omega[:, axes] @ self._g_stack[axes]).reshape(-1, n, n)
         Q = s @ self.red.load
         return C, K, Q
 

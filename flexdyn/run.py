@@ -1,7 +1,8 @@
 """Running a scene: offline stage, time integration, and the run directory's files.
 
 A run directory holds ``history.csv`` (monitor displacements in panel axes),
-``summary.json`` and ``plots/``; full-order runs add ``fields.xdmf`` and a checkpoint.
+``summary.json`` and ``plots/``; full-order runs add ``fields_PANEL.xdmf`` and a checkpoint,
+reduced runs with ``fields`` add ``fields_PANEL.xdmf`` (u = Phi q, :mod:`flexdyn.fields`).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from mpi4py import MPI
 
 from . import output
 from .errors import NumericalError
-from .integrate import integrate
+from .integrate import integrate, prepare as prepare_integrator
 from .motion import active_scalars
 from .reduce import reduced_operators
 from .reduced import (ReducedSystem, default_dt, definiteness, monitor_matrix,
@@ -79,6 +80,9 @@ def run_reduced(scene: Scene, opts: RunOptions) -> RunResult:
     t_end = opts.t_end or scene.t_end
     out = output.prepare_output_dir(opts.out or default_out(scene, opts.model))
     reduced, cases, t_offline = offline_reduced(scene, opts, t_end)
+    t0 = time.perf_counter()
+    prepare_integrator()
+    t_offline += time.perf_counter() - t0
     dt = opts.dt or scene.dt or default_dt(list(reduced.values()), t_end)
     rho_inf = opts.rho_inf if opts.rho_inf is not None else scene.rho_inf
     every = output_every(dt, t_end, opts.output_dt or scene.output_dt)
@@ -86,6 +90,7 @@ def run_reduced(scene: Scene, opts: RunOptions) -> RunResult:
     t1 = time.perf_counter()
     warnings, reasons, blocks, stop = [], [], [], t_end
     times, dt_used = None, dt
+    histories = {}  # panel -> (t, q) for --fields
     for panel in scene.panels.values():
         red = reduced[panel.name]
         system = ReducedSystem(red, scene, panel, with_kg=opts.model == "kg")
@@ -110,6 +115,8 @@ def run_reduced(scene: Scene, opts: RunOptions) -> RunResult:
             if warning and traj.completed:
                 warnings.append(warning)
         blocks.append(block)
+        if opts.fields:
+            histories[panel.name] = (traj.t, traj.d)
         times = traj.t if times is None or len(traj.t) < len(times) else times
     t_online = time.perf_counter() - t1
 
@@ -119,9 +126,13 @@ def run_reduced(scene: Scene, opts: RunOptions) -> RunResult:
     writer = output.HistoryWriter(out / "history.csv", columns)
     writer.append(data[:, 0], data[:, 1:])
     writer.close()
+    if opts.fields:  # --fields: u = Phi q per panel (collective XDMF)
+        from .fields import write_reduced_fields
+        warnings += write_reduced_fields(scene, reduced, histories, out, float(data[-1, 0]))
     stable = not reasons
     summary = {
-        "scene": scene.name, "model": opts.model, "stable": stable,
+        "scene": scene.name, "scene_path": str(Path(scene.path).resolve()),
+        "model": opts.model, "stable": stable,
         "reason": "; ".join(reasons), "warnings": warnings,
         "n_modes": {p: r.n for p, r in reduced.items()},
         "dt": dt_used, "t_end": t_end, "t_reached": float(data[-1, 0]), "rho_inf": rho_inf,
