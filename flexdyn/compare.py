@@ -32,7 +32,13 @@ def history_errors(columns: list[str], data: np.ndarray, ref_columns: list[str],
         diff = u - u_ref
         norm = np.sqrt(np.trapz(u_ref ** 2, t_ref))
         out[name] = {"rel_l2": float(np.sqrt(np.trapz(diff ** 2, t_ref)) / norm) if norm > 0 else None,
-                     "peak": float(np.abs(diff).max())}
+                     "peak": float(np.abs(diff).max()), "ref_norm": float(norm)}
+    # a component whose reference is ~1000x smaller than its monitor's largest is round-off
+    # or a second-order effect: its relative error is reported but not called the worst
+    for name, err in out.items():
+        monitor = name.rsplit(".", 1)[0]
+        top = max(e["ref_norm"] for k, e in out.items() if k.rsplit(".", 1)[0] == monitor)
+        err["significant"] = bool(err["ref_norm"] >= 1e-3 * top and top > 0)
     return out
 
 
@@ -82,6 +88,16 @@ def compare(scene: Scene, models: list[str], mode_counts: list[int], out: Path,
     return report
 
 
+def main_component_error(errors: dict) -> float | None:
+    """Largest, over monitors, relative L2 error of each monitor's dominant component."""
+    best: dict = {}
+    for name, err in errors.items():
+        monitor = name.rsplit(".", 1)[0]
+        if err["rel_l2"] is not None and (monitor not in best or err["ref_norm"] > best[monitor]["ref_norm"]):
+            best[monitor] = err
+    return max((e["rel_l2"] for e in best.values()), default=None)
+
+
 def report_markdown(report: dict) -> str:
     ref = report["reference"]
     w = ref["wall_time_s"]
@@ -89,21 +105,26 @@ def report_markdown(report: dict) -> str:
              f"Reference: full-order nonlinear model, t = 0..{ref['t_end']:.4g} s, "
              f"offline {w['offline']:.3g} s, online {w['online']:.3g} s.", "",
              "| model | modes | stable | offline (s) | online (s) | speed-up (online) | "
-             "worst rel. L2 | worst peak error (m) |",
-             "|---|---|---|---|---|---|---|---|"]
+             "main-component rel. L2 | worst rel. L2 | worst peak error (m) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for e in report["entries"]:
         if e["stable"]:
-            rel = [v["rel_l2"] for v in e["errors"].values() if v["rel_l2"] is not None]
+            rel = [v["rel_l2"] for v in e["errors"].values()
+                   if v["rel_l2"] is not None and v["significant"]]
             worst = f"{max(rel):.3g}" if rel else "-"
             peak = f"{max(v['peak'] for v in e['errors'].values()):.3g}" if e["errors"] else "-"
+            main = main_component_error(e["errors"])
+            main = f"{main:.3g}" if main is not None else "-"
         else:
-            worst, peak = "unstable", "unstable"
+            worst = peak = main = "unstable"
         lines.append(f"| {e['model']} | {e['n_modes']} | {e['stable']} | {e['wall_time_s']['offline']:.3g} | "
-                     f"{e['wall_time_s']['online']:.3g} | {e['speedup']['online']:.3g} | {worst} | {peak} |")
-    lines += ["", "Errors per monitored component (relative L2 over the history; peak in m):", ""]
+                     f"{e['wall_time_s']['online']:.3g} | {e['speedup']['online']:.3g} | {main} | {worst} | {peak} |")
+    lines += ["", "Worst relative L2 over the significant components (reference not ~0). "
+              "Errors per monitored component (relative L2 over the history / peak in m):", ""]
     for e in report["entries"]:
         lines.append(f"- **{e['model']}, n = {e['n_modes']}**: " + (
-            ", ".join(f"{k}: {v['rel_l2']:.3g} / {v['peak']:.3g}" if v["rel_l2"] is not None
-                      else f"{k}: - / {v['peak']:.3g}" for k, v in e["errors"].items())
+            ", ".join(f"{k}: {v['rel_l2']:.3g} / {v['peak']:.3g}" + ("" if v["significant"] else " (ref. ~0)")
+                      if v["rel_l2"] is not None else f"{k}: - / {v['peak']:.3g}"
+                      for k, v in e["errors"].items())
             if e["stable"] else f"unstable: {e['reason']}"))
     return "\n".join(lines) + "\n"

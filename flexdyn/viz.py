@@ -100,7 +100,8 @@ def plot_error_vs_runtime(report: dict, path: Path) -> Path:
             for e in report["entries"]:
                 if e["model"] != model or not e["stable"]:
                     continue
-                rel = [v["rel_l2"] for v in e["errors"].values() if v["rel_l2"]]
+                rel = [v["rel_l2"] for v in e["errors"].values()
+                       if v["rel_l2"] and v.get("significant", True)]
                 if not rel:
                     continue
                 w = e["wall_time_s"]
