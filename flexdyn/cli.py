@@ -1,4 +1,4 @@
-"""The ``flexdyn`` command line: mesh, modes, run, campbell, compare, check.
+"""The ``flexdyn`` command line: mesh, modes, run, campbell, compare, check, render, init.
 
 Bad input ends with one line naming file, key and reason (exit 2); numerical failure with
 one line naming panel, time and cause (exit 3). Only MPI rank 0 prints.
@@ -23,6 +23,8 @@ EXAMPLES = {
     "compare": "flexdyn compare demos/spinup_beam/scene.toml --models kg,full --modes 4,8 --t-end 3",
     "campbell": ("flexdyn campbell demos/spinup_beam/scene.toml --panel beam --axis 0,0,1 "
                  "--speeds 0:10:11 --plot campbell.png"),
+    "render": "flexdyn render results/beam --time 10 --out beam.png",
+    "init": "flexdyn init myscene",
 }
 
 
@@ -70,10 +72,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
-    def command(name: str, help_text: str) -> argparse.ArgumentParser:
+    def command(name: str, help_text: str, target: str = "scene", target_type=Path,
+                target_help: str = "scene file (TOML)") -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=help_text, description=help_text,
                            epilog=f"example: {EXAMPLES.get(name, '')}")
-        p.add_argument("scene", type=Path, help="scene file (TOML)")
+        p.add_argument(target, type=target_type, help=target_help)
         return p
 
     p = command("mesh", "write the panels' gmsh meshes under meshes/")
@@ -123,7 +126,55 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dt", type=_positive("--dt"), default=None, help="the step you plan to use (s)")
     p.add_argument("--no-cache", action="store_true")
     p.add_argument("--json", action="store_true")
+    # --- render, init (no scene argument; see SCENELESS) ---
+    p = command("render", "picture (PNG) or animation (GIF) of a run's deformed panels in "
+                "the inertial frame; needs the run's fields (run with --fields)",
+                target="run_dir", target_help="run directory (with summary.json, fields_*.xdmf)")
+    p.add_argument("--time", type=float, default=None, help="time (s; nearest output time; "
+                   "default the last)")
+    p.add_argument("--scale", type=_positive("--scale"), default=None,
+                   help="displacement scale (default: peak drawn as 10 %% of the largest panel)")
+    p.add_argument("--out", type=Path, default=None, metavar="FILE",
+                   help="FILE.png or FILE.gif (default RUN_DIR/render.png)")
+    p.add_argument("--size", type=_size, default=(1024, 768), metavar="WxH",
+                   help="image size in pixels (default 1024x768)")
+    p.add_argument("--frames", type=_count, default=40, help="GIF frames (default 40)")
+    p.add_argument("--scene", type=Path, default=None,
+                   help="scene file, if the run's summary.json does not name it")
+    p = command("init", "write NAME.toml, a commented template scene (a spinning hub with one "
+                "panel) that runs as it is", target="name", target_type=str,
+                target_help="scene name (writes NAME.toml)")
     return parser
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+        if not (16 <= w <= 8192 and 16 <= h <= 8192):
+            raise ValueError
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WxH in pixels (16..8192), not {text!r}")
+    return w, h
+
+
+def cmd_render(args) -> int:
+    from .render import render
+
+    out = args.out or args.run_dir / "render.png"
+    if _rank() == 0:
+        render(args.run_dir, out, t=args.time, scale=args.scale, size=args.size,
+               frames=args.frames, scene_file=args.scene)
+        if not args.quiet:
+            say(f"wrote {out}")
+    return 0
+
+
+def cmd_init(args) -> int:
+    from .template import write_template
+
+    path = write_template(args.name)
+    say(f"wrote {path}: edit it, then flexdyn run {path}")
+    return 0
 
 
 def cmd_check(args, scene) -> int:
@@ -260,7 +311,8 @@ def cmd_campbell(args, scene) -> int:
 
 
 COMMANDS = {"mesh": cmd_mesh, "modes": cmd_modes, "run": cmd_run, "campbell": cmd_campbell,
-            "compare": cmd_compare, "check": cmd_check}
+            "compare": cmd_compare, "check": cmd_check, "render": cmd_render, "init": cmd_init}
+SCENELESS = ("render", "init")  # commands whose argument is not a scene file
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -269,8 +321,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         from .scene import load_scene
 
-        scene = load_scene(args.scene)
-        status = COMMANDS[args.command](args, scene)
+        if args.command in SCENELESS:
+            status = COMMANDS[args.command](args)
+        else:
+            scene = load_scene(args.scene)
+            status = COMMANDS[args.command](args, scene)
     except FlexdynError as exc:
         if _rank() == 0:
             print(f"flexdyn: error: {exc}", file=sys.stderr, flush=True)
