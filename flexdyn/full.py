@@ -63,6 +63,7 @@ class NewtonSettings:
     refactor_ratio: float = 0.5   # refresh the Jacobian when ||du_k|| / ||du_k-1|| exceeds it
     refactor_after: int = 6       # ... or after this many iterations on one Jacobian in a step
     max_halvings: int = 6
+    full_newton: bool = False     # re-assemble and refactor at every iteration (baseline)
 
 
 @dataclass
@@ -217,7 +218,7 @@ class PanelStepper:
         self._predict(dt)
         self._set_motion(motion)
         self.dt_c.value = dt
-        refresh = self.jac_dt is None or self.jac_dt != dt
+        refresh = self.jac_dt is None or self.jac_dt != dt or s.full_newton
         on_this_jacobian, previous = 0, None
         for it in range(1, s.max_iterations + 1):
             compat.assemble_vector(self.residual_form, self.model.bcs, b=self.R)
@@ -236,7 +237,8 @@ class PanelStepper:
             if du_norm <= s.rtol * u_norm + self.atol:
                 return
             ratio = du_norm / previous if previous else 0.0
-            refresh = ratio > s.refactor_ratio or on_this_jacobian >= s.refactor_after
+            refresh = (s.full_newton or ratio > s.refactor_ratio
+                       or on_this_jacobian >= s.refactor_after)
             previous = du_norm
         raise _NewtonFailure(f"{s.max_iterations} iterations, last |du|/|u| = "
                              f"{du_norm / max(u_norm, 1e-300):.2e}")
@@ -457,7 +459,10 @@ def _trim_xdmf(path: Path, t_last: float) -> None:
 
     if not path.exists():
         return
-    tree = ET.parse(path)
+    try:
+        tree = ET.parse(path)
+    except ET.ParseError:
+        return
     for series in tree.getroot().iter("Grid"):
         if series.get("GridType") != "Collection":
             continue
@@ -515,16 +520,15 @@ def run_full(scene: Scene, opts: RunOptions, resume: Path | None = None) -> RunR
 
     writer = output.HistoryWriter(out / "history.csv", columns, append=meta is not None)
     xdmf = {}
-    if True:  # always for the full model (the reduced model writes fields only on request)
-        from dolfinx import fem
-        for name, m in models.items():
-            mode = "a" if meta is not None and comm.bcast(
-                (out / f"fields_{name}.xdmf").exists(), root=0) else "w"
-            f = compat.xdmf_file(comm, str(out / f"fields_{name}.xdmf"), mode)
-            if mode == "w":
-                f.write_mesh(m.pmesh.mesh)
-            space = compat.linear_space_for_output(m.pmesh.mesh)
-            xdmf[name] = (f, fem.Function(space, name="u"))
+    from dolfinx import fem
+    for name, m in models.items():
+        # HDF5 files of a killed run are usually unreadable, so a resumed run writes its
+        # fields to a new file named after the time it resumes from.
+        stem = f"fields_{name}" if meta is None else f"fields_{name}.from-{meta['t']:.6g}s"
+        f = compat.xdmf_file(comm, str(out / f"{stem}.xdmf"), "w")
+        f.write_mesh(m.pmesh.mesh)
+        space = compat.linear_space_for_output(m.pmesh.mesh)
+        xdmf[name] = (f, fem.Function(space, name="u"))
 
     def record(t: float) -> None:
         row = np.concatenate([probes[n].values(st.u) for n, st in steppers.items()])
