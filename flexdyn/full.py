@@ -598,7 +598,8 @@ def run_full(scene: Scene, opts: RunOptions, resume: Path | None = None) -> RunR
             setattr(totals, k, getattr(totals, k) + getattr(st.stats, k))
     stable = not reason
     summary = {
-        "scene": scene.name, "model": "full", "stable": stable, "reason": reason,
+        "scene": scene.name, "scene_path": str(Path(scene.path).resolve()), "model": "full",
+        "stable": stable, "reason": reason,
         "warnings": warnings, "n_modes": {}, "n_dofs": {n: m.n_dofs for n, m in models.items()},
         "dt": dt, "t_end": t_end, "t_reached": float(data[-1, 0]) if len(data) else 0.0,
         "rho_inf": rho_inf, "load_cases": {},
