@@ -88,36 +88,42 @@ def plot_campbell(speeds: np.ndarray, freqs_hz: np.ndarray, path: Path, title: s
 
 
 def plot_error_vs_runtime(report: dict, path: Path) -> Path:
-    """Worst relative L2 error of each stable reduced run against its online and total
-    wall time (log-log), one marker per model; unstable runs are listed in the legend."""
+    """Relative L2 error of each stable reduced run against its online and total wall time
+    (log-log): solid, the dominant component of each monitor (what the model is for);
+    dashed, the worst significant component. Unstable runs are listed in the legend."""
+    from .compare import main_component_error
+
     plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(9, 4), sharey=True)
     markers = {"linear": "s", "kg": "o"}
     for key, ax, label in (("online", axes[0], "online wall time (s)"),
                            ("total", axes[1], "offline + online wall time (s)")):
-        for model in sorted({e["model"] for e in report["entries"]}):
+        for i, model in enumerate(sorted({e["model"] for e in report["entries"]})):
             pts = []
             for e in report["entries"]:
                 if e["model"] != model or not e["stable"]:
                     continue
-                rel = [v["rel_l2"] for v in e["errors"].values()
-                       if v["rel_l2"] and v.get("significant", True)]
-                if not rel:
+                main = main_component_error(e["errors"])
+                worst = [v["rel_l2"] for v in e["errors"].values()
+                         if v["rel_l2"] and v.get("significant", True)]
+                if main is None or not worst:
                     continue
                 w = e["wall_time_s"]
                 pts.append((w["online"] if key == "online" else w["online"] + w["offline"],
-                            max(rel), e["n_modes"]))
-            if pts:
-                x, y, n = zip(*sorted(pts))
-                ax.loglog(x, y, marker=markers.get(model, "^"), label=model)
-                for xi, yi, ni in pts:
-                    ax.annotate(f"n={ni}", (xi, yi), fontsize=7, xytext=(3, 3),
-                                textcoords="offset points")
+                            max(main, 1e-16), max(worst), e["n_modes"]))
+            if not pts:
+                continue
+            x, y, z, n = zip(*sorted(pts))
+            ax.loglog(x, y, marker=markers.get(model, "^"), color=f"C{i}", label=f"{model} (main component)")
+            ax.loglog(x, z, ls="--", marker=markers.get(model, "^"), mfc="none", color=f"C{i}",
+                      alpha=0.6, label=f"{model} (worst component)")
+            for xi, yi, _, ni in pts:
+                ax.annotate(f"n={ni}", (xi, yi), fontsize=7, xytext=(3, 3), textcoords="offset points")
         ref = report["reference"]["wall_time_s"]
         ax.axvline(ref["online"] if key == "online" else ref["online"] + ref["offline"],
                    color="k", ls=":", label="full model")
         ax.set_xlabel(label)
-    axes[0].set_ylabel("worst relative L2 error")
+    axes[0].set_ylabel("relative L2 error against the full model")
     unstable = [f"{e['model']} n={e['n_modes']}" for e in report["entries"] if not e["stable"]]
     if unstable:
         axes[1].plot([], [], " ", label="unstable: " + ", ".join(unstable))
