@@ -44,7 +44,7 @@ from .errors import InputError, NumericalError
 from .integrate import GeneralizedAlpha
 from .modes import PanelModel, build_panel_model, solve_modes
 from .motion import panel_motion
-from .run import RunOptions, RunResult, default_out, output_every
+from .run import RunOptions, RunResult, check_step_count, default_out, output_every
 from .scene import Panel, Scene
 
 CHECKPOINT = "checkpoint.npz"
@@ -483,6 +483,7 @@ def run_full(scene: Scene, opts: RunOptions, resume: Path | None = None) -> RunR
     if resume is not None:
         opts, meta, ckpt_path = _resume_options(scene, opts, resume, comm)
     t_end = opts.t_end or scene.t_end
+    check_step_count(scene, t_end, opts.dt or scene.dt, "--dt" if opts.dt else "dt")
     out = output.prepare_output_dir(opts.out or default_out(scene, "full"))
     ckpt_path = out / CHECKPOINT
     rho_inf = opts.rho_inf if opts.rho_inf is not None else scene.rho_inf
@@ -491,6 +492,7 @@ def run_full(scene: Scene, opts: RunOptions, resume: Path | None = None) -> RunR
     t0 = time.perf_counter()
     models = {p.name: build_panel_model(p, comm) for p in scene.panels.values()}
     dt_nominal = opts.dt or scene.dt or default_full_dt(list(models.values()), t_end)
+    check_step_count(scene, t_end, dt_nominal, "t_end")
     n_steps = max(1, int(math.ceil(t_end / dt_nominal - 1e-9)))
     dt = t_end / n_steps
     every = output_every(dt, t_end, opts.output_dt or scene.output_dt)

@@ -123,6 +123,14 @@ def solve_modes(model: PanelModel, n: int, tol: float = 1e-13) -> Modes:
         residuals[i] = Kphi.norm() / max(scale, 1e-300)
         vectors.append(vr)
     order = np.argsort(lam)
+    low, res = lam[order[0]], residuals[order[0]]
+    if np.all(np.isfinite(lam)) and low <= 0 and res > 1e-2:
+        p = model.panel
+        raise NumericalError(p.name, None,
+                             f"modal solve inaccurate (eigenvalue {low:.3g}, relative residual "
+                             f"{res:.2g}): the stiffness is too ill-conditioned for double "
+                             f"precision (thickness/length = {p.thickness / p.length:.2g}; the "
+                             "solid model resolves about 5e-4 and above)")
     if not np.all(np.isfinite(lam)) or lam[order[0]] <= 0:
         raise NumericalError(model.panel.name, None,
                              f"modal solve gave a non-positive eigenvalue {lam[order[0]]:.3g}: "

@@ -7,6 +7,7 @@ reduced runs with ``fields`` add ``fields_PANEL.xdmf`` (u = Phi q, :mod:`flexdyn
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,7 +16,7 @@ import numpy as np
 from mpi4py import MPI
 
 from . import output
-from .errors import NumericalError
+from .errors import InputError, NumericalError
 from .integrate import integrate, prepare as prepare_integrator
 from .motion import active_scalars
 from .reduce import reduced_operators
@@ -57,10 +58,27 @@ def n_modes(scene: Scene, panel, opts: RunOptions) -> int:
     return opts.n if opts.n is not None else panel.n_modes
 
 
+MAX_STEPS = 100_000_000
+PROFILE_PANEL = 0.05  # s: the hinge-angle quadrature's panel (motion._integral)
+
+
+def check_step_count(scene: Scene, t_end: float, dt: float | None, key: str) -> None:
+    """Refuse, up front, runs whose step count (or profile quadrature) is absurd."""
+    for step, what in ((dt, "time steps"), (PROFILE_PANEL, "quadrature panels of the motion")):
+        if step is None:
+            continue
+        count = t_end / step
+        if not np.isfinite(count) or count > MAX_STEPS:
+            raise InputError(f"{scene.path}: {key}",
+                             f"t_end / {'dt' if step is dt else 'step'} = {count:.3g} {what}, "
+                             f"more than the limit {MAX_STEPS:.0e}")
+
+
 def output_every(dt: float, t_end: float, output_dt: float | None) -> int:
     """Steps between outputs: the requested interval, else about 2000 rows per run."""
     interval = output_dt if output_dt else max(dt, t_end / 2000)
-    return max(1, int(round(interval / dt)))
+    steps = max(1, math.ceil(t_end / dt - 1e-9))
+    return max(1, int(round(min(interval / dt, steps))))
 
 
 def offline_reduced(scene: Scene, opts: RunOptions, t_end: float) -> tuple[dict, dict, float]:
@@ -78,12 +96,14 @@ def offline_reduced(scene: Scene, opts: RunOptions, t_end: float) -> tuple[dict,
 def run_reduced(scene: Scene, opts: RunOptions) -> RunResult:
     """Offline and online stages of a reduced model; writes the run directory."""
     t_end = opts.t_end or scene.t_end
+    check_step_count(scene, t_end, opts.dt or scene.dt, "--dt" if opts.dt else "dt")
     out = output.prepare_output_dir(opts.out or default_out(scene, opts.model))
     reduced, cases, t_offline = offline_reduced(scene, opts, t_end)
     t0 = time.perf_counter()
     prepare_integrator()
     t_offline += time.perf_counter() - t0
     dt = opts.dt or scene.dt or default_dt(list(reduced.values()), t_end)
+    check_step_count(scene, t_end, dt, "t_end")
     rho_inf = opts.rho_inf if opts.rho_inf is not None else scene.rho_inf
     every = output_every(dt, t_end, opts.output_dt or scene.output_dt)
 

@@ -176,7 +176,7 @@ PANEL = Table("[panels.NAME]", (
     Key("monitors", "points", "monitored points in panel coordinates, m",
         default_doc="tip = [length, 0, 0]"),
     Key("n_modes", "int", "number of modes of the reduced model", default=10,
-        bounds=AT_LEAST_ONE),
+        bounds=Range(1.0, 2000.0)),
 ), doc="A rectangular panel, clamped at x1 = 0 to a frame.", rules=(
     "monitors lie in the panel: 0 <= x1 <= length, |x2| <= width/2, |x3| <= thickness/2",
 ))
