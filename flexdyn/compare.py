@@ -33,12 +33,15 @@ def history_errors(columns: list[str], data: np.ndarray, ref_columns: list[str],
         norm = np.sqrt(np.trapz(u_ref ** 2, t_ref))
         out[name] = {"rel_l2": float(np.sqrt(np.trapz(diff ** 2, t_ref)) / norm) if norm > 0 else None,
                      "peak": float(np.abs(diff).max()), "ref_norm": float(norm)}
-    # a component whose reference is ~1000x smaller than its monitor's largest is round-off
-    # or a second-order effect: its relative error is reported but not called the worst
+    # a component ~1000x smaller than its monitor's largest, or ~1e4x smaller than the
+    # scene's largest response, is round-off or a second-order effect: its relative error
+    # is reported but not called the worst
+    scene_top = max((e["ref_norm"] for e in out.values()), default=0.0)
     for name, err in out.items():
         monitor = name.rsplit(".", 1)[0]
         top = max(e["ref_norm"] for k, e in out.items() if k.rsplit(".", 1)[0] == monitor)
-        err["significant"] = bool(err["ref_norm"] >= 1e-3 * top and top > 0)
+        err["significant"] = bool(top > 0 and err["ref_norm"] >= 1e-3 * top
+                                  and err["ref_norm"] >= 1e-4 * scene_top)
     return out
 
 
@@ -93,7 +96,8 @@ def main_component_error(errors: dict) -> float | None:
     best: dict = {}
     for name, err in errors.items():
         monitor = name.rsplit(".", 1)[0]
-        if err["rel_l2"] is not None and (monitor not in best or err["ref_norm"] > best[monitor]["ref_norm"]):
+        if err["rel_l2"] is not None and err.get("significant", True) and (
+                monitor not in best or err["ref_norm"] > best[monitor]["ref_norm"]):
             best[monitor] = err
     return max((e["rel_l2"] for e in best.values()), default=None)
 
