@@ -168,3 +168,40 @@ def test_mpirun_matches_serial(tmp_path, env):
     scale = np.abs(serial[:, 1:]).max()
     assert np.allclose(parallel[:, 0], serial[:, 0], rtol=1e-12)
     assert np.allclose(parallel[:, 1:], serial[:, 1:], rtol=1e-8, atol=1e-8 * scale)
+
+
+def test_ctrl_c_keeps_history_summary_and_a_resumable_checkpoint(tmp_path, env):
+    """SIGINT (Ctrl-C) mid-run: exit 130, the history and an atomic summary saying so, and
+    a checkpoint from which --resume finishes the run."""
+    import json
+
+    scene = coarse_beam(tmp_path, nx=6)
+    env = {**env, "FLEXDYN_CHECKPOINT_SECONDS": "0.2"}
+    out = tmp_path / "interrupted"
+    args = ["run", scene, "--model", "full", "--t-end", 4, "--dt", 0.005, "--no-plots"]
+    proc = subprocess.Popen([sys.executable, "-m", "flexdyn.cli", "--quiet", *map(str, args),
+                             "--out", str(out)], cwd=ROOT, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    try:
+        while time.time() < deadline and proc.poll() is None:
+            if (out / "checkpoint.npz").exists() and _rows(out / "history.csv") > 10:
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, "the run ended before it could be interrupted"
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stable"] is False and "interrupted" in summary["reason"]
+    _, partial = history(out)
+    assert 0 < partial[-1, 0] < 4.0
+    assert not list(out.glob(".*.tmp"))         # nothing half-written left behind
+    cli("run", scene, "--resume", out, "--no-plots", env=env)
+    _, resumed = history(out)
+    assert resumed[-1, 0] == pytest.approx(4.0)
+    assert np.all(np.diff(resumed[:, 0]) > 0)
