@@ -93,6 +93,11 @@ def definiteness(system: ReducedSystem, t_end: float, samples: int = 801) -> Def
     """Sample the symmetric part of K(t) on [0, t_end] and find where it is indefinite."""
     t = np.linspace(0.0, t_end, samples)
     K = system.stiffness(t)
+    finite = np.isfinite(K).all(axis=(1, 2))
+    if not finite.any():                       # the motion itself is not finite: the
+        return Definiteness(system.panel.name, np.nan, 0.0, None, 0, np.nan,  # run will say
+                            system.with_kg)
+    t, K = t[finite], K[finite]                # non-finite motion is reported by the run
     Ks = 0.5 * (K + np.swapaxes(K, 1, 2))
     lam, vec = np.linalg.eigh(Ks)
     low = lam[:, 0]
