@@ -269,8 +269,10 @@ def cmd_run(args, scene) -> int:
         for w in s.get("warnings", []):
             say(f"warning: {w}")
         if not s["stable"]:
-            say(f"unstable: {s['reason']}")
+            say(f"stopped: {s['reason']}")
         say(f"results in {result.out}/ (history.csv, summary.json, plots/)")
+    if not s["stable"] and _rank() == 0:
+        print(f"flexdyn: error: {s['reason']}", file=sys.stderr, flush=True)
     return result.status
 
 
@@ -316,6 +318,11 @@ SCENELESS = ("render", "init")  # commands whose argument is not a scene file
 
 
 def main(argv: list[str] | None = None) -> int:
+    import warnings
+
+    # non-finite values are detected and reported explicitly; numpy's warnings are noise
+    np.seterr(all="ignore")
+    warnings.filterwarnings("ignore", category=RuntimeWarning)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -125,6 +125,13 @@ def run_reduced(scene: Scene, opts: RunOptions) -> RunResult:
             stop = min(stop, float(traj.final.t))
             cause = traj.reason
             if "non-finite" in cause:
+                t_bad = float(traj.final.t) + traj.dt
+                with np.errstate(all="ignore"):
+                    motion_ok = all(np.isfinite(m).all() for m in system.motion_scalars(
+                        np.array([traj.final.t, t_bad])))
+                if not motion_ok:
+                    cause = ("the prescribed motion is not finite (NaN or Inf) from "
+                             f"t = {t_bad:.6g} s: check the frames' expressions")
                 reasons.append(str(NumericalError(panel.name, float(traj.final.t), cause)))
             else:
                 reasons.append(message or f"panel {panel.name}: response grows without bound "

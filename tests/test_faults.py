@@ -24,7 +24,7 @@ def test_nan_in_motion_reduced(model, tmp_path, cache_env):
     assert "Traceback" not in r.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["stable"] is False
-    assert "panel beam" in summary["reason"] and "non-finite" in summary["reason"]
+    assert "panel beam" in summary["reason"] and "not finite" in summary["reason"]
     data = np.loadtxt(out / "history.csv", delimiter=",", skiprows=1)
     assert np.isfinite(data).all()
     assert 0.9 <= data[-1, 0] <= 1.0 + 1e-9      # kept up to the failure

@@ -211,7 +211,7 @@ BAD = {
     "nx zero": (_replaced("nx = 20", "nx = 0"), "panels.beam.mesh.nx", ">= 1"),
     "nx float": (_replaced("nx = 20", "nx = 2.5"), "panels.beam.mesh.nx", "expected an integer"),
     "n_modes zero": (_replaced('material = "al"', 'material = "al"\nn_modes = 0'),
-                     "panels.beam.n_modes", ">= 1"),
+                     "panels.beam.n_modes", "[1, 2000]"),
     "bad name": (_replaced("[panels.beam]", '[panels."bad name"]'), 'panels."bad name"',
                  "invalid name"),
     "material not a table": (_replaced("[materials.al]\nE = 7e10\nnu = 0.3\nrho = 3000.0",
