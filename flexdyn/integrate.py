@@ -192,7 +192,9 @@ def _step_operators(mass: np.ndarray, C: np.ndarray, K: np.ndarray, Q: np.ndarra
 
 
 def _is_constant(X: np.ndarray) -> bool:
-    """Whether all rows X[k] equal X[0] exactly."""
+    """Whether all rows X[k] equal X[0] exactly (at once for broadcast views)."""
+    if X.strides[0] == 0:
+        return True
     return bool((X == X[:1]).all())
 
 
@@ -207,6 +209,9 @@ def _chunk_operators(system: LinearSystem, mass: np.ndarray, coef: GeneralizedAl
     C, K, Q = system.evaluate(t_mid)
     C, K, Q = np.asarray(C, float), np.asarray(K, float), np.asarray(Q, float)
     nt, n = k_b - k_a, system.n
+    if C.shape[0] == 1 and K.shape[0] == 1 and Q.shape[0] == 1 and nt > 1:
+        # the system says it is constant over these times (leading dimension 1)
+        C, K, Q = (np.broadcast_to(X, (nt,) + X.shape[1:]) for X in (C, K, Q))
     if C.shape != (nt, n, n) or K.shape != (nt, n, n) or Q.shape != (nt, n):
         raise ValueError(f"evaluate returned shapes {C.shape}, {K.shape}, {Q.shape} for "
                          f"{nt} times and n = {n}")

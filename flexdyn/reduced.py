@@ -38,7 +38,11 @@ class ReducedSystem:
         return m.omega, m.scalars()
 
     def evaluate(self, t: np.ndarray):
+        """C, K, Q at the times t; with leading dimension 1 when the motion is constant
+        over them (the integrator then reuses one factorization)."""
         omega, s = self.motion_scalars(t)
+        if len(t) > 1 and (s == s[:1]).all() and (omega == omega[:1]).all():
+            omega, s = omega[:1], s[:1]
         n = self.n
         coeff = np.concatenate([s[:, 3:6], s], axis=1)
         used = np.any(coeff != 0, axis=0)          # most scenes excite few scalars
@@ -49,7 +53,9 @@ class ReducedSystem:
         return C, K, Q
 
     def stiffness(self, t: np.ndarray) -> np.ndarray:
-        return self.evaluate(t)[1]
+        """K(t), (len(t), n, n)."""
+        K = self.evaluate(t)[1]
+        return np.broadcast_to(K, (len(t),) + K.shape[1:])
 
 
 def _spin12(red: ReducedPanel) -> np.ndarray:
