@@ -3,7 +3,7 @@ Newton) against a naive baseline (FFCx's default quadrature, full Newton with th
 re-assembled and refactored at every iteration), on the same steps.
 
 Cases: the spin-up beam (from rest at t = 2 s of its spin-up) and plate 1 of the
-paper's scene (constant 4 rad/s from rest, dt = 1e-3), each at two mesh sizes; serial.
+paper's scene (constant 4 rad/s from rest, dt = 1e-3), each at two mesh sizes; serial, or in parallel under ``mpirun -n 2``.
 
 Run: ``python3 bench/bench_full.py [steps]`` (meshes go to $FLEXDYN_MESH_DIR or meshes/).
 """
@@ -23,6 +23,20 @@ from flexdyn.modes import build_panel_model
 from flexdyn.scene import load_scene
 
 ROOT = Path(__file__).resolve().parent.parent
+
+
+def _ranks() -> int:
+    from mpi4py import MPI
+
+    return MPI.COMM_WORLD.size
+
+
+def say(*args, **kw) -> None:
+    """Print on MPI rank 0 only (``mpirun -n 2 python bench/bench_full.py``)."""
+    from mpi4py import MPI
+
+    if MPI.COMM_WORLD.rank == 0:
+        print(*args, **kw, flush=True)
 
 
 def run_case(scene, panel, dt: float, t0: float, steps: int, naive: bool) -> dict:
@@ -65,17 +79,17 @@ def main() -> None:
         ("plate1 10x6x1", plate_scene, with_mesh(plate, 10, 6), 1e-3, 0.0),
         ("plate1 20x12x1", plate_scene, with_mesh(plate, 20, 12), 1e-3, 0.0),
     ]
-    print(f"{steps} steps per case, serial; Q2 hexahedra")
-    print(f"{'case':<16} {'dofs':>6} {'variant':<8} {'ms/step':>9} {'it/step':>8} "
+    say(f"{steps} steps per case, {_ranks()} MPI rank(s); Q2 hexahedra")
+    say(f"{'case':<16} {'dofs':>6} {'variant':<8} {'ms/step':>9} {'it/step':>8} "
           f"{'fact/step':>9} {'setup s':>8}")
     for label, scene, panel, dt, t0 in cases:
         tuned = run_case(scene, panel, dt, t0, steps, naive=False)
         naive = run_case(scene, panel, dt, t0, steps, naive=True)
         for name, r in (("tuned", tuned), ("naive", naive)):
-            print(f"{label:<16} {r['dofs']:>6} {name:<8} {r['per_step_ms']:9.2f} "
+            say(f"{label:<16} {r['dofs']:>6} {name:<8} {r['per_step_ms']:9.2f} "
                   f"{r['iterations_per_step']:8.2f} {r['factorizations_per_step']:9.2f} "
                   f"{r['setup_s']:8.2f}")
-        print(f"{label:<16} {'':>6} {'speed-up':<8} "
+        say(f"{label:<16} {'':>6} {'speed-up':<8} "
               f"{naive['per_step_ms'] / tuned['per_step_ms']:9.2f}x", flush=True)
 
 
