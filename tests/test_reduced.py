@@ -158,3 +158,32 @@ def test_reduced_offline_stage_under_mpirun_matches_serial(tmp_path, cache_env):
     scale = np.abs(runs["serial"][:, 1:]).max()
     assert scale > 1e-5
     np.testing.assert_allclose(runs["mpi"], runs["serial"], rtol=0, atol=1e-8 * scale)
+
+
+def test_campbell_gyroscopic_against_independent_quadratic_eigenproblem(tmp_path, cache_env):
+    """--gyroscopic: at zero spin it equals the plain diagram; at spin it equals the
+    frequencies of (lambda^2 + lambda Omega G + K) x = 0 solved here by scipy's
+    generalized eigensolver on the same operators."""
+    from scipy.linalg import eig
+
+    from flexdyn.campbell import spin_stiffness
+
+    path = write_scene(tmp_path, beam_scene(1.0, 0.02, 0.01, nx=20))
+    args = ["campbell", path, "--panel", "beam", "--axis", "0,0,1", "--speeds", "0:90:3",
+            "--n", "6", "--json"]
+    plain = json.loads(run_cli(args, cache_env).stdout)["frequencies_hz"]
+    gyro = json.loads(run_cli(args + ["--gyroscopic"], cache_env).stdout)["frequencies_hz"]
+    np.testing.assert_allclose(gyro[0], plain[0], rtol=1e-9)
+    panel = load_scene(path).panels["beam"]
+    red = reduced_operators(panel, 6, ("w33",))
+    axis = np.array([0.0, 0.0, 1.0])
+    n = red.n
+    for Om, row in zip((45.0, 90.0), gyro[1:]):
+        K = np.diag(red.eigenvalues) + Om ** 2 * spin_stiffness(red, axis)
+        G = Om * red.gyroscopic[2]
+        A = np.block([[np.zeros((n, n)), np.eye(n)], [-0.5 * (K + K.T), -G]])
+        w = np.sort(np.abs(eig(A, right=False).imag))[::2][:n] / (2 * np.pi)
+        np.testing.assert_allclose(row, w, rtol=1e-6)
+        # Coriolis couples the in-plane modes only: flapwise (u3) frequencies are unchanged
+        flap = [f for f in plain[1 + (Om == 90.0)] if any(abs(f - g) < 1e-9 * f for g in row)]
+        assert len(flap) >= 2
