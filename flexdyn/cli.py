@@ -201,7 +201,7 @@ def cmd_compare(args, scene) -> int:
         raise InputError("--modes", "expected positive whole numbers, comma-separated")
     out = args.out or Path("results") / f"{scene.name}-compare"
     report = compare(scene, models, counts, out, t_end=args.t_end, dt=args.dt,
-                     use_cache=not args.no_cache)
+                     use_cache=not args.no_cache, quiet=args.quiet or args.json)
     if args.json:
         say(json.dumps(report, indent=2))
     else:

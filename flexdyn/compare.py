@@ -47,21 +47,27 @@ def history_errors(columns: list[str], data: np.ndarray, ref_columns: list[str],
 
 def compare(scene: Scene, models: list[str], mode_counts: list[int], out: Path,
             t_end: float | None = None, dt: float | None = None,
-            use_cache: bool = True) -> dict:
+            use_cache: bool = True, quiet: bool = False) -> dict:
     """Run the full reference once and every reduced model at every mode count; write
     ``report.json``, ``report.md``, ``error_vs_runtime.png`` and overlay plots."""
     from .full import run_full
+    from .progress import Stage
 
     out = output.prepare_output_dir(out)
+    reduced_models = [m for m in models if m != "full"]
+    stage = Stage("compare", 1 + len(reduced_models) * len(mode_counts), enabled=not quiet)
     base = RunOptions(t_end=t_end, dt=dt, use_cache=use_cache, plots=False, quiet=True)
-    ref = run_full(scene, replace(base, model="full", out=out / "full", plots=True))
+    stage.step("full-order reference")
+    ref = run_full(scene, replace(base, model="full", out=out / "full", plots=True,
+                                  quiet=quiet))
     t_ref_end = ref.summary["t_reached"]
     ref_dt = ref.summary["dt"]
     output_dt = float(ref.history[1, 0] - ref.history[0, 0]) if len(ref.history) > 1 else None
     entries, overlays = [], {}
     ref_time = sum(ref.summary["wall_time_s"].values())
-    for model in [m for m in models if m != "full"]:
+    for model in reduced_models:
         for n in mode_counts:
+            stage.step(f"{model}, {n} modes")
             opts = replace(base, model=model, n=n, out=out / f"{model}-n{n}", t_end=t_ref_end,
                            dt=dt or ref_dt, output_dt=output_dt)
             res = run_reduced(scene, opts)
@@ -76,6 +82,7 @@ def compare(scene: Scene, models: list[str], mode_counts: list[int], out: Path,
                                if s["stable"] else {})
             entries.append(entry)
             overlays[f"{model} n={n}"] = (res.columns, res.history)
+    stage.__exit__()
     report = {"scene": scene.name,
               "reference": {"model": "full", "wall_time_s": ref.summary["wall_time_s"],
                             "history": "full/history.csv", "t_end": t_ref_end,

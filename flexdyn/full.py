@@ -225,7 +225,10 @@ class PanelStepper:
             if refresh:
                 self._assemble_jacobian(motion, dt)
                 on_this_jacobian, previous, refresh = 0, None, False
-            self.ksp.solve(self.R, self.du)
+            try:
+                self.ksp.solve(self.R, self.du)
+            except PETSc.Error as exc:  # singular Jacobian: cut the step like a failure
+                raise _NewtonFailure(f"linear solve failed (PETSc error {exc.ierr})") from None
             self.stats.iterations += 1
             on_this_jacobian += 1
             self.um.vector.axpy(-1.0, self.du)

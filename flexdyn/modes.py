@@ -97,7 +97,12 @@ def solve_modes(model: PanelModel, n: int, tol: float = 1e-13) -> Modes:
     pc = ksp.getPC()
     pc.setType("lu")
     pc.setFactorSolverType("mumps")
-    eps.solve()
+    try:
+        eps.solve()
+    except PETSc.Error as exc:  # e.g. MUMPS on a singular (unclamped) stiffness
+        raise NumericalError(model.panel.name, None,
+                             f"modal solve failed in SLEPc/PETSc (error {exc.ierr}): "
+                             "singular stiffness?") from None
     nconv = eps.getConverged()
     if nconv < n:
         raise NumericalError(model.panel.name, None,

@@ -208,7 +208,11 @@ def _geometric_stiffness(model: PanelModel, vecs: list, forces: list, load_cases
         forces[c].copy(f)
         f.scale(-1.0)
         compat.zero_constrained(f, model.bcs)
-        ksp.solve(f, u_c.vector)
+        try:
+            ksp.solve(f, u_c.vector)
+        except PETSc.Error as exc:
+            raise NumericalError(model.panel.name, None, f"static solve of load case {name} "
+                                 f"failed in PETSc (error {exc.ierr}): singular stiffness?") from None
         if ksp.getConvergedReason() < 0 or not np.isfinite(u_c.vector.norm()):
             raise NumericalError(model.panel.name, None,
                                  f"static solve of load case {name} failed (singular stiffness?)")

@@ -83,13 +83,18 @@ def output_every(dt: float, t_end: float, output_dt: float | None) -> int:
 
 def offline_reduced(scene: Scene, opts: RunOptions, t_end: float) -> tuple[dict, dict, float]:
     """Reduced operators of every panel; K_G load cases only where the motion needs them."""
+    from .progress import Stage
+
     t0 = time.perf_counter()
     reduced, cases = {}, {}
+    stage = Stage("offline", len(scene.panels), enabled=not opts.quiet)
     for panel in scene.panels.values():
+        stage.step(f"panel {panel.name}: mesh, modes, static solves, projections")
         active = active_scalars(scene, panel, t_end)
         cases[panel.name] = active if opts.model == "kg" else ()
         reduced[panel.name] = reduced_operators(panel, n_modes(scene, panel, opts),
                                                 cases[panel.name], use_cache=opts.use_cache)
+    stage.__exit__()
     return reduced, cases, time.perf_counter() - t0
 
 
