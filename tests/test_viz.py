@@ -107,3 +107,19 @@ def test_init_writes_a_scene_that_runs_and_is_not_overwritten(cache_env, tmp_pat
     r = run_cli(["run", path, "--t-end", 0.5, "--no-plots", "--out", tmp_path / "run"],
                 cache_env, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
+
+
+def test_readme_pictures_script_runs(cache_env, tmp_path):
+    """The script that makes the README's pictures runs (into a scratch folder here)."""
+    import subprocess
+    import sys
+
+    from conftest import DEMOS
+
+    r = subprocess.run([sys.executable, str(DEMOS / "paper_two_plates" / "make_pictures.py"),
+                        "--docs", str(tmp_path), "--size", "400x300"], env=cache_env,
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    pngs = sorted(p.name for p in tmp_path.glob("*.png"))
+    assert pngs == ["paper_two_plates.png", "paper_two_plates_monitor.png"]
+    assert all((tmp_path / p).stat().st_size > 5000 for p in pngs)
