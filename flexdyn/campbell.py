@@ -1,57 +1,58 @@
 """Campbell diagram: frequencies of a panel at steady spin (FORMULATION.md section 4).
 
-For spin Omega about the unit axis e (panel components), K(Omega) = K_r +
-Omega^2 (K_G^{ee} + K_omega^{ee}) with the ``ee`` operators combined from the omega-product
-load cases; with the gyroscopic term, the quadratic eigenproblem
-(lambda^2 I + lambda Omega G_e + K) x = 0.
+For a steady spin Omega about the unit axis e of the panel's frame, the panel (offset p,
+orientation R_p in the frame) sees omega = Omega R_p^T e, alpha = 0 and
+a_O = R_p^T (omega_f x (omega_f x p)); its stiffness is K(Omega) = K_r + sum_c s_c (W_c +
+K_G^c) over those motion scalars (the hub-radius tension of the a_O cases included),
+assembled by the same ``ReducedSystem.operators`` the time integration uses. With the
+gyroscopic term, the quadratic eigenproblem (lambda^2 I + lambda G + K) x = 0.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .reduce import PAIRS, ReducedPanel, SCALARS
+from .motion import FrameMotion, child_motion
+from .reduce import SCALARS, ReducedPanel
+from .reduced import ReducedSystem
 
 
-def needed_cases(axis: np.ndarray) -> tuple[str, ...]:
-    """The omega-product load cases with a non-zero weight e_k e_l."""
-    return tuple(SCALARS[6 + i] for i, (k, l) in enumerate(PAIRS) if abs(axis[k] * axis[l]) > 1e-14)
+def steady_motion(panel, axis: np.ndarray, speeds: np.ndarray) -> FrameMotion:
+    """The panel's motion when its frame spins steadily about ``axis`` (frame components)."""
+    e = np.asarray(axis, float) / np.linalg.norm(axis)
+    nt = len(speeds)
+    frame = FrameMotion(np.zeros(nt), np.outer(speeds, e), np.zeros((nt, 3)), np.zeros((nt, 3)),
+                        np.broadcast_to(np.eye(3), (nt, 3, 3)), np.zeros((nt, 3)))
+    return child_motion(frame, panel.origin, panel.rotation, None, np.zeros(nt))
 
 
-def spin_stiffness(red: ReducedPanel, axis: np.ndarray, with_kg: bool = True) -> np.ndarray:
-    """K_omega^{ee} (+ K_G^{ee}) per unit Omega^2."""
-    out = np.zeros((red.n, red.n))
-    for i, (k, l) in enumerate(PAIRS):
-        weight = axis[k] * axis[l]
-        out += weight * (red.spin[i] + (red.geometric[6 + i] if with_kg else 0.0))
-    return out
+def needed_cases(panel, axis: np.ndarray) -> tuple[str, ...]:
+    """The load cases whose scalar a steady spin about ``axis`` makes non-zero."""
+    s = np.abs(steady_motion(panel, axis, np.array([1.0])).scalars()[0])
+    return tuple(name for name, v in zip(SCALARS, s) if v > 1e-14 * max(s.max(), 1e-300))
 
 
-def campbell(red: ReducedPanel, axis: np.ndarray, speeds: np.ndarray,
+def campbell(red: ReducedPanel, panel, axis: np.ndarray, speeds: np.ndarray,
              gyroscopic: bool = False, with_kg: bool = True) -> np.ndarray:
     """Natural frequencies (Hz), (len(speeds), n), ascending at each speed.
 
     A negative entry -f means a divergent (negative-stiffness) mode of magnitude f."""
-    axis = np.asarray(axis, float) / np.linalg.norm(axis)
-    Kw = spin_stiffness(red, axis, with_kg)
-    G = np.einsum("k,kij->ij", axis, red.gyroscopic)
-    K0 = np.diag(red.eigenvalues)
-    out = np.empty((len(speeds), red.n))
-    for s, Om in enumerate(speeds):
-        K = K0 + Om ** 2 * Kw
-        K = 0.5 * (K + K.T)
+    motion = steady_motion(panel, axis, np.asarray(speeds, float))
+    system = ReducedSystem(red, None, panel, with_kg)
+    C, K, _ = system.operators(motion.omega, motion.scalars())
+    n = red.n
+    out = np.empty((len(speeds), n))
+    for i in range(len(speeds)):
+        Ks = 0.5 * (K[i] + K[i].T)
         if not gyroscopic:
-            lam = np.linalg.eigvalsh(K)
-            out[s] = np.sign(lam) * np.sqrt(np.abs(lam)) / (2 * np.pi)
+            lam = np.linalg.eigvalsh(Ks)
+            out[i] = np.sign(lam) * np.sqrt(np.abs(lam)) / (2 * np.pi)
             continue
-        n = red.n
-        A = np.block([[np.zeros((n, n)), np.eye(n)], [-K, -Om * G]])
+        A = np.block([[np.zeros((n, n)), np.eye(n)], [-Ks, -C[i]]])
         mu = np.linalg.eigvals(A)
-        # each undamped mode gives a pair +-i w; divergent ones a real pair +-s
+        # each undamped mode gives a pair +-i w, a divergent one a real pair +-s: keep one
         w = np.where(np.abs(mu.imag) > 1e-9 * np.abs(mu).max(), np.abs(mu.imag), -np.abs(mu.real))
-        w = np.sort(w)
-        # keep one of each pair
-        out[s] = np.sort(w[::2])[:n] / (2 * np.pi)
+        out[i] = np.sort(np.sort(w)[::2])[:n] / (2 * np.pi)
     return out
 
 

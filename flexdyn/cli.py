@@ -295,10 +295,9 @@ def cmd_campbell(args, scene) -> int:
         speeds = parse_speeds(args.speeds)
     except ValueError as exc:
         raise InputError("--speeds", str(exc))
-    axis_panel = panel.rotation.T @ (axis / np.linalg.norm(axis))
-    cases = () if args.linear else needed_cases(axis_panel)
+    cases = () if args.linear else needed_cases(panel, axis)
     red = reduced_operators(panel, args.n or panel.n_modes, cases, use_cache=not args.no_cache)
-    freqs = campbell(red, axis_panel, speeds, gyroscopic=args.gyroscopic, with_kg=not args.linear)
+    freqs = campbell(red, panel, axis, speeds, gyroscopic=args.gyroscopic, with_kg=not args.linear)
     result = {"panel": panel.name, "axis": axis.tolist(), "speeds": speeds.tolist(),
               "frequencies_hz": freqs.tolist()}
     if args.plot and _rank() == 0:

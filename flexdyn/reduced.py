@@ -43,6 +43,10 @@ class ReducedSystem:
         omega, s = self.motion_scalars(t)
         if len(t) > 1 and (s == s[:1]).all() and (omega == omega[:1]).all():
             omega, s = omega[:1], s[:1]
+        return self.operators(omega, s)
+
+    def operators(self, omega: np.ndarray, s: np.ndarray):
+        """C, K, Q for panel angular velocities omega (nt, 3) and motion scalars s (nt, 12)."""
         n = self.n
         coeff = np.concatenate([s[:, 3:6], s], axis=1)
         used = np.any(coeff != 0, axis=0)          # most scenes excite few scalars

@@ -166,8 +166,6 @@ def test_campbell_gyroscopic_against_independent_quadratic_eigenproblem(tmp_path
     generalized eigensolver on the same operators."""
     from scipy.linalg import eig
 
-    from flexdyn.campbell import spin_stiffness
-
     path = write_scene(tmp_path, beam_scene(1.0, 0.02, 0.01, nx=20))
     args = ["campbell", path, "--panel", "beam", "--axis", "0,0,1", "--speeds", "0:90:3",
             "--n", "6", "--json"]
@@ -179,7 +177,7 @@ def test_campbell_gyroscopic_against_independent_quadratic_eigenproblem(tmp_path
     axis = np.array([0.0, 0.0, 1.0])
     n = red.n
     for Om, row in zip((45.0, 90.0), gyro[1:]):
-        K = np.diag(red.eigenvalues) + Om ** 2 * spin_stiffness(red, axis)
+        K = np.diag(red.eigenvalues) + Om ** 2 * (red.spin[2] + red.geometric[SCALARS.index("w33")])
         G = Om * red.gyroscopic[2]
         A = np.block([[np.zeros((n, n)), np.eye(n)], [-0.5 * (K + K.T), -G]])
         w = np.sort(np.abs(eig(A, right=False).imag))[::2][:n] / (2 * np.pi)
@@ -187,3 +185,27 @@ def test_campbell_gyroscopic_against_independent_quadratic_eigenproblem(tmp_path
         # Coriolis couples the in-plane modes only: flapwise (u3) frequencies are unchanged
         flap = [f for f in plain[1 + (Om == 90.0)] if any(abs(f - g) < 1e-9 * f for g in row)]
         assert len(flap) >= 2
+
+
+def test_campbell_includes_hub_radius_stiffening(tmp_path, cache_env):
+    """A panel off the spin axis (hub radius R) is stiffened by the extra tension
+    rho A Omega^2 R (L - x): the 1D rotating-beam model with that tension predicts it."""
+    L, W, H, E, rho, R = 1.0, 0.02, 0.01, 2e11, 7800.0, 1.0
+    text = beam_scene(L, W, H, nx=30, E=E, rho=rho)
+    path = write_scene(tmp_path, text.replace('frame = "hub"', f'frame = "hub"\norigin = [{R}, 0, 0]'))
+    r = run_cli(["campbell", path, "--panel", "beam", "--axis", "0,0,1", "--speeds", "0:40:2",
+                 "--n", "10", "--json"], cache_env)
+    assert r.returncode == 0, r.stderr
+    fe = np.array(json.loads(r.stdout)["frequencies_hz"][1]) * 2 * np.pi
+
+    x, w = np.polynomial.legendre.leggauss(40)
+    x, w = 0.5 * L * (x + 1), 0.5 * L * w
+    j = np.arange(2, 12)
+    s_ = x[:, None] / L
+    f, df, d2f = s_ ** j, j * s_ ** (j - 1) / L, j * (j - 1) * s_ ** (j - 2) / L ** 2
+    rho_a, Om = rho * W * H, 40.0
+    T = rho_a * Om ** 2 * ((L ** 2 - x ** 2) / 2 + R * (L - x))
+    M = rho_a * (f * w[:, None]).T @ f
+    Kg = (df * (T * w)[:, None]).T @ df
+    flap = np.sqrt(eigh(E * W * H ** 3 / 12 * (d2f * w[:, None]).T @ d2f + Kg, M, eigvals_only=True))
+    np.testing.assert_allclose(fe[0], flap[0], rtol=6e-3)
