@@ -172,7 +172,17 @@ def cmd_render(args) -> int:
 def cmd_init(args) -> int:
     from .template import write_template
 
-    path = write_template(args.name)
+    from mpi4py import MPI
+
+    error, path = None, None
+    if _rank() == 0:  # one writer under mpirun
+        try:
+            path = write_template(args.name)
+        except InputError as exc:
+            error = (exc.where, exc.reason)
+    error, path = MPI.COMM_WORLD.bcast((error, path), root=0)
+    if error is not None:
+        raise InputError(*error)
     say(f"wrote {path}: edit it, then flexdyn run {path}")
     return 0
 
@@ -257,8 +267,6 @@ def cmd_run(args, scene) -> int:
         from .full import run_full
         result = run_full(scene, opts, resume=args.resume)
     else:
-        if args.fields:
-            opts.fields = True
         result = run_reduced(scene, opts)
     s = result.summary
     if args.json:

@@ -50,52 +50,59 @@ def compare(scene: Scene, models: list[str], mode_counts: list[int], out: Path,
             use_cache: bool = True, quiet: bool = False) -> dict:
     """Run the full reference once and every reduced model at every mode count; write
     ``report.json``, ``report.md``, ``error_vs_runtime.png`` and overlay plots."""
-    from .full import run_full
     from .progress import Stage
 
     out = output.prepare_output_dir(out)
     reduced_models = [m for m in models if m != "full"]
-    stage = Stage("compare", 1 + len(reduced_models) * len(mode_counts), enabled=not quiet)
     base = RunOptions(t_end=t_end, dt=dt, use_cache=use_cache, plots=False, quiet=True)
-    stage.step("full-order reference")
-    ref = run_full(scene, replace(base, model="full", out=out / "full", plots=True,
-                                  quiet=quiet))
-    t_ref_end = ref.summary["t_reached"]
-    ref_dt = ref.summary["dt"]
-    output_dt = float(ref.history[1, 0] - ref.history[0, 0]) if len(ref.history) > 1 else None
-    entries, overlays = [], {}
-    ref_time = sum(ref.summary["wall_time_s"].values())
-    for model in reduced_models:
-        for n in mode_counts:
-            stage.step(f"{model}, {n} modes")
-            opts = replace(base, model=model, n=n, out=out / f"{model}-n{n}", t_end=t_ref_end,
-                           dt=dt or ref_dt, output_dt=output_dt)
-            res = run_reduced(scene, opts)
-            s = res.summary
-            total = s["wall_time_s"]["offline"] + s["wall_time_s"]["online"]
-            entry = {"model": model, "n_modes": n, "stable": s["stable"], "reason": s["reason"],
-                     "wall_time_s": s["wall_time_s"],
-                     "speedup": {"online": ref.summary["wall_time_s"]["online"] / max(s["wall_time_s"]["online"], 1e-12),
-                                 "total": ref_time / max(total, 1e-12)},
-                     "history": str(Path(res.out.name) / "history.csv")}
-            entry["errors"] = (history_errors(res.columns, res.history, ref.columns, ref.history)
-                               if s["stable"] else {})
-            entries.append(entry)
-            overlays[f"{model} n={n}"] = (res.columns, res.history)
-    stage.__exit__()
+    with Stage("compare", 1 + len(reduced_models) * len(mode_counts), enabled=not quiet) as stage:
+        ref, entries, overlays = _run_all(scene, base, reduced_models, mode_counts, out, quiet,
+                                          stage)
     report = {"scene": scene.name,
               "reference": {"model": "full", "wall_time_s": ref.summary["wall_time_s"],
-                            "history": "full/history.csv", "t_end": t_ref_end,
+                            "history": "full/history.csv", "t_end": ref.summary["t_reached"],
                             "stable": ref.summary["stable"]},
               "entries": entries}
     output.write_json_atomic(out / "report.json", report)
     if output.is_root():
-        (out / "report.md").write_text(report_markdown(report))
+        output.write_text_atomic(out / "report.md", report_markdown(report))
         from .viz import plot_error_vs_runtime, plot_histories
         plot_error_vs_runtime(report, out / "error_vs_runtime.png")
         plot_histories(ref.columns, ref.history, out / "overlays", title=f"{scene.name}: full (solid)",
                        overlays=overlays)
     return report
+
+
+def _run_all(scene: Scene, base: RunOptions, reduced_models: list[str], mode_counts: list[int],
+             out: Path, quiet: bool, stage) -> tuple:
+    """The full reference, then every reduced model and mode count on its output times."""
+    from .full import run_full
+
+    stage.step("full-order reference")
+    ref = run_full(scene, replace(base, model="full", out=out / "full", plots=True, quiet=quiet))
+    t_ref_end, ref_dt = ref.summary["t_reached"], ref.summary["dt"]
+    output_dt = float(ref.history[1, 0] - ref.history[0, 0]) if len(ref.history) > 1 else None
+    ref_online = ref.summary["wall_time_s"]["online"]
+    ref_total = sum(ref.summary["wall_time_s"].values())
+    entries, overlays = [], {}
+    for model in reduced_models:
+        for n in mode_counts:
+            stage.step(f"{model}, {n} modes")
+            opts = replace(base, model=model, n=n, out=out / f"{model}-n{n}", t_end=t_ref_end,
+                           dt=base.dt or ref_dt, output_dt=output_dt)
+            res = run_reduced(scene, opts)
+            s = res.summary
+            w = s["wall_time_s"]
+            entries.append({
+                "model": model, "n_modes": n, "stable": s["stable"], "reason": s["reason"],
+                "wall_time_s": w,
+                "speedup": {"online": ref_online / max(w["online"], 1e-12),
+                            "total": ref_total / max(w["online"] + w["offline"], 1e-12)},
+                "history": str(Path(res.out.name) / "history.csv"),
+                "errors": (history_errors(res.columns, res.history, ref.columns, ref.history)
+                           if s["stable"] else {})})
+            overlays[f"{model} n={n}"] = (res.columns, res.history)
+    return ref, entries, overlays
 
 
 def main_component_error(errors: dict) -> float | None:

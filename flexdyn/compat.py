@@ -45,6 +45,16 @@ def constant(mesh, value) -> fem.Constant:
                         else np.asarray(value, dtype=PETSc.ScalarType))
 
 
+def function(V, name: str | None = None) -> fem.Function:
+    """A finite-element function on V (zero)."""
+    return fem.Function(V, name=name) if name else fem.Function(V)
+
+
+def petsc_vec(u: fem.Function) -> PETSc.Vec:
+    """The PETSc vector behind a Function (``x.petsc_vec`` in newer DOLFINx)."""
+    return u.vector
+
+
 def compile_form(form: ufl.Form):
     """JIT-compile a UFL form (cached on disk by FFCx)."""
     return fem.form(form)
@@ -77,27 +87,16 @@ def create_vector(form) -> PETSc.Vec:
     return fem.petsc.create_vector(form)
 
 
-def assemble_vector(form, bcs=(), b: PETSc.Vec | None = None, lifting=None, x0=None,
-                    scale: float = 1.0) -> PETSc.Vec:
-    """Assembled, ghost-accumulated vector with constrained entries set.
-
-    ``lifting``/``x0``/``scale`` follow DOLFINx's Newton convention: the constrained entries
-    become ``scale * (0 - x0)`` (homogeneous conditions only).
-    """
+def assemble_vector(form, bcs=(), b: PETSc.Vec | None = None) -> PETSc.Vec:
+    """Assembled, ghost-accumulated vector with the constrained entries set to zero."""
     if b is None:
         b = fem.petsc.create_vector(form)
     with b.localForm() as loc:
         loc.set(0.0)
     fem.petsc.assemble_vector(b, form)
-    if lifting is not None:
-        fem.petsc.apply_lifting(b, [lifting], bcs=[list(bcs)], x0=[x0] if x0 is not None else [],
-                                scale=scale)
     b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
     if bcs:
-        if x0 is not None:
-            fem.petsc.set_bc(b, list(bcs), x0, scale)
-        else:
-            fem.petsc.set_bc(b, list(bcs))
+        fem.petsc.set_bc(b, list(bcs))
     return b
 
 
@@ -172,7 +171,3 @@ def lu_solver(A: PETSc.Mat, comm: MPI.Comm, prefix: str = "") -> PETSc.KSP:
         ksp.setOptionsPrefix(prefix)
     ksp.setFromOptions()
     return ksp
-
-
-def cell_count(mesh) -> int:
-    return mesh.topology.index_map(mesh.topology.dim).size_global

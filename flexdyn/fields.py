@@ -73,19 +73,18 @@ def write_panel_field(path: Path, model, vectors: list, t: np.ndarray, q: np.nda
     t, q
         Output times (nt,) and modal coordinates (nt, n).
     """
-    from dolfinx import fem
 
     from . import compat
 
     mesh = model.pmesh.mesh
     phi = np.column_stack([v.array for v in vectors])
-    u = fem.Function(model.V, name="u")
-    w = fem.Function(compat.linear_space_for_output(mesh), name="u")
+    u = compat.function(model.V, name="u")
+    w = compat.function(compat.linear_space_for_output(mesh), name="u")
     xdmf = compat.xdmf_file(mesh.comm, str(path), "w")
     try:
         xdmf.write_mesh(mesh)
         for tk, qk in zip(t, q):
-            u.vector.array[:] = phi @ qk
+            compat.petsc_vec(u).array[:] = phi @ qk
             compat.scatter_forward(u)
             compat.interpolate(w, u)
             compat.write_xdmf_function(xdmf, w, float(tk))

@@ -117,12 +117,11 @@ class PanelForms:
 
     @classmethod
     def create(cls, V, material: Material, order: int) -> "PanelForms":
-        from dolfinx import fem
 
         mesh = V.mesh
         return cls(V=V, dx=measure(mesh, order), material=material,
                    X=ufl.SpatialCoordinate(mesh), motion=MotionConstants.create(mesh),
-                   u0=fem.Function(V), u0_t=fem.Function(V), u0_tt=fem.Function(V),
+                   u0=compat.function(V), u0_t=compat.function(V), u0_tt=compat.function(V),
                    v=ufl.TestFunction(V), du=ufl.TrialFunction(V))
 
     def _inertia(self):

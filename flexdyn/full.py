@@ -94,7 +94,6 @@ class PanelStepper:
 
     def __init__(self, model: PanelModel, coeffs: GeneralizedAlpha,
                  settings: NewtonSettings | None = None, quadrature_degree: int | None = None):
-        from dolfinx import fem
 
         self.model = model
         self.panel = model.panel
@@ -103,8 +102,8 @@ class PanelStepper:
         self.comm = model.comm
         V, f = model.V, model.forms
         mesh = V.mesh
-        self.u, self.v, self.a = fem.Function(V), fem.Function(V), fem.Function(V)
-        self.um = fem.Function(V)
+        self.u, self.v, self.a = compat.function(V), compat.function(V), compat.function(V)
+        self.um = compat.function(V)
         self.dt_c = compat.constant(mesh, 1.0)
         self.motion = f.motion
         dx = (f.dx if quadrature_degree is None
@@ -115,7 +114,7 @@ class PanelStepper:
         self.J = compat.assemble_matrix(self.jacobian_form, model.bcs, diagonal=1.0)
         self.ksp = compat.lu_solver(self.J, self.comm)
         self.du = self.J.createVecRight()
-        self.jac_u = self.um.vector.copy()
+        self.jac_u = compat.petsc_vec(self.um).copy()
         self.jac_motion: np.ndarray | None = None
         self.jac_dt: float | None = None
         self.stats = NewtonStats()
@@ -148,7 +147,7 @@ class PanelStepper:
         ksp = compat.lu_solver(M, self.comm, prefix="flexdyn_mass_")
         for w in (self.u, self.v, self.a, self.um):
             w.x.array[:] = 0.0
-        ksp.solve(b, self.a.vector)
+        ksp.solve(b, compat.petsc_vec(self.a))
         compat.scatter_forward(self.a)
         ksp.destroy()
         M.destroy()
@@ -162,7 +161,7 @@ class PanelStepper:
     def _assemble_jacobian(self, motion: np.ndarray, dt: float) -> None:
         compat.assemble_matrix_into(self.J, self.jacobian_form, self.model.bcs, diagonal=1.0)
         self.ksp.setOperators(self.J)
-        self.um.vector.copy(self.jac_u)
+        compat.petsc_vec(self.um).copy(self.jac_u)
         self.jac_motion, self.jac_dt = np.array(motion, dtype=float), float(dt)
         self.stats.jacobian_factorizations += 1
 
@@ -170,14 +169,14 @@ class PanelStepper:
         """Re-assemble the Jacobian recorded in a checkpoint (same um, motion, dt)."""
         if self.jac_motion is None:
             return
-        saved = self.um.vector.copy()
-        self.jac_u.copy(self.um.vector)
+        saved = compat.petsc_vec(self.um).copy()
+        self.jac_u.copy(compat.petsc_vec(self.um))
         compat.scatter_forward(self.um)
         self._set_motion(self.jac_motion)
         self.dt_c.value = self.jac_dt
         self._assemble_jacobian(self.jac_motion, self.jac_dt)
         self.stats.jacobian_factorizations -= 1  # counted where it was first made
-        saved.copy(self.um.vector)
+        saved.copy(compat.petsc_vec(self.um))
         compat.scatter_forward(self.um)
         saved.destroy()
 
@@ -231,10 +230,10 @@ class PanelStepper:
                 raise _NewtonFailure(f"linear solve failed (PETSc error {exc.ierr})") from None
             self.stats.iterations += 1
             on_this_jacobian += 1
-            self.um.vector.axpy(-1.0, self.du)
+            compat.petsc_vec(self.um).axpy(-1.0, self.du)
             compat.scatter_forward(self.um)
             du_norm = self.du.norm()
-            u_norm = self.um.vector.norm()
+            u_norm = compat.petsc_vec(self.um).norm()
             if not (math.isfinite(du_norm) and math.isfinite(u_norm)):
                 raise _NewtonFailure("non-finite iterate")
             if du_norm <= s.rtol * u_norm + self.atol:
@@ -478,6 +477,34 @@ def _trim_xdmf(path: Path, t_last: float) -> None:
     os.replace(tmp, path)
 
 
+def _install_interrupt_flag(state: dict):
+    """SIGINT sets ``state["flag"]`` instead of raising mid-step (main thread only)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def handler(signum, frame):
+        state["flag"] = True
+
+    return signal.signal(signal.SIGINT, handler)
+
+
+def _restore_interrupt(previous) -> None:
+    import signal
+
+    if previous is not None:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _interrupt_requested(state: dict, comm: MPI.Comm) -> bool:
+    """Whether any rank was interrupted (all ranks agree, so all stop at the same step)."""
+    if comm.size == 1:
+        return state["flag"]
+    return bool(comm.allreduce(int(state["flag"]), op=MPI.MAX))
+
+
 def run_full(scene: Scene, opts: RunOptions, resume: Path | None = None) -> RunResult:
     """Full-order nonlinear run of every panel; writes the run directory like ``run_reduced``
     plus ``fields_PANEL.xdmf`` and ``checkpoint.npz`` (resume with ``resume=DIR``)."""
@@ -525,7 +552,6 @@ def run_full(scene: Scene, opts: RunOptions, resume: Path | None = None) -> RunR
 
     writer = output.HistoryWriter(out / "history.csv", columns, append=meta is not None)
     xdmf = {}
-    from dolfinx import fem
     for name, m in models.items():
         # HDF5 files of a killed run are usually unreadable, so a resumed run writes its
         # fields to a new file named after the time it resumes from.
@@ -533,7 +559,7 @@ def run_full(scene: Scene, opts: RunOptions, resume: Path | None = None) -> RunR
         f = compat.xdmf_file(comm, str(out / f"{stem}.xdmf"), "w")
         f.write_mesh(m.pmesh.mesh)
         space = compat.linear_space_for_output(m.pmesh.mesh)
-        xdmf[name] = (f, fem.Function(space, name="u"))
+        xdmf[name] = (f, compat.function(space, name="u"))
 
     def record(t: float) -> None:
         row = np.concatenate([probes[n].values(st.u) for n, st in steppers.items()])
@@ -555,6 +581,10 @@ def run_full(scene: Scene, opts: RunOptions, resume: Path | None = None) -> RunR
     last_ckpt_time, last_ckpt_step = time.perf_counter(), step0
     step, reason, error, interrupted = step0, "", None, False
     chunk = 256
+    # Ctrl-C only raises a flag: the run stops between whole steps of every panel, so the
+    # checkpoint written then is a consistent state
+    stop_requested = {"flag": False}
+    previous_handler = _install_interrupt_flag(stop_requested)
     try:
         while step < n_steps:
             k0, k1 = step, min(n_steps, step + chunk)
@@ -566,6 +596,8 @@ def run_full(scene: Scene, opts: RunOptions, resume: Path | None = None) -> RunR
                 step = k + 1
                 t = step * dt
                 progress.update(t)
+                if _interrupt_requested(stop_requested, comm):
+                    raise KeyboardInterrupt
                 if step % every == 0 or step == n_steps:
                     record(t)
                     now = comm.bcast(time.perf_counter(), root=0)
@@ -584,6 +616,7 @@ def run_full(scene: Scene, opts: RunOptions, resume: Path | None = None) -> RunR
         except Exception:  # noqa: BLE001  (keep the last good checkpoint)
             pass
     finally:
+        _restore_interrupt(previous_handler)
         progress.end()
         writer.close()
         for f, _ in xdmf.values():

@@ -15,7 +15,7 @@ from petsc4py import PETSc
 from slepc4py import SLEPc
 
 from . import compat
-from .errors import NumericalError
+from .errors import InputError, NumericalError
 from .forms import PanelForms
 from .mesh import CLAMPED_TAG, PanelMesh, load_panel_mesh
 from .scene import Panel
@@ -73,14 +73,15 @@ class Modes:
     def frequencies_hz(self) -> np.ndarray:
         return np.sqrt(np.maximum(self.eigenvalues, 0.0)) / (2 * np.pi)
 
-    def owned_matrix(self) -> np.ndarray:
-        """Phi restricted to this process's owned dofs, (n_owned, n)."""
-        return np.column_stack([v.array for v in self.vectors])
-
 
 def solve_modes(model: PanelModel, n: int, tol: float = 1e-13) -> Modes:
     """The ``n`` lowest modes by shift-invert Krylov-Schur about zero."""
     t0 = time.perf_counter()
+    free = model.comm.allreduce(int(np.count_nonzero(model.M.getDiagonal().array)), op=MPI.SUM)
+    if n + 1 > free // 2:
+        raise InputError(f"panel {model.panel.name}: n_modes / --n",
+                         f"{n} modes requested but the mesh has only {free} free dofs "
+                         "(refine the mesh or ask for fewer modes)")
     eps = SLEPc.EPS().create(model.comm)
     eps.setOperators(model.K, model.M)
     eps.setProblemType(SLEPc.EPS.ProblemType.GHEP)

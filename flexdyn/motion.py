@@ -135,13 +135,13 @@ def child_motion(parent: FrameMotion, offset: np.ndarray, rotation0: np.ndarray,
 
 def _integrate_attitude(t, omega, vel, frame: Frame):
     """Orientation and position of a body-component root frame, for pictures only:
-    midpoint exponential steps on the given times (from C0 and origin at t = 0)."""
+    first-order exponential steps with the end-point omega on the given (sorted) times,
+    from C0 and the origin at t = 0."""
     nt = len(t)
     R = np.empty((nt, 3, 3))
     x = np.empty((nt, 3))
     R_k, x_k, t_k = np.array(frame.rotation, float), np.array(frame.origin, float), 0.0
     order = np.argsort(t)
-    w_k, v_k = np.zeros(3), np.zeros(3)
     for i in order:
         dt = t[i] - t_k
         w_mid = omega[i]

@@ -52,6 +52,16 @@ def write_json_atomic(path: Path, data: dict) -> None:
     os.replace(tmp, path)
 
 
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write a text file through a temporary file and a rename (rank 0 only)."""
+    if not is_root():
+        return
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
 def _json_default(obj):
     if isinstance(obj, np.ndarray):
         return obj.tolist()

@@ -68,17 +68,6 @@ class ReducedPanel:
     def frequencies_hz(self) -> np.ndarray:
         return np.sqrt(np.maximum(self.eigenvalues, 0)) / (2 * np.pi)
 
-    def truncated(self, n: int) -> "ReducedPanel":
-        """The same operators on the first ``n`` modes."""
-        s = slice(0, n)
-        return ReducedPanel(
-            self.panel, self.key, self.eigenvalues[s], self.gyroscopic[:, s, s],
-            self.coupling[:, s, s], self.spin[:, s, s], self.load[:, s],
-            self.geometric[:, s, s], self.load_cases,
-            {k: v[:, s] for k, v in self.monitor_modes.items()}, self.mode_peak[s], self.mass,
-            self.n_dofs, self.modal_residuals[s], self.static_residuals, dict(self.timings),
-            self.from_cache)
-
 
 def cache_directory() -> Path:
     env = os.environ.get(CACHE_ENV)
@@ -190,7 +179,6 @@ def reduce_panel(model: PanelModel, modes: Modes, load_cases: tuple[str, ...]) -
 
 def _geometric_stiffness(model: PanelModel, vecs: list, forces: list, load_cases) -> tuple:
     """K_G^c from the static solution K_e u_c = f_c of each needed unit load case."""
-    from dolfinx import fem
 
     n = len(vecs)
     geometric = np.zeros((12, n, n))
@@ -198,7 +186,7 @@ def _geometric_stiffness(model: PanelModel, vecs: list, forces: list, load_cases
     if not load_cases:
         return geometric, residuals
     ksp = compat.lu_solver(model.K, model.comm)
-    u_c = fem.Function(model.V)
+    u_c = compat.function(model.V)
     kg_form = compat.compile_form(model.forms.geometric_stiffness(u_c))
     f = model.K.createVecRight()
     r = model.K.createVecRight()
@@ -209,15 +197,15 @@ def _geometric_stiffness(model: PanelModel, vecs: list, forces: list, load_cases
         f.scale(-1.0)
         compat.zero_constrained(f, model.bcs)
         try:
-            ksp.solve(f, u_c.vector)
+            ksp.solve(f, compat.petsc_vec(u_c))
         except PETSc.Error as exc:
             raise NumericalError(model.panel.name, None, f"static solve of load case {name} "
                                  f"failed in PETSc (error {exc.ierr}): singular stiffness?") from None
-        if ksp.getConvergedReason() < 0 or not np.isfinite(u_c.vector.norm()):
+        if ksp.getConvergedReason() < 0 or not np.isfinite(compat.petsc_vec(u_c).norm()):
             raise NumericalError(model.panel.name, None,
                                  f"static solve of load case {name} failed (singular stiffness?)")
         compat.scatter_forward(u_c)
-        model.K.mult(u_c.vector, r)
+        model.K.mult(compat.petsc_vec(u_c), r)
         r.axpy(-1.0, f)
         residuals[name] = r.norm() / max(f.norm(), 1e-300)
         geometric[c] = project(compat.assemble_matrix(kg_form, [], diagonal=0.0), vecs, model.comm)
@@ -227,7 +215,6 @@ def _geometric_stiffness(model: PanelModel, vecs: list, forces: list, load_cases
 
 def _monitor_modes(model: PanelModel, vecs: list) -> dict:
     """Mode values (3, n) at each monitor point, gathered from the owning process."""
-    from dolfinx import fem
 
     panel, comm = model.panel, model.comm
     names = list(panel.monitors)
@@ -240,9 +227,9 @@ def _monitor_modes(model: PanelModel, vecs: list) -> dict:
              for i in range(len(names))]
     mine = np.array([o == comm.rank for o in owner])
     values = np.zeros((len(names), 3, len(vecs)))
-    phi = fem.Function(model.V)
+    phi = compat.function(model.V)
     for j, v in enumerate(vecs):
-        v.copy(phi.vector)
+        v.copy(compat.petsc_vec(phi))
         compat.scatter_forward(phi)
         vals = compat.evaluate(phi, points, np.where(mine, cells, -1))
         values[mine, :, j] = vals[mine]
@@ -294,13 +281,17 @@ def reduced_operators(panel: Panel, n: int, load_cases: tuple[str, ...], *,
     key = operator_key(panel, n)
     path = (cache_dir or cache_directory()) / f"{panel.name}-{key}.npz"
     cached = None
-    if use_cache and path.exists():
-        try:
-            cached = load_reduced(path)
-        except (OSError, ValueError, KeyError):
-            cached = None
+    t0 = time.perf_counter()
+    if use_cache:
+        # rank 0 decides and reads; every rank then takes the same branch (no rank may
+        # enter the collective finite-element work alone)
+        if comm.rank == 0 and path.exists():
+            try:
+                cached = load_reduced(path)
+            except (OSError, ValueError, KeyError):
+                cached = None
+        cached = comm.bcast(cached, root=0)
         if cached is not None and set(load_cases) <= set(cached.load_cases):
-            t0 = time.perf_counter()
             cached.timings = {"cache_load": time.perf_counter() - t0}
             return cached
     wanted = tuple(sorted(set(load_cases) | set(cached.load_cases if cached else ()),

@@ -54,7 +54,7 @@ def default_out(scene: Scene, model: str) -> Path:
     return Path("results") / f"{scene.name}-{model}"
 
 
-def n_modes(scene: Scene, panel, opts: RunOptions) -> int:
+def n_modes(panel, opts: RunOptions) -> int:
     return opts.n if opts.n is not None else panel.n_modes
 
 
@@ -87,14 +87,13 @@ def offline_reduced(scene: Scene, opts: RunOptions, t_end: float) -> tuple[dict,
 
     t0 = time.perf_counter()
     reduced, cases = {}, {}
-    stage = Stage("offline", len(scene.panels), enabled=not opts.quiet)
-    for panel in scene.panels.values():
-        stage.step(f"panel {panel.name}: mesh, modes, static solves, projections")
-        active = active_scalars(scene, panel, t_end)
-        cases[panel.name] = active if opts.model == "kg" else ()
-        reduced[panel.name] = reduced_operators(panel, n_modes(scene, panel, opts),
-                                                cases[panel.name], use_cache=opts.use_cache)
-    stage.__exit__()
+    with Stage("offline", len(scene.panels), enabled=not opts.quiet) as stage:
+        for panel in scene.panels.values():
+            stage.step(f"panel {panel.name}: mesh, modes, static solves, projections")
+            active = active_scalars(scene, panel, t_end)
+            cases[panel.name] = active if opts.model == "kg" else ()
+            reduced[panel.name] = reduced_operators(panel, n_modes(panel, opts),
+                                                    cases[panel.name], use_cache=opts.use_cache)
     return reduced, cases, time.perf_counter() - t0
 
 
@@ -108,13 +107,18 @@ def run_reduced(scene: Scene, opts: RunOptions) -> RunResult:
     prepare_integrator()
     t_offline += time.perf_counter() - t0
     dt = opts.dt or scene.dt or default_dt(list(reduced.values()), t_end)
-    check_step_count(scene, t_end, dt, "t_end")
+    try:
+        check_step_count(scene, t_end, dt, "t_end")
+    except InputError:
+        if output.is_root() and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()  # bad input writes nothing
+        raise
     rho_inf = opts.rho_inf if opts.rho_inf is not None else scene.rho_inf
     every = output_every(dt, t_end, opts.output_dt or scene.output_dt)
 
     t1 = time.perf_counter()
-    warnings, reasons, blocks, stop = [], [], [], t_end
-    times, dt_used = None, dt
+    warnings, reasons, blocks = [], [], []
+    dt_used = dt
     histories = {}  # panel -> (t, q) for --fields
     for panel in scene.panels.values():
         red = reduced[panel.name]
@@ -127,7 +131,6 @@ def run_reduced(scene: Scene, opts: RunOptions) -> RunResult:
                          bound=response_bound(red, panel))
         dt_used = traj.dt
         if not traj.completed:
-            stop = min(stop, float(traj.final.t))
             cause = traj.reason
             if "non-finite" in cause:
                 t_bad = float(traj.final.t) + traj.dt
@@ -146,14 +149,19 @@ def run_reduced(scene: Scene, opts: RunOptions) -> RunResult:
             warning = range_warning(panel, float(np.abs(block).max()))
             if warning and traj.completed:
                 warnings.append(warning)
-        blocks.append(block)
+        blocks.append((traj.step, traj.t, block))
         if opts.fields:
             histories[panel.name] = (traj.t, traj.d)
-        times = traj.t if times is None or len(traj.t) < len(times) else times
     t_online = time.perf_counter() - t1
 
-    keep = times <= stop * (1 + 1e-12)
-    data = np.column_stack([times[keep]] + [b[:keep.sum()] for b in blocks])
+    # rows every panel reached, matched by step index (a stopped panel's last row may fall
+    # between output steps; the others are cut back to the last common row)
+    common = blocks[0][0]
+    for steps, _, _ in blocks[1:]:
+        common = np.intersect1d(common, steps)
+    steps0, times0, _ = blocks[0]
+    rows = [block[np.isin(steps, common)] for steps, _, block in blocks]
+    data = np.column_stack([times0[np.isin(steps0, common)]] + rows)
     columns = output.monitor_columns(scene.panels.values())
     writer = output.HistoryWriter(out / "history.csv", columns)
     writer.append(data[:, 0], data[:, 1:])
