@@ -13,7 +13,6 @@ nothing.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import tempfile
 import time

@@ -15,7 +15,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 import dolfinx
-from dolfinx import fem, geometry, io, mesh as dmesh
+from dolfinx import fem, geometry, io
 from dolfinx.io import gmshio
 import dolfinx.fem.petsc  # noqa: F401  (registers fem.petsc)
 

@@ -31,7 +31,7 @@ import math
 import os
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -42,7 +42,7 @@ from petsc4py import PETSc
 from . import compat, forms, output
 from .errors import InputError, NumericalError
 from .integrate import GeneralizedAlpha
-from .modes import PanelModel, build_panel_model, solve_modes
+from .modes import MonitorProbe, PanelModel, build_panel_model, solve_modes
 from .motion import panel_motion
 from .run import RunOptions, RunResult, check_step_count, default_out, output_every
 from .scene import Panel, Scene
@@ -273,34 +273,6 @@ class PanelStepper:
         self.jac_motion = None if jac_motion is None else np.asarray(jac_motion, dtype=float)
         self.jac_dt = None if jac_dt is None else float(jac_dt)
         self.restore_jacobian()
-
-
-class MonitorProbe:
-    """Values of a panel's displacement at its monitor points, from the owning process."""
-
-    def __init__(self, model: PanelModel):
-        panel, comm = model.panel, model.comm
-        self.comm = comm
-        self.names = list(panel.monitors)
-        self.points = np.array([panel.monitors[k] for k in self.names], dtype=float).reshape(-1, 3)
-        cells = compat.locate_points(model.pmesh.mesh, self.points)
-        found = comm.allgather(cells >= 0)
-        owner = [next((r for r in range(comm.size) if found[r][i]), -1)
-                 for i in range(len(self.names))]
-        missing = [k for k, o in zip(self.names, owner) if o < 0]
-        if missing:
-            raise InputError(panel.name, f"monitor point(s) {', '.join(missing)} lie outside "
-                             "the panel")
-        self.mine = np.array([o == comm.rank for o in owner], dtype=bool)
-        self.cells = np.where(self.mine, cells, -1)
-
-    def values(self, u) -> np.ndarray:
-        """(n_monitors * 3,) displacement components, identical on every rank."""
-        out = np.zeros((len(self.names), 3))
-        if len(self.names):
-            vals = compat.evaluate(u, self.points, self.cells)
-            out[self.mine] = vals[self.mine]
-        return self.comm.allreduce(out, op=MPI.SUM).ravel()
 
 
 # --- checkpoint files -------------------------------------------------------------------------

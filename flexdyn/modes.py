@@ -151,3 +151,31 @@ def _fix_sign(vec: PETSc.Vec) -> None:
     hi_idx, hi_val = vec.max()
     if abs(lo_val) > abs(hi_val) * (1 + 1e-9):
         vec.scale(-1.0)
+
+
+class MonitorProbe:
+    """Values of a panel's displacement at its monitor points, from the owning process."""
+
+    def __init__(self, model: PanelModel):
+        panel, comm = model.panel, model.comm
+        self.comm = comm
+        self.names = list(panel.monitors)
+        self.points = np.array([panel.monitors[k] for k in self.names], dtype=float).reshape(-1, 3)
+        cells = compat.locate_points(model.pmesh.mesh, self.points)
+        found = comm.allgather(cells >= 0)
+        owner = [next((r for r in range(comm.size) if found[r][i]), -1)
+                 for i in range(len(self.names))]
+        missing = [k for k, o in zip(self.names, owner) if o < 0]
+        if missing:
+            raise InputError(panel.name, f"monitor point(s) {', '.join(missing)} lie outside "
+                             "the panel")
+        self.mine = np.array([o == comm.rank for o in owner], dtype=bool)
+        self.cells = np.where(self.mine, cells, -1)
+
+    def values(self, u) -> np.ndarray:
+        """(n_monitors * 3,) displacement components, identical on every rank."""
+        out = np.zeros((len(self.names), 3))
+        if len(self.names):
+            vals = compat.evaluate(u, self.points, self.cells)
+            out[self.mine] = vals[self.mine]
+        return self.comm.allreduce(out, op=MPI.SUM).ravel()

@@ -28,7 +28,7 @@ from petsc4py import PETSc
 
 from . import compat
 from .errors import NumericalError
-from .modes import Modes, PanelModel, build_panel_model, solve_modes
+from .modes import Modes, MonitorProbe, PanelModel, build_panel_model, solve_modes
 from .scene import Panel
 
 SCALARS = ("a1", "a2", "a3", "alpha1", "alpha2", "alpha3",
@@ -214,27 +214,15 @@ def _geometric_stiffness(model: PanelModel, vecs: list, forces: list, load_cases
 
 
 def _monitor_modes(model: PanelModel, vecs: list) -> dict:
-    """Mode values (3, n) at each monitor point, gathered from the owning process."""
-
-    panel, comm = model.panel, model.comm
-    names = list(panel.monitors)
-    if not names:
-        return {}
-    points = np.array([panel.monitors[k] for k in names], dtype=float)
-    cells = compat.locate_points(model.pmesh.mesh, points)
-    found = comm.allgather(cells >= 0)
-    owner = [next(r for r in range(comm.size) if found[r][i]) if any(f[i] for f in found) else -1
-             for i in range(len(names))]
-    mine = np.array([o == comm.rank for o in owner])
-    values = np.zeros((len(names), 3, len(vecs)))
+    """Mode values (3, n) at each monitor point (``modes.MonitorProbe``)."""
+    probe = MonitorProbe(model)
     phi = compat.function(model.V)
+    values = np.zeros((len(probe.names) * 3, len(vecs)))
     for j, v in enumerate(vecs):
         v.copy(compat.petsc_vec(phi))
         compat.scatter_forward(phi)
-        vals = compat.evaluate(phi, points, np.where(mine, cells, -1))
-        values[mine, :, j] = vals[mine]
-    values = comm.allreduce(values, op=MPI.SUM)
-    return {k: values[i] for i, k in enumerate(names)}
+        values[:, j] = probe.values(phi)
+    return {k: values[3 * i:3 * i + 3] for i, k in enumerate(probe.names)}
 
 
 # --- cache -----------------------------------------------------------------------------

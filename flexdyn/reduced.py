@@ -6,13 +6,12 @@ softening without the motion-induced geometric stiffness), ``kg`` the paper's.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from .motion import panel_motion
-from .reduce import SCALARS, ReducedPanel
+from .reduce import ReducedPanel
 from .scene import Panel, Scene
 
 MODELS = ("linear", "kg")

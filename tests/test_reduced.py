@@ -2,7 +2,6 @@
 independent reference (mass, a 1D rotating-beam Ritz model, the published behaviour)."""
 
 import json
-import shutil
 import subprocess
 import sys
 
@@ -10,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.linalg import eigh
 
-from conftest import DEMOS, ROOT, beam_scene, run_cli, write_scene
+from conftest import DEMOS, beam_scene, run_cli, write_scene
 from flexdyn.reduce import SCALARS, reduced_operators
 from flexdyn.scene import load_scene
 
@@ -174,7 +173,6 @@ def test_campbell_gyroscopic_against_independent_quadratic_eigenproblem(tmp_path
     np.testing.assert_allclose(gyro[0], plain[0], rtol=1e-9)
     panel = load_scene(path).panels["beam"]
     red = reduced_operators(panel, 6, ("w33",))
-    axis = np.array([0.0, 0.0, 1.0])
     n = red.n
     for Om, row in zip((45.0, 90.0), gyro[1:]):
         K = np.diag(red.eigenvalues) + Om ** 2 * (red.spin[2] + red.geometric[SCALARS.index("w33")])
