@@ -216,6 +216,9 @@ def _chunk_operators(system: LinearSystem, mass: np.ndarray, coef: GeneralizedAl
         raise ValueError(f"evaluate returned shapes {C.shape}, {K.shape}, {Q.shape} for "
                          f"{nt} times and n = {n}")
     if not (_is_constant(C) and _is_constant(K)):
+        prepare()
+        if _COMPILED_VARYING is not None:   # solve each step in the compiled loop instead
+            return None, tuple(np.ascontiguousarray(X) for X in (C, K, Q))
         return _step_operators(mass, C, K, Q, coef, dt)
     S_inv, G1 = _step_operators(mass, C[:1], K[:1], Q[:1], coef, dt)
     if _is_constant(Q):
@@ -278,6 +281,59 @@ def _advance_kernel(Z, S_inv, G, newmark):  # pragma: no cover - compiled by num
                 Z[k + 1, 1 + r * n + i] = acc
 
 
+def _advance_varying_kernel(Z, C, K, Q, mass, newmark, am, h, dt, beta, gamma):  # pragma: no cover
+    """Steps of a chunk whose C, K change every step, for numba: S_k and the right-hand
+    side of :func:`_step_operators` formed in place and solved by Gaussian elimination
+    with partial pivoting (no stacks of inverses)."""
+    nt = Z.shape[0] - 1
+    n = C.shape[1]
+    S = np.empty((n, n))
+    rhs = np.empty(n)
+    wd = np.empty(n)
+    wv = np.empty(n)
+    cs, ks, ms = h * gamma, h * dt * beta, 1.0 - am
+    kd, cv = h * dt * (0.5 - beta), h * (1.0 - gamma)
+    for k in range(nt):
+        for i in range(n):
+            d_i = Z[k, 1 + i]
+            v_i = Z[k, 1 + n + i]
+            a_i = Z[k, 1 + 2 * n + i]
+            wd[i] = d_i + h * v_i + kd * a_i
+            wv[i] = v_i + cv * a_i
+        for i in range(n):
+            acc = Q[k, i]
+            for j in range(n):
+                acc -= K[k, i, j] * wd[j] + C[k, i, j] * wv[j] + am * mass[i, j] * Z[k, 1 + 2 * n + j]
+                S[i, j] = ms * mass[i, j] + cs * C[k, i, j] + ks * K[k, i, j]
+            rhs[i] = acc
+        for c in range(n):                      # forward elimination, partial pivoting
+            p = c
+            big = abs(S[c, c])
+            for r in range(c + 1, n):
+                if abs(S[r, c]) > big:
+                    big, p = abs(S[r, c]), r
+            if p != c:
+                for j in range(c, n):
+                    S[c, j], S[p, j] = S[p, j], S[c, j]
+                rhs[c], rhs[p] = rhs[p], rhs[c]
+            for r in range(c + 1, n):
+                f = S[r, c] / S[c, c]
+                for j in range(c + 1, n):
+                    S[r, j] -= f * S[c, j]
+                rhs[r] -= f * rhs[c]
+        for i in range(n - 1, -1, -1):          # back substitution into a_{k+1}
+            acc = rhs[i]
+            for j in range(i + 1, n):
+                acc -= S[i, j] * Z[k, 1 + 3 * n + j]
+            Z[k, 1 + 3 * n + i] = acc / S[i, i]
+        for r in range(3):
+            for i in range(n):
+                acc = 0.0
+                for c in range(4):
+                    acc += newmark[r, c] * Z[k, 1 + c * n + i]
+                Z[k + 1, 1 + r * n + i] = acc
+
+
 def _compiled_advance():
     """numba-compiled step loop (numba ships with Debian's DOLFINx, through basix), or None.
 
@@ -290,27 +346,32 @@ def _compiled_advance():
         import numba
     except ImportError:
         return None
-    return numba.njit(cache=True, nogil=True)(_advance_kernel)
+    return (numba.njit(cache=True, nogil=True)(_advance_kernel),
+            numba.njit(cache=True, nogil=True)(_advance_varying_kernel))
 
 
 _COMPILED = None
+_COMPILED_VARYING = None
 _TRIED = False
 
 
 def prepare() -> None:
     """Load (or compile, once per machine) the step loop, outside any timed stage."""
-    global _COMPILED, _TRIED
+    global _COMPILED, _COMPILED_VARYING, _TRIED
     if _TRIED:
         return
     _TRIED = True
     try:
-        _COMPILED = _compiled_advance()
-        if _COMPILED is not None:
+        kernels = _compiled_advance()
+        if kernels is not None:
             n = 1
-            _COMPILED(np.zeros((2, 4 * n + 1)), np.zeros((1, n, n)), np.zeros((1, n, 3 * n + 1)),
-                      np.zeros((3, 4)))
+            kernels[0](np.zeros((2, 4 * n + 1)), np.zeros((1, n, n)), np.zeros((1, n, 3 * n + 1)),
+                       np.zeros((3, 4)))
+            kernels[1](np.zeros((2, 4 * n + 1)), np.zeros((1, n, n)), np.ones((1, n, n)),
+                       np.zeros((1, n)), np.eye(n), np.zeros((3, 4)), 0.0, 1.0, 1.0, 0.25, 0.5)
+            _COMPILED, _COMPILED_VARYING = kernels
     except Exception:  # a broken numba only costs speed
-        _COMPILED = None
+        _COMPILED = _COMPILED_VARYING = None
 
 
 def _advance(Z: np.ndarray, S_inv: np.ndarray, G: np.ndarray, newmark: np.ndarray) -> None:
@@ -471,7 +532,13 @@ def integrate(system: LinearSystem, t_end: float, dt: float, *, rho_inf: float =
             Z = np.empty((k_b - k_a + 1, 4 * n + 1))
             Z[0, :3 * n + 1] = z
             Z[1:, 0] = 1.0
-            _advance(Z, S_inv, G, newmark)
+            if S_inv is None:                 # time-varying chunk, compiled per-step solves
+                C, K, Q = G
+                _COMPILED_VARYING(Z, C, K, Q, np.ascontiguousarray(mass), newmark,
+                                  coef.alpha_m, (1.0 - coef.alpha_f) * h, h, coef.beta,
+                                  coef.gamma)
+            else:
+                _advance(Z, S_inv, G, newmark)
             fail = _first_failure(Z, n, bound)
             k_last = k_b
             if fail is not None:              # Z row j+1 (step k_a+j+1) failed
