@@ -101,7 +101,8 @@ def _run_all(scene: Scene, base: RunOptions, reduced_models: list[str], mode_cou
                 "history": str(Path(res.out.name) / "history.csv"),
                 "errors": (history_errors(res.columns, res.history, ref.columns, ref.history)
                            if s["stable"] else {})})
-            overlays[f"{model} n={n}"] = (res.columns, res.history)
+            if s["stable"]:  # an unstable run is in the table with its reason, not drawn
+                overlays[f"{model} n={n}"] = (res.columns, res.history)
     return ref, entries, overlays
 
 
