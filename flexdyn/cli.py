@@ -341,6 +341,9 @@ def main(argv: list[str] | None = None) -> int:
             scene = load_scene(args.scene)
             status = COMMANDS[args.command](args, scene)
     except FlexdynError as exc:
+        if isinstance(exc, InputError):
+            from .output import discard_unused_dirs
+            discard_unused_dirs()
         if _rank() == 0:
             print(f"flexdyn: error: {exc}", file=sys.stderr, flush=True)
         return exc.exit_status

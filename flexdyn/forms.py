@@ -29,8 +29,11 @@ def quadrature_degree(order: int) -> int:
     return 2 * order
 
 
-def measure(mesh, order: int) -> ufl.Measure:
-    return ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": quadrature_degree(order)})
+def measure(mesh, order: int, degree: int | None = None) -> ufl.Measure:
+    """dx with the quadrature degree of ``quadrature_degree(order)``, or ``degree``; degree 0
+    leaves the choice to FFCx (the naive baseline of the benchmarks)."""
+    degree = quadrature_degree(order) if degree is None else degree
+    return ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": degree} if degree else {})
 
 
 @dataclass

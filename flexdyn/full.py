@@ -78,6 +78,16 @@ class _NewtonFailure(Exception):
     pass
 
 
+def newmark_update(c: GeneralizedAlpha, um, u, v, a, dt):
+    """u, v, a at t_{n+1} from the intermediate displacement u_m = u_{n+1-af} (module
+    docstring). Plain arithmetic, so one definition serves the UFL residual (on Functions
+    and a Constant dt) and the state update (on arrays)."""
+    u1 = (um - c.alpha_f * u) / (1 - c.alpha_f)
+    a1 = (u1 - u - dt * v) / (c.beta * dt ** 2) - (1 / (2 * c.beta) - 1) * a
+    v1 = v + dt * ((1 - c.gamma) * a + c.gamma * a1)
+    return u1, v1, a1
+
+
 def _motion_at(scene: Scene, panel: Panel, t: np.ndarray) -> np.ndarray:
     """(nt, 9): acc_origin, omega, alpha of the panel's axes at times t."""
     m = panel_motion(scene, panel, np.atleast_1d(np.asarray(t, dtype=float)))
@@ -106,9 +116,8 @@ class PanelStepper:
         self.um = compat.function(V)
         self.dt_c = compat.constant(mesh, 1.0)
         self.motion = f.motion
-        dx = (f.dx if quadrature_degree is None
-              else ufl.Measure("dx", domain=mesh, metadata=({"quadrature_degree": quadrature_degree}
-                                                            if quadrature_degree > 0 else {})))
+        dx = f.dx if quadrature_degree is None else forms.measure(mesh, self.panel.mesh.order,
+                                                                  quadrature_degree)
         self.residual_form, self.jacobian_form = self._forms(dx)
         self.R = compat.create_vector(self.residual_form)
         self.J = compat.assemble_matrix(self.jacobian_form, model.bcs, diagonal=1.0)
@@ -125,10 +134,8 @@ class PanelStepper:
     def _forms(self, dx):
         """R(u_m; u_n, v_n, a_n, dt) of (W) at the intermediate time, and dR/du_m."""
         c, f = self.coeffs, self.model.forms
-        af, am, beta, gamma, dt = c.alpha_f, c.alpha_m, c.beta, c.gamma, self.dt_c
-        u1 = (self.um - af * self.u) / (1 - af)
-        a1 = (u1 - self.u - dt * self.v) / (beta * dt ** 2) - (1 / (2 * beta) - 1) * self.a
-        v1 = self.v + dt * ((1 - gamma) * self.a + gamma * a1)
+        af, am = c.alpha_f, c.alpha_m
+        u1, v1, a1 = newmark_update(c, self.um, self.u, self.v, self.a, self.dt_c)
         v_mid = (1 - af) * v1 + af * self.v
         a_mid = (1 - am) * a1 + am * self.a
         R = forms.residual(f.material, f.X, self.um, v_mid, a_mid, f.v, self.motion, dx)
@@ -247,14 +254,9 @@ class PanelStepper:
 
     def _update(self, dt: float) -> None:
         """u, v, a at t_{n+1} from the converged u_m (Newmark relations; ghosts included)."""
-        c = self.coeffs
-        af, beta, gamma = c.alpha_f, c.beta, c.gamma
-        u, v, a, um = self.u.x.array, self.v.x.array, self.a.x.array, self.um.x.array
-        u1 = (um - af * u) / (1 - af)
-        a1 = (u1 - u - dt * v) / (beta * dt * dt) - (1 / (2 * beta) - 1) * a
-        v += dt * ((1 - gamma) * a + gamma * a1)
-        a[:] = a1
-        u[:] = u1
+        u, v, a = self.u.x.array, self.v.x.array, self.a.x.array
+        u1, v1, a1 = newmark_update(self.coeffs, self.um.x.array, u, v, a, dt)
+        u[:], v[:], a[:] = u1, v1, a1
 
     # --- checkpoint state -----------------------------------------------------------------
 

@@ -36,6 +36,7 @@ for bit (elsewhere to rounding).
 from __future__ import annotations
 
 import math
+import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from itertools import repeat
@@ -217,7 +218,7 @@ def _chunk_operators(system: LinearSystem, mass: np.ndarray, coef: GeneralizedAl
                          f"{nt} times and n = {n}")
     if not (_is_constant(C) and _is_constant(K)):
         prepare()
-        if _COMPILED_VARYING is not None:   # solve each step in the compiled loop instead
+        if _COMPILED:                         # solve each step in the compiled loop instead
             return None, tuple(np.ascontiguousarray(X) for X in (C, K, Q))
         return _step_operators(mass, C, K, Q, coef, dt)
     S_inv, G1 = _step_operators(mass, C[:1], K[:1], Q[:1], coef, dt)
@@ -252,6 +253,35 @@ def _advance_numpy(Z: np.ndarray, S_inv: np.ndarray, G: np.ndarray, newmark: np.
 
 
 
+def _numba_jit():
+    """numba's cached ``njit`` (numba ships with Debian's DOLFINx, through basix), or None.
+
+    ``FLEXDYN_NO_NUMBA=1`` disables it."""
+    if os.environ.get("FLEXDYN_NO_NUMBA"):
+        return None
+    try:
+        import numba
+    except ImportError:
+        return None
+    return numba.njit(cache=True, nogil=True)
+
+
+_JIT = _numba_jit()
+_kernel = _JIT if _JIT is not None else (lambda f: f)   # compiled loops, used only with numba
+
+
+@_kernel
+def _newmark_next(Z, k, newmark, n):  # pragma: no cover - compiled by numba
+    """Row k+1's [d, v, a] = newmark @ row k's [d, v, a, a1] (both kernels end a step so)."""
+    for r in range(3):
+        for i in range(n):
+            acc = 0.0
+            for c in range(4):
+                acc += newmark[r, c] * Z[k, 1 + c * n + i]
+            Z[k + 1, 1 + r * n + i] = acc
+
+
+@_kernel
 def _advance_kernel(Z, S_inv, G, newmark):  # pragma: no cover - compiled by numba
     """The loop of :func:`_advance_numpy` written out for numba (same arithmetic)."""
     nt = Z.shape[0] - 1
@@ -273,14 +303,10 @@ def _advance_kernel(Z, S_inv, G, newmark):  # pragma: no cover - compiled by num
             for j in range(n):
                 acc += sk[i, j] * rhs[j]
             Z[k, m + i] = acc
-        for r in range(3):
-            for i in range(n):
-                acc = 0.0
-                for c in range(4):
-                    acc += newmark[r, c] * Z[k, 1 + c * n + i]
-                Z[k + 1, 1 + r * n + i] = acc
+        _newmark_next(Z, k, newmark, n)
 
 
+@_kernel
 def _advance_varying_kernel(Z, C, K, Q, mass, newmark, am, h, dt, beta, gamma):  # pragma: no cover
     """Steps of a chunk whose C, K change every step, for numba: S_k and the right-hand
     side of :func:`_step_operators` formed in place and solved by Gaussian elimination
@@ -326,60 +352,46 @@ def _advance_varying_kernel(Z, C, K, Q, mass, newmark, am, h, dt, beta, gamma): 
             for j in range(i + 1, n):
                 acc -= S[i, j] * Z[k, 1 + 3 * n + j]
             Z[k, 1 + 3 * n + i] = acc / S[i, i]
-        for r in range(3):
-            for i in range(n):
-                acc = 0.0
-                for c in range(4):
-                    acc += newmark[r, c] * Z[k, 1 + c * n + i]
-                Z[k + 1, 1 + r * n + i] = acc
+        _newmark_next(Z, k, newmark, n)
 
 
-def _compiled_advance():
-    """numba-compiled step loop (numba ships with Debian's DOLFINx, through basix), or None.
-
-    ``FLEXDYN_NO_NUMBA=1`` disables it."""
-    import os
-
-    if os.environ.get("FLEXDYN_NO_NUMBA"):
-        return None
-    try:
-        import numba
-    except ImportError:
-        return None
-    return (numba.njit(cache=True, nogil=True)(_advance_kernel),
-            numba.njit(cache=True, nogil=True)(_advance_varying_kernel))
-
-
-_COMPILED = None
-_COMPILED_VARYING = None
+_COMPILED = False   # whether the compiled loops load and run here (set by prepare)
 _TRIED = False
 
 
 def prepare() -> None:
-    """Load (or compile, once per machine) the step loop, outside any timed stage."""
-    global _COMPILED, _COMPILED_VARYING, _TRIED
+    """Load (or compile, once per machine) the step loops, outside any timed stage."""
+    global _COMPILED, _TRIED
     if _TRIED:
         return
     _TRIED = True
+    if _JIT is None:
+        return
     try:
-        kernels = _compiled_advance()
-        if kernels is not None:
-            n = 1
-            kernels[0](np.zeros((2, 4 * n + 1)), np.zeros((1, n, n)), np.zeros((1, n, 3 * n + 1)),
-                       np.zeros((3, 4)))
-            kernels[1](np.zeros((2, 4 * n + 1)), np.zeros((1, n, n)), np.ones((1, n, n)),
-                       np.zeros((1, n)), np.eye(n), np.zeros((3, 4)), 0.0, 1.0, 1.0, 0.25, 0.5)
-            _COMPILED, _COMPILED_VARYING = kernels
+        n = 1
+        _advance_kernel(np.zeros((2, 4 * n + 1)), np.zeros((1, n, n)),
+                        np.zeros((1, n, 3 * n + 1)), np.zeros((3, 4)))
+        _advance_varying_kernel(np.zeros((2, 4 * n + 1)), np.zeros((1, n, n)), np.ones((1, n, n)),
+                                np.zeros((1, n)), np.eye(n), np.zeros((3, 4)), 0.0, 1.0, 1.0,
+                                0.25, 0.5)
+        _COMPILED = True
     except Exception:  # a broken numba only costs speed
-        _COMPILED = _COMPILED_VARYING = None
+        _COMPILED = False
 
 
-def _advance(Z: np.ndarray, S_inv: np.ndarray, G: np.ndarray, newmark: np.ndarray) -> None:
-    """Run the steps of one chunk in place (compiled loop when numba is available)."""
+def _advance(Z: np.ndarray, operators: tuple, newmark: np.ndarray, mass: np.ndarray,
+             coef: GeneralizedAlpha, dt: float) -> None:
+    """Run the steps of one chunk in place, from :func:`_chunk_operators`' output:
+    (S^-1, G), or (None, (C, K, Q)) for a time-varying chunk solved step by step."""
     prepare()
-    if _COMPILED is not None:
-        _COMPILED(Z, np.ascontiguousarray(S_inv), np.ascontiguousarray(G),
-                  np.ascontiguousarray(newmark))
+    S_inv, G = operators
+    if S_inv is None:
+        C, K, Q = G
+        _advance_varying_kernel(Z, C, K, Q, np.ascontiguousarray(mass), newmark, coef.alpha_m,
+                                (1.0 - coef.alpha_f) * dt, dt, coef.beta, coef.gamma)
+    elif _COMPILED:
+        _advance_kernel(Z, np.ascontiguousarray(S_inv), np.ascontiguousarray(G),
+                        np.ascontiguousarray(newmark))
     else:
         _advance_numpy(Z, S_inv, G, newmark)
 
@@ -532,13 +544,7 @@ def integrate(system: LinearSystem, t_end: float, dt: float, *, rho_inf: float =
             Z = np.empty((k_b - k_a + 1, 4 * n + 1))
             Z[0, :3 * n + 1] = z
             Z[1:, 0] = 1.0
-            if S_inv is None:                 # time-varying chunk, compiled per-step solves
-                C, K, Q = G
-                _COMPILED_VARYING(Z, C, K, Q, np.ascontiguousarray(mass), newmark,
-                                  coef.alpha_m, (1.0 - coef.alpha_f) * h, h, coef.beta,
-                                  coef.gamma)
-            else:
-                _advance(Z, S_inv, G, newmark)
+            _advance(Z, (S_inv, G), newmark, mass, coef, h)
             fail = _first_failure(Z, n, bound)
             k_last = k_b
             if fail is not None:              # Z row j+1 (step k_a+j+1) failed

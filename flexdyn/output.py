@@ -20,12 +20,17 @@ def is_root() -> bool:
     return MPI.COMM_WORLD.rank == 0
 
 
+_CREATED: list[Path] = []   # run directories this process made (see discard_unused_dirs)
+
+
 def prepare_output_dir(path: Path) -> Path:
     """Create ``path`` and prove it writable before any work starts (else InputError)."""
     path = Path(path)
     ok, reason = True, ""
     if is_root():
         try:
+            if not path.exists():
+                _CREATED.append(path)
             path.mkdir(parents=True, exist_ok=True)
             probe = path / f".write-test-{os.getpid()}"
             probe.write_text("")
@@ -36,6 +41,18 @@ def prepare_output_dir(path: Path) -> Path:
     if not ok:
         raise InputError(str(path), f"output directory cannot be written ({reason})")
     return path
+
+
+def discard_unused_dirs() -> None:
+    """Remove the run directories this process created and left empty: bad input found
+    after the directory was claimed (e.g. a step count only known after the offline stage)
+    still writes nothing."""
+    while _CREATED:
+        path = _CREATED.pop()
+        try:
+            path.rmdir()          # only if empty
+        except OSError:
+            pass
 
 
 def write_json_atomic(path: Path, data: dict) -> None:

@@ -53,7 +53,6 @@ class ReducedPanel:
     load_cases: tuple                # scalars whose K_G^c was computed
     monitor_modes: dict              # monitor -> (3, n) mode values at the point
     mode_peak: np.ndarray            # (n,) max |phi_i| over the mesh
-    mass: float                      # panel mass
     n_dofs: int
     modal_residuals: np.ndarray
     static_residuals: dict
@@ -165,14 +164,12 @@ def reduce_panel(model: PanelModel, modes: Modes, load_cases: tuple[str, ...]) -
     monitor_modes = _monitor_modes(model, vecs)
     peak = np.array([comm.allreduce(np.abs(v.array).max() if v.array.size else 0.0, op=MPI.MAX)
                      for v in vecs])
-    p = model.panel
-    total_mass = p.material.rho * p.length * p.width * p.thickness  # the box
     t3 = time.perf_counter()
     return ReducedPanel(
         panel=model.panel.name, key=operator_key(model.panel, n), eigenvalues=modes.eigenvalues,
         gyroscopic=gyro, coupling=coupling, spin=spin, load=load, geometric=geometric,
         load_cases=tuple(c for c in SCALARS if c in load_cases), monitor_modes=monitor_modes,
-        mode_peak=peak, mass=total_mass, n_dofs=modes.n_dofs, modal_residuals=modes.residuals,
+        mode_peak=peak, n_dofs=modes.n_dofs, modal_residuals=modes.residuals,
         static_residuals=residuals,
         timings={"projections": (t1 - t0) + (t3 - t2), "static_solves": t2 - t1})
 
@@ -239,7 +236,7 @@ def save_reduced(red: ReducedPanel, path: Path) -> None:
     data["monitor_values"] = (np.array([red.monitor_modes[k] for k in names])
                               if names else np.zeros((0, 3, red.n)))
     meta = {"panel": red.panel, "key": red.key, "load_cases": list(red.load_cases),
-            "monitors": names, "mass": red.mass, "n_dofs": red.n_dofs,
+            "monitors": names, "n_dofs": red.n_dofs,
             "static_residuals": red.static_residuals, "timings": red.timings}
     data["meta"] = np.array(json.dumps(meta))
     tmp = path.with_name(path.name + f".{os.getpid()}.tmp.npz")
@@ -253,7 +250,7 @@ def load_reduced(path: Path) -> ReducedPanel:
         arrays = {k: z[k] for k in _ARRAYS}
         monitors = {k: z["monitor_values"][i] for i, k in enumerate(meta["monitors"])}
     return ReducedPanel(panel=meta["panel"], key=meta["key"], load_cases=tuple(meta["load_cases"]),
-                        monitor_modes=monitors, mass=meta["mass"], n_dofs=meta["n_dofs"],
+                        monitor_modes=monitors, n_dofs=meta["n_dofs"],
                         static_residuals=meta["static_residuals"], timings=meta["timings"],
                         from_cache=True, **arrays)
 

@@ -106,12 +106,7 @@ def run_reduced(scene: Scene, opts: RunOptions) -> RunResult:
     prepare_integrator()
     t_offline += time.perf_counter() - t0
     dt = opts.dt or scene.dt or default_dt(list(reduced.values()), t_end)
-    try:
-        check_step_count(scene, t_end, dt, "t_end")
-    except InputError:
-        if output.is_root() and out.is_dir() and not any(out.iterdir()):
-            out.rmdir()  # bad input writes nothing
-        raise
+    check_step_count(scene, t_end, dt, "t_end")
     rho_inf = opts.rho_inf if opts.rho_inf is not None else scene.rho_inf
     every = output_every(dt, t_end, opts.output_dt or scene.output_dt)
 
