@@ -36,7 +36,7 @@ def say(*args, **kw) -> None:
     from mpi4py import MPI
 
     if MPI.COMM_WORLD.rank == 0:
-        print(*args, **kw, flush=True)
+        print(*args, **{"flush": True, **kw})
 
 
 def run_case(scene, panel, dt: float, t0: float, steps: int, naive: bool) -> dict:
