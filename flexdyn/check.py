@@ -32,7 +32,8 @@ def critical_spin(red, axis: np.ndarray) -> float | None:
 
 
 def check_scene(scene: Scene, n: int | None = None, use_cache: bool = True,
-                dt: float | None = None, modal_derivatives: int | None = None) -> dict:
+                dt: float | None = None, modal_derivatives: int | None = None,
+                solver: str = "auto") -> dict:
     """Per panel: the stiffness's definiteness with and without K_G over the run, the step
     that resolves the modes, mesh and solver quality, and the nl model's basis
     (:func:`nl_view`); the warnings they give."""
@@ -40,7 +41,8 @@ def check_scene(scene: Scene, n: int | None = None, use_cache: bool = True,
     report = {"scene": scene.name, "t_end": t_end, "panels": {}, "warnings": []}
     for panel in scene.panels.values():
         cases = active_scalars(scene, panel, t_end)
-        red = reduced_operators(panel, n or panel.n_modes, cases, use_cache=use_cache)
+        red = reduced_operators(panel, n or panel.n_modes, cases, use_cache=use_cache,
+                                solver=solver)
         with_kg = definiteness(ReducedSystem(red, scene, panel, True), t_end)
         without = definiteness(ReducedSystem(red, scene, panel, False), t_end)
         entry = _panel_entry(scene, panel, red, cases, with_kg, without, t_end)

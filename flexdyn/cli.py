@@ -84,6 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = command("modes", "vibration modes of every panel (SLEPc)")
     p.add_argument("--n", type=_count, default=None, help="modes per panel (default: the scene's n_modes)")
+    _solver_argument(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
     _run_arguments(command("run", "simulate a scene with a reduced or the full-order model"))
@@ -117,7 +118,18 @@ def _run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resume", type=Path, default=None, metavar="DIR",
                    help="continue an interrupted run in DIR (models " + ", ".join(
                        m.name for m in models.REGISTRY.values() if m.capabilities.resume) + ")")
+    _solver_argument(p)
     p.add_argument("--json", action="store_true", help="print summary.json on stdout")
+
+
+def _solver_argument(p: argparse.ArgumentParser) -> None:
+    from .driver import SOLVER_METHODS
+
+    p.add_argument("--solver", choices=SOLVER_METHODS, default="auto",
+                   help="finite-element linear solves (full model's Newton steps, modal and "
+                        "static solves): direct (MUMPS), iterative (Krylov + BoomerAMG), or "
+                        "auto (default: direct where its factor fits in memory). PETSc options "
+                        "under -flexdyn_newton_, -flexdyn_stiffness_, -flexdyn_mass_ override")
 
 
 def _derivatives(text: str) -> int:
@@ -163,6 +175,7 @@ def _other_commands(command) -> None:
                    "1e-3,1e-4,1e-5): every model at each; the reference runs tighter than any")
     p.add_argument("--out", type=Path, default=None, help="report directory (default results/SCENE-compare)")
     p.add_argument("--no-cache", action="store_true")
+    _solver_argument(p)
     p.add_argument("--json", action="store_true", help="print report.json")
     p = command("check", "stability and accuracy report before a run (linear, kg, and the "
                 "nl model's basis)")
@@ -171,6 +184,7 @@ def _other_commands(command) -> None:
                    help="the nl basis to report on (default the nl model's)")
     p.add_argument("--dt", type=_positive("--dt"), default=None, help="the step you plan to use (s)")
     p.add_argument("--no-cache", action="store_true")
+    _solver_argument(p)
     p.add_argument("--json", action="store_true")
     # --- render, init (no scene argument; see SCENELESS) ---
     p = command("render", "picture (PNG) or animation (GIF) of a run's deformed panels in "
@@ -238,7 +252,7 @@ def cmd_check(args, scene) -> int:
     from .check import check_scene, format_report
 
     report = check_scene(scene, n=args.n, use_cache=not args.no_cache, dt=args.dt or scene.dt,
-                         modal_derivatives=args.modal_derivatives)
+                         modal_derivatives=args.modal_derivatives, solver=args.solver)
     say(json.dumps(report, indent=2) if args.json else format_report(report))
     return 0
 
@@ -262,7 +276,8 @@ def cmd_compare(args, scene) -> int:
     rtols = parse_values(args.rtol, "--rtol") if args.rtol is not None else None
     out = args.out or Path("results") / f"{scene.name}-compare"
     report = compare(scene, models, counts, out, t_end=args.t_end, dt=args.dt, rtols=rtols,
-                     use_cache=not args.no_cache, quiet=args.quiet or args.json)
+                     use_cache=not args.no_cache, quiet=args.quiet or args.json,
+                     solver=args.solver)
     if args.json:
         say(json.dumps(report, indent=2))
     else:
@@ -288,7 +303,7 @@ def cmd_modes(args, scene) -> int:
     result = {}
     for panel in scene.panels.values():
         n = args.n or panel.n_modes
-        model = build_panel_model(panel)
+        model = build_panel_model(panel, solver=args.solver)
         modes = solve_modes(model, n)
         result[panel.name] = {"frequencies_hz": modes.frequencies_hz.tolist(),
                               "n_dofs": modes.n_dofs,
@@ -320,7 +335,7 @@ def cmd_run(args, scene) -> int:
                       use_cache=not args.no_cache, rho_inf=args.rho_inf,
                       output_dt=args.output_dt, quiet=args.quiet or args.json,
                       plots=not args.no_plots, fields=args.fields, rtol=args.rtol,
-                      modal_derivatives=args.modal_derivatives)
+                      modal_derivatives=args.modal_derivatives, solver=args.solver)
     if args.resume and args.model == "kg":      # --resume alone: the model that can
         opts.model = models.reference().name
     result = models.run(scene, opts, resume=args.resume)

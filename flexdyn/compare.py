@@ -120,7 +120,8 @@ def monitor_verdicts(errors: dict, model: str, lengths: dict, panels: dict) -> d
 def compare(scene: Scene, models: list[str], mode_counts: list[int], out: Path,
             t_end: float | None = None, dt: float | None = None,
             use_cache: bool = True, quiet: bool = False, rtol: float | None = None,
-            rtols: list[float] | None = None, dts: list[float] | None = None) -> dict:
+            rtols: list[float] | None = None, dts: list[float] | None = None,
+            solver: str = "auto") -> dict:
     """Run the reference model (the registry's, ``full``) once, tighter than any swept
     configuration, and every other model at every mode count and every tolerance
     (``rtols``) or step (``dts``) (:mod:`flexdyn.sweep`); write ``report.json``,
@@ -138,7 +139,8 @@ def compare(scene: Scene, models: list[str], mode_counts: list[int], out: Path,
     except ValueError as exc:
         raise InputError("--rtol", f"{exc}: give --dt or the scene key dt") from None
     out = output.prepare_output_dir(out)
-    base = RunOptions(t_end=t_end, dt=dt, use_cache=use_cache, plots=False, quiet=True)
+    base = RunOptions(t_end=t_end, dt=dt, use_cache=use_cache, plots=False, quiet=True,
+                      solver=solver)
     overlays: dict = {}
     with Stage("compare", 1 + len(configs), enabled=not quiet) as stage:
         ref = _run_reference(scene, base, knobs, out, quiet, stage)

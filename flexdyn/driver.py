@@ -21,12 +21,18 @@ from .errors import InputError, NumericalError
 from .scene import Scene
 
 
+# the methods of the finite-element linear solves (``compat.linear_solver``)
+SOLVER_METHODS = ("auto", "direct", "iterative")
+
+
 @dataclass
 class RunOptions:
     """Options of one run (command line ``flexdyn run``; None: the scene's value).
 
     ``rtol`` asks for error-controlled steps (FORMULATION.md section 9) in every model that
-    has them; ``modal_derivatives`` is the nl model's basis option (``nlbasis.BasisOptions``).
+    has them; ``modal_derivatives`` is the nl model's basis option (``nlbasis.BasisOptions``);
+    ``solver`` the method of the finite-element linear solves (Newton steps of the full model,
+    modal and static solves of the offline stages; ``SOLVER_METHODS``).
     """
 
     model: str = "kg"
@@ -43,6 +49,7 @@ class RunOptions:
     resume: bool = False
     rtol: float | None = None
     modal_derivatives: int | None = None
+    solver: str = "auto"    # linear solves: auto, direct or iterative (compat.linear_solver)
 
 
 @dataclass

@@ -128,7 +128,7 @@ def _setup(scene: Scene, opts: RunOptions, meta: dict | None, comm: MPI.Comm) ->
     t_end, rtol, out, rho_inf = setup.t_end, setup.rtol, setup.out, setup.rho_inf
     coeffs = GeneralizedAlpha.from_rho_inf(rho_inf)
     t0 = time.perf_counter()
-    models = {p.name: build_panel_model(p, comm) for p in scene.panels.values()}
+    models = {p.name: build_panel_model(p, comm, opts.solver) for p in scene.panels.values()}
     dt_nominal = opts.dt or scene.dt or default_full_dt(list(models.values()), t_end)
     check_step_count(scene, t_end, dt_nominal, "t_end")
     n_steps = step_count(t_end, dt_nominal)
@@ -423,6 +423,7 @@ def _summary(run: FullRun, rec: _Recorder, t_online: float, reason: str,
         "n_dofs": {n: m.n_dofs for n, m in run.models.items()},
         **loads.summary_peaks(run.scene, run.columns, data),  # peaks, load_peaks, torques
         "newton": _newton_summary(steppers),
+        "linear_solver": {n: st.newton.method for n, st in steppers.items()},
         "mpi_processes": run.comm.size, "resumed": run.meta is not None,
     })
     return summary

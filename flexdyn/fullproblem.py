@@ -137,7 +137,8 @@ class GeneralizedAlphaProblem:
         M = compat.assemble_matrix(compat.compile_form(f.mass()), self.bcs, diagonal=1.0)
         b = compat.assemble_vector(compat.compile_form(f.rigid_inertia()), self.bcs)
         b.scale(-1.0)
-        ksp = compat.lu_solver(M, self.comm, prefix="flexdyn_mass_")
+        ksp = compat.linear_solver(M, self.model.V, self.model.solver, "mass",
+                                   prefix="flexdyn_mass_")
         for w in (self.u, self.v, self.a, self.um):
             w.x.array[:] = 0.0
         ksp.solve(b, compat.petsc_vec(self.a))

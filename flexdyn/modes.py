@@ -33,6 +33,7 @@ class PanelModel:
     K: PETSc.Mat
     M: PETSc.Mat
     timings: dict = field(default_factory=dict)
+    solver: str = "auto"   # linear solvers: auto, direct or iterative (compat.linear_solver)
 
     @property
     def comm(self) -> MPI.Comm:
@@ -44,9 +45,9 @@ class PanelModel:
         return compat.global_size(self.V)
 
 
-def build_panel_model(panel: Panel, comm=None) -> PanelModel:
+def build_panel_model(panel: Panel, comm=None, solver: str = "auto") -> PanelModel:
     """Mesh the panel, build its space and forms, assemble K_e and M (``comm``: default
-    MPI.COMM_WORLD)."""
+    MPI.COMM_WORLD; ``solver``: the method of its linear solves, ``compat.linear_solver``)."""
     from . import compat
     from .forms import PanelForms
 
@@ -61,7 +62,7 @@ def build_panel_model(panel: Panel, comm=None) -> PanelModel:
     M = compat.assemble_matrix(compat.compile_form(forms.mass()), bcs, diagonal=0.0)
     t2 = time.perf_counter()
     return PanelModel(panel, pmesh, V, forms, bcs, K, M,
-                      timings={"mesh": t1 - t0, "assemble": t2 - t1})
+                      timings={"mesh": t1 - t0, "assemble": t2 - t1}, solver=solver)
 
 
 @dataclass
@@ -82,8 +83,10 @@ class Modes:
 
 def _eigensolver(model: PanelModel, n: int, tol: float):
     """SLEPc Krylov-Schur for the n eigenvalues of K_e phi = lambda M phi nearest zero, by
-    shift-invert about zero with a MUMPS factorization."""
+    shift-invert about zero (a MUMPS factorization, or CG + BoomerAMG: ``model.solver``)."""
     from slepc4py import SLEPc
+
+    from . import compat
 
     eps = SLEPc.EPS().create(model.comm)
     eps.setOperators(model.K, model.M)
@@ -96,12 +99,18 @@ def _eigensolver(model: PanelModel, n: int, tol: float):
     st = eps.getST()
     st.setType(SLEPc.ST.Type.SINVERT)
     st.setShift(0.0)
-    ksp = st.getKSP()
-    ksp.setType("preonly")
-    pc = ksp.getPC()
-    pc.setType("lu")
-    pc.setFactorSolverType("mumps")
+    compat.configure_st_solver(st, model.K, model.V, model.solver)
     return eps
+
+
+def solve_failure_cause(model: PanelModel) -> str:
+    """Why a solve with K_e most likely failed, for the message of a NumericalError."""
+    from . import compat
+
+    if compat.choose_solver(model.V, model.solver, "stiffness") == "iterative":
+        return ("the iterative solver (CG + BoomerAMG) did not converge on K_e, which thin "
+                "panels make too ill-conditioned for it: use --solver direct")
+    return "singular stiffness?"
 
 
 def solve_modes(model: PanelModel, n: int, tol: float = 1e-13) -> Modes:
@@ -119,9 +128,8 @@ def solve_modes(model: PanelModel, n: int, tol: float = 1e-13) -> Modes:
     try:
         eps.solve()
     except PETSc.Error as exc:  # e.g. MUMPS on a singular (unclamped) stiffness
-        raise NumericalError(model.panel.name, None,
-                             f"modal solve failed in SLEPc/PETSc (error {exc.ierr}): "
-                             "singular stiffness?") from None
+        raise NumericalError(model.panel.name, None, "modal solve failed in SLEPc/PETSc "
+                             f"(error {exc.ierr}): {solve_failure_cause(model)}") from None
     nconv = eps.getConverged()
     if nconv < n:
         raise NumericalError(model.panel.name, None,

@@ -44,7 +44,9 @@ class NewtonStats:
 
     ``steps`` are the accepted steps, ``rejected_steps`` those redone smaller by the error
     control, ``step_cuts`` those halved after a Newton failure; ``smallest_step`` and
-    ``largest_step`` the extreme accepted step sizes (0 before the first step)."""
+    ``largest_step`` the extreme accepted step sizes (0 before the first step);
+    ``krylov_iterations`` the iterative linear solver's, over all Newton iterations (0 with
+    the direct solver)."""
 
     iterations: int = 0
     jacobian_factorizations: int = 0
@@ -53,6 +55,7 @@ class NewtonStats:
     rejected_steps: int = 0
     smallest_step: float = 0.0
     largest_step: float = 0.0
+    krylov_iterations: int = 0
 
     def accepted(self, dt: float) -> None:
         self.steps += 1
@@ -81,14 +84,16 @@ class Problem(Protocol):
 
 
 class ModifiedNewton:
-    """Modified Newton on a :class:`Problem` with a MUMPS LU of its Jacobian."""
+    """Modified Newton on a :class:`Problem`, solving with ``ksp`` on its Jacobian (default
+    a MUMPS LU; ``compat.linear_solver`` gives the iterative one)."""
 
     def __init__(self, problem: Problem, settings: NewtonSettings, atol: float,
-                 stats: NewtonStats | None = None):
+                 stats: NewtonStats | None = None, ksp: PETSc.KSP | None = None):
         self.problem, self.settings, self.atol = problem, settings, atol
         self.stats = stats or NewtonStats()
         self.J = problem.J
-        self.ksp = compat.lu_solver(self.J, problem.comm)
+        self.ksp = ksp or compat.lu_solver(self.J, problem.comm)
+        self.method = compat.solver_method(self.ksp)
         self.du = self.J.createVecRight()
         self.jac_u = problem.unknown().copy()
         self.jac_motion: np.ndarray | None = None
@@ -119,6 +124,8 @@ class ModifiedNewton:
             except PETSc.Error as exc:  # singular Jacobian: cut the step like a failure
                 raise NewtonFailure(f"linear solve failed (PETSc error {exc.ierr})") from None
             self.stats.iterations += 1
+            if self.method == "iterative":
+                self.stats.krylov_iterations += self.ksp.getIterationNumber()
             on_this_jacobian += 1
             x.axpy(-1.0, self.du)
             p.update_ghosts()

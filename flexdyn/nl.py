@@ -602,7 +602,8 @@ def offline_nl(scene: Scene, opts: RunOptions, t_end: float,
             with np.errstate(all="ignore"):     # a non-finite motion is reported online
                 cases[panel.name] = active_scalars(scene, panel, t_end)
             bases[panel.name] = nonlinear_operators(panel, n_modes(panel, opts), cases[panel.name],
-                                                    options, use_cache=opts.use_cache)
+                                                    options, use_cache=opts.use_cache,
+                                                    solver=opts.solver)
     prepare()
     return bases, cases, time.perf_counter() - t0
 

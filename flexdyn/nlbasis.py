@@ -406,9 +406,10 @@ def load_basis(path: Path) -> NonlinearBasis:
 def nonlinear_operators(panel: Panel, n: int, load_cases: tuple,
                         options: BasisOptions = BasisOptions(), *,
                         comm: MPI.Comm | None = None, use_cache: bool = True,
-                        cache_dir: Path | None = None) -> NonlinearBasis:
+                        cache_dir: Path | None = None, solver: str = "auto") -> NonlinearBasis:
     """The panel's nl operators with n modes and the given load cases, from the cache when
-    possible (then no finite-element work is done and its stack is not imported)."""
+    possible (then no finite-element work is done and its stack is not imported;
+    ``solver``: the method of the modal and static solves, ``compat.linear_solver``)."""
     key = basis_key(panel, n, load_cases, options)
     path = basis_path(panel, key, cache_dir)
     t0 = time.perf_counter()
@@ -416,7 +417,7 @@ def nonlinear_operators(panel: Panel, n: int, load_cases: tuple,
     if cached is not None:
         cached.timings = {"cache_load": time.perf_counter() - t0}
         return cached
-    model = build_panel_model(panel, comm)
+    model = build_panel_model(panel, comm, solver)
     modes = solve_modes(model, n)
     basis = build_basis(model, modes, load_cases, options)
     basis.timings.update(model.timings)

@@ -261,7 +261,11 @@ class StaticSolver:
         from . import compat
 
         self.model, self.compat = model, compat
-        self.ksp = compat.lu_solver(model.K, model.comm)
+        self.ksp = compat.linear_solver(model.K, model.V, model.solver, "stiffness")
+        self.cause = ("the iterative solver (CG + BoomerAMG) did not converge on K_e, which "
+                      "thin panels make too ill-conditioned for it: use --solver direct"
+                      if compat.solver_method(self.ksp) == "iterative"
+                      else "singular stiffness?")
         self.residuals = {}
 
     def solve(self, b: PETSc.Vec, name: str, what: str | None = None) -> PETSc.Vec:
@@ -276,7 +280,7 @@ class StaticSolver:
             self.ksp.solve(b, x)
         except PETSc.Error as exc:
             raise NumericalError(model.panel.name, None, f"static solve for {what} failed in "
-                                 f"PETSc (error {exc.ierr}): singular stiffness?") from None
+                                 f"PETSc (error {exc.ierr}): {self.cause}") from None
         if self.ksp.getConvergedReason() < 0 or not np.isfinite(x.norm()):
             raise NumericalError(model.panel.name, None,
                                  f"static solve for {what} failed (singular stiffness?)")
@@ -392,9 +396,10 @@ def load_reduced(path: Path) -> ReducedPanel:
 
 def reduced_operators(panel: Panel, n: int, load_cases: tuple[str, ...], *,
                       comm: MPI.Comm | None = None, use_cache: bool = True,
-                      cache_dir: Path | None = None) -> ReducedPanel:
+                      cache_dir: Path | None = None, solver: str = "auto") -> ReducedPanel:
     """The panel's reduced operators with ``n`` modes, from the cache when possible (then
-    without importing the finite-element stack; ``comm``: default MPI.COMM_WORLD).
+    without importing the finite-element stack; ``comm``: default MPI.COMM_WORLD;
+    ``solver``: the method of the modal and static solves, ``compat.linear_solver``).
 
     A cached entry is used when it holds every requested load case; otherwise the
     finite-element work is redone for the union of cached and requested cases.
@@ -409,7 +414,7 @@ def reduced_operators(panel: Panel, n: int, load_cases: tuple[str, ...], *,
     wanted = tuple(sorted(set(load_cases) | set(cached.load_cases if cached else ()),
                           key=SCALARS.index))
     t0 = time.perf_counter()
-    model = build_panel_model(panel, comm)
+    model = build_panel_model(panel, comm, solver)
     modes = solve_modes(model, n)
     red = reduce_panel(model, modes, wanted)
     red.timings.update(model.timings)

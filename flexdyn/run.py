@@ -40,7 +40,8 @@ def offline_reduced(scene: Scene, opts: RunOptions, t_end: float) -> tuple[dict,
             active = active_scalars(scene, panel, t_end)
             cases[panel.name] = active if opts.model == "kg" else ()
             reduced[panel.name] = reduced_operators(panel, n_modes(panel, opts),
-                                                    cases[panel.name], use_cache=opts.use_cache)
+                                                    cases[panel.name], use_cache=opts.use_cache,
+                                                    solver=opts.solver)
     return reduced, cases, time.perf_counter() - t0
 
 

@@ -53,7 +53,8 @@ class PanelStepper:
                                            self.problem.um)
         atol = self.settings.atol_scale * self.panel.length * math.sqrt(
             max(compat.global_size(model.V), 1))
-        self.newton = ModifiedNewton(self.problem, self.settings, atol)
+        ksp = compat.linear_solver(self.problem.J, model.V, model.solver, "newton")
+        self.newton = ModifiedNewton(self.problem, self.settings, atol, ksp=ksp)
         self.stats: NewtonStats = self.newton.stats
         self.retry_messages: list[str] = []
 
