@@ -186,6 +186,16 @@ def _start(run: FullRun) -> int:
     return int(meta["step"])
 
 
+FIELD_FRAMES = 200   # field steps a full run writes at most, unless --fields asks for all
+
+
+def field_stride(n_rows: int, every_row: bool) -> int:
+    """Write the field at every k-th history row: 1 with ``--fields``, else enough for at
+    most FIELD_FRAMES steps (an XDMF step costs ~10 ms on the paper's plate, 20 % of its
+    run at 1600 rows; a GIF of ``flexdyn render`` uses 40). The last row always has one."""
+    return 1 if every_row else max(1, math.ceil(n_rows / FIELD_FRAMES))
+
+
 class _Recorder:
     """The run's outputs at the output times: history rows (monitors, clamp loads, drive
     torques) and field steps; the panels that failed (name -> reason) and the time of each
@@ -198,6 +208,8 @@ class _Recorder:
         self.writer = output.HistoryWriter(run.out / "history.csv", run.columns,
                                            append=run.meta is not None)
         self.xdmf = {name: self._open_fields(name, m) for name, m in run.models.items()}
+        self.n_rows = max(1, int(round(run.n_steps / run.every)))
+        self.field_every = field_stride(self.n_rows, run.opts.fields)
 
     def _open_fields(self, name: str, model: PanelModel):
         # HDF5 files of a killed run are usually unreadable, so a resumed run writes its
@@ -232,6 +244,9 @@ class _Recorder:
         self.writer.append(np.array([t]), row[None, :])
         for name in steppers.keys() - self.failed.keys():
             self.last_row[name] = t
+        row_index = int(round(t / (self.run.dt * self.run.every)))
+        if row_index % self.field_every and row_index != self.n_rows:
+            return
         for name, (f, w) in self.xdmf.items():
             if name in self.failed:
                 continue
@@ -425,6 +440,7 @@ def _summary(run: FullRun, rec: _Recorder, t_online: float, reason: str,
         "newton": _newton_summary(steppers),
         "linear_solver": {n: st.newton.method for n, st in steppers.items()},
         "mpi_processes": run.comm.size, "resumed": run.meta is not None,
+        "field_every": rec.field_every,
     })
     return summary
 

@@ -211,3 +211,36 @@ def test_ctrl_c_keeps_history_summary_and_a_resumable_checkpoint(tmp_path, env):
     _, resumed = history(out)
     assert resumed[-1, 0] == pytest.approx(4.0)
     assert np.all(np.diff(resumed[:, 0]) > 0)
+
+
+def test_field_steps_are_thinned_unless_asked_for(tmp_path, env):
+    """Without --fields a full run writes at most full.FIELD_FRAMES field steps (every
+    field_every-th history row and the last), each equal to the history's monitor there;
+    with --fields, one per row."""
+    import json
+
+    import meshio
+
+    from flexdyn.full import FIELD_FRAMES
+
+    scene = coarse_beam(tmp_path, nx=6)
+    args = ["run", scene, "--model", "full", "--t-end", 0.451, "--dt", 1e-3, "--output-dt",
+            1e-3, "--no-plots"]
+    steps = {}
+    for label, extra in (("thin", []), ("all", ["--fields"])):
+        cli(*args, *extra, "--out", tmp_path / label, env=env)
+        summary = json.loads((tmp_path / label / "summary.json").read_text())
+        with meshio.xdmf.TimeSeriesReader(str(tmp_path / label / "fields_beam.xdmf")) as r:
+            r.read_points_cells()
+            steps[label] = [r.read_data(k) for k in range(r.num_steps)]
+        steps[label + "_every"] = summary["field_every"]
+    t_hist, _ = column(tmp_path / "thin", "beam.tip.u2")
+    assert len(t_hist) == 452 and steps["all_every"] == 1 and len(steps["all"]) == 452
+    every = steps["thin_every"]
+    assert every == 3 and len(steps["thin"]) <= FIELD_FRAMES
+    times = [s[0] for s in steps["thin"]]
+    rows = sorted(set(range(0, len(t_hist), every)) | {len(t_hist) - 1})
+    np.testing.assert_allclose(times, t_hist[rows], atol=1e-12)
+    # a thinned field step is the same field as the every-row run's at that time
+    for k, step in enumerate(steps["thin"][::40]):
+        np.testing.assert_allclose(step[1]["u"], steps["all"][3 * 40 * k][1]["u"], rtol=1e-12)
