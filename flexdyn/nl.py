@@ -71,6 +71,12 @@ class StepControl:
         Stop (NumericalError) where the effective tangent stiffness loses definiteness:
         the panel buckles, and the basis, built about the undeformed panel, does not
         follow a post-buckled state. False only warns, as ``kg`` does.
+    indefinite_grace
+        How long (s, summed over the run) the stiffness may be indefinite before that
+        counts as buckling; default 1 / omega_1 of the basis's lowest mode, about the time
+        an unstable mode of that stiffness takes to grow by a factor e. A motion started
+        abruptly (a hub at full speed from t = 0) is indefinite for the first few axial
+        periods, until the centrifugal stretch has built up: a transient, not buckling.
     """
 
     tolerance: float = 1e-5
@@ -79,6 +85,7 @@ class StepControl:
     max_cuts: int = 12
     dt_max_fraction: float = 0.01
     stop_on_indefinite: bool = True
+    indefinite_grace: float | None = None
 
 
 DEFINITENESS = 1e-9  # eigenvalues below -1e-9 lambda_1 count as a loss of definiteness
@@ -276,9 +283,10 @@ def _hermite(t, h, d, v, a, d1, v1, a1, t_out, out, out_v, out_a):  # pragma: no
 
 # settings of the compiled loop, in one float array (``NonlinearPanel.integrate``)
 CFG = ("t_end", "dt", "adaptive", "tolerance", "floor", "dt_min", "dt_max", "rtol", "atol",
-       "max_iterations", "max_cuts", "bound", "shift", "stop_indefinite", "kv")
+       "max_iterations", "max_cuts", "bound", "shift", "stop_indefinite", "kv", "grace")
 _T_END, _DT, _ADAPTIVE, _TOL, _FLOOR, _DT_MIN, _DT_MAX, _RTOL, _ATOL, _MAX_IT, _MAX_CUTS, \
-    _BOUND, _SHIFT, _STOP, _KV = range(len(CFG))
+    _BOUND, _SHIFT, _STOP, _KV, _GRACE = range(len(CFG))
+N_STATS = 12
 
 
 @_kernel
@@ -346,8 +354,10 @@ def _run(grid, gh, ops, packed, coef, cfg, out_t, D_out, V_out, A_out, stats,  #
     """The whole run of one panel from rest (module docstring; ``cfg`` in ``CFG`` order).
     Writes the output rows D_out (and their velocities V_out, accelerations A_out), ``stats`` = [status (0 done, 1 Newton, 2 motion,
     3 bound, 4 indefinite), t, steps, rejected, cuts, iterations, t_indefinite, dt_min,
-    dt_max, rows, t_mid_indefinite] and the intermediate state where the effective
-    stiffness first lost definiteness into ``indef``."""
+    dt_max, rows, t_mid_indefinite, time_indefinite] and the intermediate state where the
+    effective stiffness first lost definiteness into ``indef``; status 4 once it has been
+    indefinite for longer than ``grace`` in all, the run then ending (t and rows) where it
+    first lost definiteness."""
     m = ops[0].shape[0]
     state, work = _workspace(m, packed[0].shape[0], grid.shape[1])
     d, v, a, d1, v1, a1, dm = state
@@ -385,10 +395,13 @@ def _run(grid, gh, ops, packed, coef, cfg, out_t, D_out, V_out, A_out, stats,  #
             _hermite(t, h_try, d, v, a, d1, v1, a1, out_t[k_out], D_out[k_out], V_out[k_out],
                      A_out[k_out])
             k_out += 1
-        if stats[6] < 0.0 and _indefinite(work, cfg[_SHIFT]):
-            stats[6], stats[10] = t + h_try, t + (1.0 - coef[1]) * h_try
-            indef[:] = dm
-            status = 4 if cfg[_STOP] > 0 else 0
+        if _indefinite(work, cfg[_SHIFT]):
+            if stats[6] < 0.0:
+                stats[6], stats[10] = t + h_try, t + (1.0 - coef[1]) * h_try
+                indef[:] = dm
+            stats[11] += h_try
+            if stats[11] > cfg[_GRACE] and cfg[_STOP] > 0:
+                status = 4
         d[:], v[:], a[:] = d1, v1, a1
         t += h_try
         stats[2] += 1
@@ -401,6 +414,10 @@ def _run(grid, gh, ops, packed, coef, cfg, out_t, D_out, V_out, A_out, stats,  #
                     cfg[_DT_MAX])
         elif abs(t - target) <= 1e-9 * dt:
             t, grid_k, h = target, grid_k + 1, dt
+    if status == 4:     # buckled from the first loss of definiteness: the rows after it go
+        t = stats[6]
+        while k_out > 0 and out_t[k_out - 1] > t * (1.0 + 1e-12):
+            k_out -= 1
     stats[0], stats[1], stats[9] = status, t, k_out
 
 
@@ -415,10 +432,11 @@ def prepare() -> None:
     m = 2
     ops = (np.eye(m), np.zeros((3, m, m)), np.zeros((3, m, m)), np.zeros((6, m, m)),
            np.zeros((12, m)), np.zeros((m, m)))
-    cfg = np.array([1.0, 0.5, 1.0, 1e-3, 1e-9, 1e-9, 1.0, 1e-10, 0.0, 5, 3, 1e9, 0.0, 1.0, 0.0])
+    cfg = np.array([1.0, 0.5, 1.0, 1e-3, 1e-9, 1e-9, 1.0, 1e-10, 0.0, 5, 3, 1e9, 0.0, 1.0, 0.0,
+                    1.0])
     _run(np.zeros((8, 9)), 1.0, ops, pack(np.zeros((m, m, m)), np.zeros((m, m, m, m))),
          np.array([0.0, 0.5, 0.25, 0.5]), cfg, np.array([0.0, 1.0]), np.zeros((2, m)),
-         np.zeros((2, m)), np.zeros((2, m)), np.zeros(11), np.zeros(m))
+         np.zeros((2, m)), np.zeros((2, m)), np.zeros(N_STATS), np.zeros(m))
     _COMPILED = True
 
 
@@ -517,7 +535,7 @@ class NonlinearPanel:
         dt_max = control.dt_max_fraction * t_end
         step = dt if dt else min(dt_max, 2 * np.pi / w_min / 200)
         D, V, A = (np.full((len(out_t), self.basis.m), np.nan) for _ in range(3))
-        stats, indef = np.zeros(11), np.zeros(self.basis.m)
+        stats, indef = np.zeros(N_STATS), np.zeros(self.basis.m)
         cfg = {"t_end": t_end, "dt": step, "adaptive": dt is None, "tolerance": control.tolerance,
                "floor": 1e-8 * self.q_scale,
                "dt_min": dt * 2.0 ** -control.max_cuts * 0.99 if dt else 1e-10 * dt_max,
@@ -526,7 +544,8 @@ class NonlinearPanel:
                "bound": RUNAWAY * self.q_scale,
                "shift": DEFINITENESS * float(self.basis.eigenvalues.min()),
                "stop_indefinite": control.stop_on_indefinite,
-               "kv": self.panel.damping.beta}
+               "kv": self.panel.damping.beta,
+               "grace": self._grace(control)}
         _run(grid, gh, self.ops, self.packed,
              np.array([coef.alpha_m, coef.alpha_f, coef.beta, coef.gamma]),
              np.array([float(cfg[k]) for k in CFG]), np.asarray(out_t, float), D, V, A, stats,
@@ -543,10 +562,11 @@ class NonlinearPanel:
                 "dt_max": float(stats[8]) if stats[2] else None,
                 "dt_mean": t_last / stats[2] if stats[2] else None, "motion_grid_dt": gh}
         warnings, definiteness = [], ""
+        info["time_indefinite"] = float(stats[11])
         if stats[6] >= 0:
             definiteness = self._definiteness(float(stats[6]), float(stats[10]), indef)
             if status != 4:
-                warnings.append(f"panel {self.panel.name}: {definiteness}")
+                warnings.append(self._indefinite_warning(stats, indef, control))
         error = None
         if status:
             error = NumericalError(self.panel.name, t_last,
@@ -555,13 +575,35 @@ class NonlinearPanel:
         return PanelTrajectory(np.asarray(out_t[:rows], float), D, status == 0, t_last,
                                error, warnings, info, V, A)
 
-    def _definiteness(self, t: float, t_mid: float, q: np.ndarray) -> str:
+    def _definiteness(self, t: float, t_mid: float, q: np.ndarray,
+                      buckling: bool = True) -> str:
         lam, vec = np.linalg.eigh(self.effective_stiffness(t_mid, q))
         coord = int(np.argmax(np.abs(vec[:, 0])))
-        return (f"the effective tangent stiffness loses definiteness from t = {t:.4g} s "
-                f"(lowest eigenvalue {lam[0]:.4g} (rad/s)^2, mostly "
-                f"{self.coordinate_name(coord)}): the motion-induced loads overcome the "
-                "deformed panel's stiffness (buckling)")
+        where = (f"from t = {t:.4g} s (lowest eigenvalue {lam[0]:.4g} (rad/s)^2, mostly "
+                 f"{self.coordinate_name(coord)})")
+        if buckling:
+            return (f"the effective tangent stiffness loses definiteness {where}: the "
+                    "motion-induced loads overcome the deformed panel's stiffness (buckling)")
+        return f"the effective tangent stiffness was indefinite {where}"
+
+    def _grace(self, control: StepControl) -> float:
+        """StepControl.indefinite_grace, default 1 / omega_1."""
+        if control.indefinite_grace is not None:
+            return control.indefinite_grace
+        return 1.0 / float(np.sqrt(max(self.basis.eigenvalues.min(), 1e-300)))
+
+    def _indefinite_warning(self, stats: np.ndarray, indef: np.ndarray,
+                            control: StepControl) -> str:
+        """The warning of a run that went on through an indefinite stiffness."""
+        spent = float(stats[11])
+        if not control.stop_on_indefinite:
+            text = self._definiteness(float(stats[6]), float(stats[10]), indef)
+            return f"panel {self.panel.name}: {text} ({spent:.3g} s in all)"
+        text = self._definiteness(float(stats[6]), float(stats[10]), indef, buckling=False)
+        return (f"panel {self.panel.name}: {text}, for {spent:.3g} s in all: a transient "
+                f"shorter than the grace of {self._grace(control):.3g} s (1 / omega_1), not "
+                "counted as buckling (e.g. a spin started abruptly, until the centrifugal "
+                "stretch has built up)")
 
     def coordinate_name(self, j: int) -> str:
         n = self.basis.n_modes

@@ -266,3 +266,55 @@ def test_offline_stage_under_mpirun_matches_serial(tmp_path, cache_env):
     scale = np.abs(histories["serial"][:, 1:]).max()
     assert scale > 1e-4
     np.testing.assert_allclose(histories["mpi"], histories["serial"], rtol=0, atol=1e-6 * scale)
+
+
+PLATE1 = """
+    name = "plate1"
+    t_end = 2.0
+    output_dt = 0.01
+    [materials.aluminium]
+    E = 7.0e10
+    nu = 0.3
+    rho = 2766.0
+    [frames.hub]
+    hinge = {axis = [0, 1, 0], rate = "4"}
+    [panels.plate1]
+    frame = "hub"
+    length = 2.0
+    width = 1.2
+    thickness = 0.002
+    material = "aluminium"
+    mesh = {nx = 6, ny = 4, layers = 1, order = 2}
+    monitors = {tip = [2.0, 0.0, 0.0]}
+    n_modes = 8
+    damping = {alpha = 0.0, beta = 1e-4}
+    """
+
+
+def test_abrupt_spin_is_a_transient_not_buckling(tmp_path):
+    """The paper's plate 1 at 4 rad/s from t = 0 (above its first bending frequency,
+    2.65 rad/s): until the centrifugal stretch has built up (a few axial periods, damped
+    here) nl's tangent stiffness is indefinite. On its own error-controlled steps nl goes
+    through that transient (shorter than the grace 1 / omega_1) and ends with the full
+    model's centrifugal stretch of the tip; with no grace it would stop as buckling."""
+    from flexdyn.nl import NonlinearPanel, StepControl, output_times
+    from flexdyn.nlbasis import nonlinear_operators
+
+    scene = scene_file(tmp_path, PLATE1)
+    nl = run(scene, "nl", tmp_path / "nl", rtol=1e-5)
+    assert nl.status == 0 and nl.summary["stable"], nl.summary["reason"]
+    assert any("not counted as buckling" in w for w in nl.summary["warnings"])
+    full = run(scene, "full", tmp_path / "full", dt=0.01)
+    t, u1 = component(nl, "plate1.tip.u1")
+    u1_full = component(full, "plate1.tip.u1")[1]
+    assert 1e-6 < u1_full[-1] < 3e-6                   # rho Omega^2 L^3 / 3E = 1.7e-6 m
+    assert abs(u1[-1] / u1_full[-1] - 1) < 0.02, (u1[-1], u1_full[-1])
+    panel = scene.panels["plate1"]
+    from flexdyn.motion import active_scalars
+
+    cases = active_scalars(scene, panel, 2.0)
+    system = NonlinearPanel(nonlinear_operators(panel, 8, cases), scene, panel)
+    traj = system.integrate(2.0, output_times(2.0, None, 0.01), None, 0.9,
+                            StepControl(indefinite_grace=0.0))
+    assert not traj.completed and "buckling" in traj.error.cause and traj.error.time < 1e-3
+    assert traj.stats["time_indefinite"] > 0
