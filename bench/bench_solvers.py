@@ -7,8 +7,9 @@ Each (mesh, ranks, solver) runs in its own process, so the peak resident memory 
 over the ranks) is that case's alone. The time per step is the mean over ``--steps`` steps
 after a warm-up step (which makes the first factorization / multigrid setup).
 
-The solver is wired in by a subclass of ``full.PanelStepper`` (``compat.linear_solver``
-for the Newton and the initial mass solves), the wiring ``full.py`` takes over.
+The solver is the run's: ``build_panel_model(panel, solver=METHOD)`` and a
+``stepper.PanelStepper``, whose Newton and initial mass solves come from
+``compat.linear_solver`` (``flexdyn run --model full --solver METHOD`` does the same).
 
 What was tried on these thin panels (Newton operator at dt = 1e-3, 35k dofs, relative
 true residual 1e-8, one solve): GAMG (smoothed aggregation with the rigid-body
