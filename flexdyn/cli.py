@@ -123,7 +123,7 @@ def _run_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _solver_argument(p: argparse.ArgumentParser) -> None:
-    from .driver import SOLVER_METHODS
+    from .schema import SOLVER_METHODS
 
     p.add_argument("--solver", choices=SOLVER_METHODS, default="auto",
                    help="finite-element linear solves (full model's Newton steps, modal and "
@@ -163,6 +163,13 @@ def _other_commands(command) -> None:
     p.add_argument("--no-cache", action="store_true")
     p.add_argument("--json", action="store_true")
     p.add_argument("--plot", type=Path, default=None, metavar="FILE", help="write the diagram (PNG)")
+    _compare_and_check(command)
+    _render_and_init(command)
+
+
+def _compare_and_check(command) -> None:
+    from . import models
+
     p = command("compare", "reduced models against the full-order reference: error and cost")
     p.add_argument("--models", default="linear,kg,full",
                    help="comma-separated, of " + ", ".join(models.names())
@@ -186,7 +193,10 @@ def _other_commands(command) -> None:
     p.add_argument("--no-cache", action="store_true")
     _solver_argument(p)
     p.add_argument("--json", action="store_true")
-    # --- render, init (no scene argument; see SCENELESS) ---
+
+
+def _render_and_init(command) -> None:
+    """render and init (no scene argument; see SCENELESS)."""
     p = command("render", "picture (PNG) or animation (GIF) of a run's deformed panels in "
                 "the inertial frame (a reduced run's fields are rebuilt from its modal "
                 "coordinates when it was run without --fields)",

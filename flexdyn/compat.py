@@ -19,7 +19,7 @@ from dolfinx import fem, geometry, io
 from dolfinx.io import gmshio
 import dolfinx.fem.petsc  # noqa: F401  (registers fem.petsc)
 
-from .driver import SOLVER_METHODS
+from .schema import SOLVER_METHODS
 
 DOLFINX_VERSION = dolfinx.__version__
 # The JIT's C build (setuptools) resets the root logger to INFO on every compile: filter.

@@ -21,10 +21,6 @@ from .errors import InputError, NumericalError
 from .scene import Scene
 
 
-# the methods of the finite-element linear solves (``compat.linear_solver``)
-SOLVER_METHODS = ("auto", "direct", "iterative")
-
-
 @dataclass
 class RunOptions:
     """Options of one run (command line ``flexdyn run``; None: the scene's value).
@@ -32,7 +28,7 @@ class RunOptions:
     ``rtol`` asks for error-controlled steps (FORMULATION.md section 9) in every model that
     has them; ``modal_derivatives`` is the nl model's basis option (``nlbasis.BasisOptions``);
     ``solver`` the method of the finite-element linear solves (Newton steps of the full model,
-    modal and static solves of the offline stages; ``SOLVER_METHODS``).
+    modal and static solves of the offline stages; ``schema.SOLVER_METHODS``).
     """
 
     model: str = "kg"

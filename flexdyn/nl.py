@@ -338,6 +338,17 @@ def _indefinite(work, shift):  # pragma: no cover - compiled by numba
 
 
 @_kernel
+def _buckled(cfg, coef, stats, indef, dm, t, h):  # pragma: no cover - compiled by numba
+    """Book a step t -> t + h on an indefinite stiffness (the first one's time and state,
+    the time so spent); whether that now counts as buckling (more than the grace)."""
+    if stats[6] < 0.0:
+        stats[6], stats[10] = t + h, t + (1.0 - coef[1]) * h
+        indef[:] = dm
+    stats[11] += h
+    return stats[11] > cfg[_GRACE] and cfg[_STOP] > 0
+
+
+@_kernel
 def _workspace(m, pairs, motion_columns):  # pragma: no cover - compiled by numba
     state = (np.zeros(m), np.zeros(m), np.zeros(m), np.zeros(m), np.zeros(m), np.zeros(m),
              np.zeros(m))
@@ -395,13 +406,8 @@ def _run(grid, gh, ops, packed, coef, cfg, out_t, D_out, V_out, A_out, stats,  #
             _hermite(t, h_try, d, v, a, d1, v1, a1, out_t[k_out], D_out[k_out], V_out[k_out],
                      A_out[k_out])
             k_out += 1
-        if _indefinite(work, cfg[_SHIFT]):
-            if stats[6] < 0.0:
-                stats[6], stats[10] = t + h_try, t + (1.0 - coef[1]) * h_try
-                indef[:] = dm
-            stats[11] += h_try
-            if stats[11] > cfg[_GRACE] and cfg[_STOP] > 0:
-                status = 4
+        if _indefinite(work, cfg[_SHIFT]) and _buckled(cfg, coef, stats, indef, dm, t, h_try):
+            status = 4
         d[:], v[:], a[:] = d1, v1, a1
         t += h_try
         stats[2] += 1

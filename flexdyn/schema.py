@@ -14,6 +14,9 @@ from dataclasses import dataclass, field
 
 from flexdyn import expr
 
+# the methods of the finite-element linear solves (``--solver``; ``compat.linear_solver``)
+SOLVER_METHODS = ("auto", "direct", "iterative")
+
 NAME_PATTERN = r"[A-Za-z_][A-Za-z0-9_-]*"
 MAX_CELLS = 2_000_000
 ROTATION_TOLERANCE = 1e-6
