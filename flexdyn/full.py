@@ -198,13 +198,14 @@ def _start(run: FullRun) -> int:
     return int(meta["step"])
 
 
-FIELD_FRAMES = 200   # field steps a full run writes at most, unless --fields asks for all
+FIELD_FRAMES = 100   # field steps a full run writes at most, unless --fields asks for all
 
 
 def field_stride(n_rows: int, every_row: bool) -> int:
     """Write the field at every k-th history row: 1 with ``--fields``, else enough for at
-    most FIELD_FRAMES steps (an XDMF step costs ~10 ms on the paper's plate, 20 % of its
-    run at 1600 rows; a GIF of ``flexdyn render`` uses 40). The last row always has one."""
+    most FIELD_FRAMES steps (an XDMF step costs ~10 ms on the paper's plate, its HDF5 write
+    and XML rewrite: half of the online time with one per step, bench/bench_full_profile.py;
+    a GIF of ``flexdyn render`` uses 40). The last row always has one."""
     return 1 if every_row else max(1, math.ceil(n_rows / FIELD_FRAMES))
 
 
@@ -257,13 +258,15 @@ class _Recorder:
         for name in steppers.keys() - self.failed.keys():
             self.last_row[name] = t
         row_index = int(round(t / (self.run.dt * self.run.every)))
-        if row_index % self.field_every and row_index != self.n_rows:
-            return
+        if row_index % self.field_every == 0 or row_index == self.n_rows:
+            self._write_fields(t)
+
+    def _write_fields(self, t: float) -> None:
+        """A field step at t of every panel still running."""
         for name, (f, w) in self.xdmf.items():
-            if name in self.failed:
-                continue
-            compat.interpolate(w, steppers[name].u)
-            compat.write_xdmf_function(f, w, t)
+            if name not in self.failed:
+                compat.interpolate(w, self.run.steppers[name].u)
+                compat.write_xdmf_function(f, w, t)
 
     def close(self) -> None:
         self.writer.close()

@@ -106,6 +106,17 @@ class ModifiedNewton:
         self.jac_motion, self.jac_dt = np.array(motion, dtype=float), float(dt)
         self.stats.jacobian_factorizations += 1
 
+    def _solve_linear(self, R: PETSc.Vec) -> None:
+        """du = J^-1 R, counted; a failed solve (singular Jacobian, a Krylov method that
+        did not converge) is a NewtonFailure, which cuts the step."""
+        try:
+            self.ksp.solve(R, self.du)
+        except PETSc.Error as exc:
+            raise NewtonFailure(f"linear solve failed (PETSc error {exc.ierr})") from None
+        self.stats.iterations += 1
+        if self.method == "iterative":
+            self.stats.krylov_iterations += self.ksp.getIterationNumber()
+
     def solve(self, motion: np.ndarray, dt: float) -> None:
         """Iterate the problem's unknown (from its prediction) to convergence for the step
         (motion, dt); :class:`NewtonFailure` if it does not converge."""
@@ -119,13 +130,7 @@ class ModifiedNewton:
             if refresh:
                 self._factorize(motion, dt)
                 on_this_jacobian, previous, refresh = 0, None, False
-            try:
-                self.ksp.solve(R, self.du)
-            except PETSc.Error as exc:  # singular Jacobian: cut the step like a failure
-                raise NewtonFailure(f"linear solve failed (PETSc error {exc.ierr})") from None
-            self.stats.iterations += 1
-            if self.method == "iterative":
-                self.stats.krylov_iterations += self.ksp.getIterationNumber()
+            self._solve_linear(R)
             on_this_jacobian += 1
             x.axpy(-1.0, self.du)
             p.update_ghosts()

@@ -237,10 +237,11 @@ def test_field_steps_are_thinned_unless_asked_for(tmp_path, env):
     t_hist, _ = column(tmp_path / "thin", "beam.tip.u2")
     assert len(t_hist) == 452 and steps["all_every"] == 1 and len(steps["all"]) == 452
     every = steps["thin_every"]
-    assert every == 3 and len(steps["thin"]) <= FIELD_FRAMES
+    assert every == 5 and len(steps["thin"]) <= FIELD_FRAMES
     times = [s[0] for s in steps["thin"]]
     rows = sorted(set(range(0, len(t_hist), every)) | {len(t_hist) - 1})
     np.testing.assert_allclose(times, t_hist[rows], atol=1e-12)
     # a thinned field step is the same field as the every-row run's at that time
-    for k, step in enumerate(steps["thin"][::40]):
-        np.testing.assert_allclose(step[1]["u"], steps["all"][3 * 40 * k][1]["u"], rtol=1e-12)
+    for k, step in enumerate(steps["thin"][::20]):
+        np.testing.assert_allclose(step[1]["u"], steps["all"][every * 20 * k][1]["u"],
+                                   rtol=1e-12)
