@@ -49,8 +49,9 @@ def write_scene(directory: Path, text: str, name: str = "scene.toml") -> Path:
 
 def beam_scene(length=1.0, width=0.02, thickness=0.01, nx=40, ny=1, layers=1, order=2,
                E=2e11, nu=0.3, rho=7800.0, rate="0", axis=(0, 0, 1), t_end=1.0,
-               n_modes=8, extra="") -> str:
-    """A clamped beam-like panel on a hub hinged about ``axis``."""
+               n_modes=8, extra="", panel_extra="") -> str:
+    """A clamped beam-like panel on a hub hinged about ``axis`` (``extra``: top-level keys,
+    ``panel_extra``: the panel's)."""
     return f"""
     name = "beam"
     t_end = {t_end}
@@ -70,4 +71,5 @@ def beam_scene(length=1.0, width=0.02, thickness=0.01, nx=40, ny=1, layers=1, or
     mesh = {{nx = {nx}, ny = {ny}, layers = {layers}, order = {order}}}
     monitors = {{tip = [{length}, 0, 0]}}
     n_modes = {n_modes}
+    {panel_extra}
     """

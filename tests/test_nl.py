@@ -268,27 +268,14 @@ def test_offline_stage_under_mpirun_matches_serial(tmp_path, cache_env):
     np.testing.assert_allclose(histories["mpi"], histories["serial"], rtol=0, atol=1e-6 * scale)
 
 
-PLATE1 = """
-    name = "plate1"
-    t_end = 2.0
-    output_dt = 0.01
-    [materials.aluminium]
-    E = 7.0e10
-    nu = 0.3
-    rho = 2766.0
-    [frames.hub]
-    hinge = {axis = [0, 1, 0], rate = "4"}
-    [panels.plate1]
-    frame = "hub"
-    length = 2.0
-    width = 1.2
-    thickness = 0.002
-    material = "aluminium"
-    mesh = {nx = 6, ny = 4, layers = 1, order = 2}
-    monitors = {tip = [2.0, 0.0, 0.0]}
-    n_modes = 8
-    damping = {alpha = 0.0, beta = 1e-4}
-    """
+def plate1_damped(tmp_path: Path):
+    """The paper's plate 1 (coarse) at 4 rad/s from t = 0, with Rayleigh beta = 1e-4 s."""
+    from conftest import beam_scene
+
+    return scene_file(tmp_path, beam_scene(
+        length=2.0, width=1.2, thickness=0.002, nx=6, ny=4, E=7.0e10, rho=2766.0, rate="4",
+        axis=(0, 1, 0), t_end=2.0, extra="output_dt = 0.01",
+        panel_extra="damping = {alpha = 0.0, beta = 1e-4}"))
 
 
 def test_abrupt_spin_is_a_transient_not_buckling(tmp_path):
@@ -300,16 +287,16 @@ def test_abrupt_spin_is_a_transient_not_buckling(tmp_path):
     from flexdyn.nl import NonlinearPanel, StepControl, output_times
     from flexdyn.nlbasis import nonlinear_operators
 
-    scene = scene_file(tmp_path, PLATE1)
+    scene = plate1_damped(tmp_path)
     nl = run(scene, "nl", tmp_path / "nl", rtol=1e-5)
     assert nl.status == 0 and nl.summary["stable"], nl.summary["reason"]
     assert any("not counted as buckling" in w for w in nl.summary["warnings"])
     full = run(scene, "full", tmp_path / "full", dt=0.01)
-    t, u1 = component(nl, "plate1.tip.u1")
-    u1_full = component(full, "plate1.tip.u1")[1]
+    t, u1 = component(nl, "beam.tip.u1")
+    u1_full = component(full, "beam.tip.u1")[1]
     assert 1e-6 < u1_full[-1] < 3e-6                   # rho Omega^2 L^3 / 3E = 1.7e-6 m
     assert abs(u1[-1] / u1_full[-1] - 1) < 0.02, (u1[-1], u1_full[-1])
-    panel = scene.panels["plate1"]
+    panel = scene.panels["beam"]
     from flexdyn.motion import active_scalars
 
     cases = active_scalars(scene, panel, 2.0)
