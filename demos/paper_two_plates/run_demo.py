@@ -58,7 +58,7 @@ from flexdyn.scene import load_scene, write_scene  # noqa: E402
 from flexdyn.viz import plot_models  # noqa: E402
 
 MODELS = models.names()  # every registered model, in table order
-FULL_DT = 0.02          # s: the full model's step (the reduced models use the scene's 1 ms)
+DT = 0.02               # s: every model's step (see run_model)
 MONITOR, DEFLECTION = "center", "u3"     # the paper plots the plates' centre deflection
 COARSE_T_END = 12.0     # s: the coarse version's horizon (every model)
 
@@ -74,14 +74,17 @@ def coarse_scene(directory: Path) -> Path:
 # %% [markdown]
 # Each model runs over the whole horizon into its own directory (``history.csv``,
 # ``summary.json``, ``plots/``); a panel that fails stops alone, with its reason, and the
-# other runs on.
+# other runs on. Every model takes the same fixed 20 ms steps, not the scene's 1 ms: the
+# plates respond at 2.65 rad/s and slower, so the step error there is ~2e-4 of the
+# deflection in kg and ~1e-5 in nl and full (measured against 1 ms runs), far below the
+# differences between the models, and the table compares models, not steps. (Plate 1
+# starts at 4 rad/s from rest: nl's own error-controlled steps would resolve the undamped
+# axial ringing that start excites, which fixed steps damp numerically; README, nl.)
 
 # %%
 def run_model(scene, model: str, out: Path, t_end: float | None):
-    """Run one model; its ``RunResult``."""
-    reference = models.get(model).capabilities.reference
-    opts = RunOptions(model=model, out=out / model, t_end=t_end, quiet=True,
-                      dt=FULL_DT if reference else None)
+    """Run one model at the demo's step ``DT``; its ``RunResult``."""
+    opts = RunOptions(model=model, out=out / model, t_end=t_end, quiet=True, dt=DT)
     return models.run(scene, opts)
 
 
