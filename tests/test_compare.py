@@ -19,10 +19,12 @@ def test_compare_report_matches_its_histories(tmp_path, cache_env):
                                              t_end=1.5, extra="output_dt = 0.05"))
     out = tmp_path / "report"
     r = run_cli(["compare", scene, "--models", "linear,kg,full", "--modes", "2,4",
-                 "--out", out, "--json"], cache_env)
+                 "--out", out, "--json", "--solver", "direct"], cache_env)
     assert r.returncode == 0, r.stderr
     report = json.loads((out / "report.json").read_text())
     assert report["reference"]["model"] == "full"
+    ref_summary = (out / report["reference"]["history"]).parent / "summary.json"
+    assert json.loads(ref_summary.read_text())["linear_solver"] == {"beam": "direct"}
     assert {(e["model"], e["n_modes"]) for e in report["entries"]} == {
         ("linear", 2), ("linear", 4), ("kg", 2), ("kg", 4)}
     ref_cols, ref = _read(out / report["reference"]["history"])
