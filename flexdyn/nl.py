@@ -71,12 +71,13 @@ class StepControl:
         Stop (NumericalError) where the effective tangent stiffness loses definiteness:
         the panel buckles, and the basis, built about the undeformed panel, does not
         follow a post-buckled state. False only warns, as ``kg`` does.
-    indefinite_grace
-        How long (s, summed over the run) the stiffness may be indefinite before that
-        counts as buckling; default 1 / omega_1 of the basis's lowest mode, about the time
-        an unstable mode of that stiffness takes to grow by a factor e. A motion started
-        abruptly (a hub at full speed from t = 0) is indefinite for the first few axial
-        periods, until the centrifugal stretch has built up: a transient, not buckling.
+    definiteness_window
+        Buckling is judged on the effective tangent stiffness averaged over this time (s;
+        an exponential moving average from the undeformed panel's K), default 1 / omega_1
+        of the basis's lowest mode: a stiffness that is indefinite for less than that, or
+        modulated much faster (the ringing centrifugal stretch of a spin started at full
+        speed from rest), acts through its mean, and an unstable mode of it grows by less
+        than a factor e. 0 judges every step's stiffness.
     """
 
     tolerance: float = 1e-5
@@ -85,7 +86,7 @@ class StepControl:
     max_cuts: int = 12
     dt_max_fraction: float = 0.01
     stop_on_indefinite: bool = True
-    indefinite_grace: float | None = None
+    definiteness_window: float | None = None
 
 
 DEFINITENESS = 1e-9  # eigenvalues below -1e-9 lambda_1 count as a loss of definiteness
@@ -283,10 +284,10 @@ def _hermite(t, h, d, v, a, d1, v1, a1, t_out, out, out_v, out_a):  # pragma: no
 
 # settings of the compiled loop, in one float array (``NonlinearPanel.integrate``)
 CFG = ("t_end", "dt", "adaptive", "tolerance", "floor", "dt_min", "dt_max", "rtol", "atol",
-       "max_iterations", "max_cuts", "bound", "shift", "stop_indefinite", "kv", "grace")
+       "max_iterations", "max_cuts", "bound", "shift", "stop_indefinite", "kv", "window")
 _T_END, _DT, _ADAPTIVE, _TOL, _FLOOR, _DT_MIN, _DT_MAX, _RTOL, _ATOL, _MAX_IT, _MAX_CUTS, \
-    _BOUND, _SHIFT, _STOP, _KV, _GRACE = range(len(CFG))
-N_STATS = 12
+    _BOUND, _SHIFT, _STOP, _KV, _WINDOW = range(len(CFG))
+N_STATS = 15
 
 
 @_kernel
@@ -338,14 +339,28 @@ def _indefinite(work, shift):  # pragma: no cover - compiled by numba
 
 
 @_kernel
-def _buckled(cfg, coef, stats, indef, dm, t, h):  # pragma: no cover - compiled by numba
-    """Book a step t -> t + h on an indefinite stiffness (the first one's time and state,
-    the time so spent); whether that now counts as buckling (more than the grace)."""
-    if stats[6] < 0.0:
-        stats[6], stats[10] = t + h, t + (1.0 - coef[1]) * h
-        indef[:] = dm
-    stats[11] += h
-    return stats[11] > cfg[_GRACE] and cfg[_STOP] > 0
+def _buckled(cfg, coef, stats, indef, dm, t, h, work, average, spell):  # pragma: no cover
+    """After the accepted step t -> t + h: book an indefinite stiffness (the first one's
+    and the current spell's start, time and state; the time spent so), fold the step's
+    stiffness into the moving average over cfg[_WINDOW]; whether that average is now
+    indefinite (buckling). ``spell`` says whether the last step was indefinite already;
+    returns (buckled, indefinite now)."""
+    now = _indefinite(work, cfg[_SHIFT])            # the step's stiffness into work[6]
+    if now:
+        t_mid = t + (1.0 - coef[1]) * h
+        if stats[6] < 0.0:
+            stats[6], stats[10] = t + h, t_mid
+            indef[0, :] = dm
+        if not spell:
+            stats[12], stats[13] = t + h, t_mid
+            indef[1, :] = dm
+        stats[11] += h
+    w = 1.0 - math.exp(-h / cfg[_WINDOW]) if cfg[_WINDOW] > 0.0 else 1.0
+    J = work[6]
+    for i in range(J.shape[0]):
+        for j in range(J.shape[1]):
+            average[i, j] += w * (J[i, j] - average[i, j])
+    return stats[12] >= 0.0 and not _positive_definite(average, work[9]), now
 
 
 @_kernel
@@ -365,16 +380,19 @@ def _run(grid, gh, ops, packed, coef, cfg, out_t, D_out, V_out, A_out, stats,  #
     """The whole run of one panel from rest (module docstring; ``cfg`` in ``CFG`` order).
     Writes the output rows D_out (and their velocities V_out, accelerations A_out), ``stats`` = [status (0 done, 1 Newton, 2 motion,
     3 bound, 4 indefinite), t, steps, rejected, cuts, iterations, t_indefinite, dt_min,
-    dt_max, rows, t_mid_indefinite, time_indefinite] and the intermediate state where the
-    effective stiffness first lost definiteness into ``indef``; status 4 once it has been
-    indefinite for longer than ``grace`` in all, the run then ending (t and rows) where it
-    first lost definiteness."""
+    dt_max, rows, t_mid_indefinite, time_indefinite, t_spell, t_mid_spell, t_buckled
+    (when not stopping there)] and the
+    intermediate states where the effective stiffness first lost definiteness and where its
+    latest loss of definiteness began into ``indef`` (2, m); status 4 once the stiffness
+    averaged over ``window`` is indefinite, the run then ending (t and rows) where that
+    loss of definiteness began."""
     m = ops[0].shape[0]
     state, work = _workspace(m, packed[0].shape[0], grid.shape[1])
     d, v, a, d1, v1, a1, dm = state
     t_end, dt, adaptive = cfg[_T_END], cfg[_DT], cfg[_ADAPTIVE] > 0
     stats[:] = 0.0
-    stats[6], stats[7], stats[10] = -1.0, np.inf, -1.0
+    stats[6], stats[7], stats[10], stats[12], stats[14] = -1.0, np.inf, -1.0, -1.0, -1.0
+    average, spell = ops[0].copy(), False       # the stiffness's moving average, from K
     status = 0 if _operators_at(grid, gh, ops, 0.0, work) else 2
     a[:] = work[4]                              # q = q' = 0: M a0 = Q(0), M = I
     t, h, k_out, grid_k, cuts_row, scale = 0.0, dt, 0, 0, 0, cfg[_FLOOR]
@@ -406,8 +424,11 @@ def _run(grid, gh, ops, packed, coef, cfg, out_t, D_out, V_out, A_out, stats,  #
             _hermite(t, h_try, d, v, a, d1, v1, a1, out_t[k_out], D_out[k_out], V_out[k_out],
                      A_out[k_out])
             k_out += 1
-        if _indefinite(work, cfg[_SHIFT]) and _buckled(cfg, coef, stats, indef, dm, t, h_try):
+        buckled, spell = _buckled(cfg, coef, stats, indef, dm, t, h_try, work, average, spell)
+        if buckled and cfg[_STOP] > 0:
             status = 4
+        elif buckled and stats[14] < 0.0:
+            stats[14] = t + h_try
         d[:], v[:], a[:] = d1, v1, a1
         t += h_try
         stats[2] += 1
@@ -420,8 +441,8 @@ def _run(grid, gh, ops, packed, coef, cfg, out_t, D_out, V_out, A_out, stats,  #
                     cfg[_DT_MAX])
         elif abs(t - target) <= 1e-9 * dt:
             t, grid_k, h = target, grid_k + 1, dt
-    if status == 4:     # buckled from the first loss of definiteness: the rows after it go
-        t = stats[6]
+    if status == 4:     # buckled from the start of this loss of definiteness: later rows go
+        t = stats[12]
         while k_out > 0 and out_t[k_out - 1] > t * (1.0 + 1e-12):
             k_out -= 1
     stats[0], stats[1], stats[9] = status, t, k_out
@@ -442,7 +463,7 @@ def prepare() -> None:
                     1.0])
     _run(np.zeros((8, 9)), 1.0, ops, pack(np.zeros((m, m, m)), np.zeros((m, m, m, m))),
          np.array([0.0, 0.5, 0.25, 0.5]), cfg, np.array([0.0, 1.0]), np.zeros((2, m)),
-         np.zeros((2, m)), np.zeros((2, m)), np.zeros(N_STATS), np.zeros(m))
+         np.zeros((2, m)), np.zeros((2, m)), np.zeros(N_STATS), np.zeros((2, m)))
     _COMPILED = True
 
 
@@ -541,7 +562,7 @@ class NonlinearPanel:
         dt_max = control.dt_max_fraction * t_end
         step = dt if dt else min(dt_max, 2 * np.pi / w_min / 200)
         D, V, A = (np.full((len(out_t), self.basis.m), np.nan) for _ in range(3))
-        stats, indef = np.zeros(N_STATS), np.zeros(self.basis.m)
+        stats, indef = np.zeros(N_STATS), np.zeros((2, self.basis.m))
         cfg = {"t_end": t_end, "dt": step, "adaptive": dt is None, "tolerance": control.tolerance,
                "floor": 1e-8 * self.q_scale,
                "dt_min": dt * 2.0 ** -control.max_cuts * 0.99 if dt else 1e-10 * dt_max,
@@ -551,7 +572,7 @@ class NonlinearPanel:
                "shift": DEFINITENESS * float(self.basis.eigenvalues.min()),
                "stop_indefinite": control.stop_on_indefinite,
                "kv": self.panel.damping.beta,
-               "grace": self._grace(control)}
+               "window": self._window(control)}
         _run(grid, gh, self.ops, self.packed,
              np.array([coef.alpha_m, coef.alpha_f, coef.beta, coef.gamma]),
              np.array([float(cfg[k]) for k in CFG]), np.asarray(out_t, float), D, V, A, stats,
@@ -569,10 +590,12 @@ class NonlinearPanel:
                 "dt_mean": t_last / stats[2] if stats[2] else None, "motion_grid_dt": gh}
         warnings, definiteness = [], ""
         info["time_indefinite"] = float(stats[11])
-        if stats[6] >= 0:
-            definiteness = self._definiteness(float(stats[6]), float(stats[10]), indef)
+        if status == 4 or stats[14] >= 0:         # the averaged stiffness: buckling
+            definiteness = self._definiteness(float(stats[12]), float(stats[13]), indef[1])
             if status != 4:
-                warnings.append(self._indefinite_warning(stats, indef, control))
+                warnings.append(f"panel {self.panel.name}: {definiteness}")
+        elif stats[6] >= 0:
+            warnings.append(self._transient_warning(stats, indef[0], control))
         error = None
         if status:
             error = NumericalError(self.panel.name, t_last,
@@ -592,24 +615,21 @@ class NonlinearPanel:
                     "motion-induced loads overcome the deformed panel's stiffness (buckling)")
         return f"the effective tangent stiffness was indefinite {where}"
 
-    def _grace(self, control: StepControl) -> float:
-        """StepControl.indefinite_grace, default 1 / omega_1."""
-        if control.indefinite_grace is not None:
-            return control.indefinite_grace
+    def _window(self, control: StepControl) -> float:
+        """StepControl.definiteness_window, default 1 / omega_1."""
+        if control.definiteness_window is not None:
+            return control.definiteness_window
         return 1.0 / float(np.sqrt(max(self.basis.eigenvalues.min(), 1e-300)))
 
-    def _indefinite_warning(self, stats: np.ndarray, indef: np.ndarray,
-                            control: StepControl) -> str:
-        """The warning of a run that went on through an indefinite stiffness."""
-        spent = float(stats[11])
-        if not control.stop_on_indefinite:
-            text = self._definiteness(float(stats[6]), float(stats[10]), indef)
-            return f"panel {self.panel.name}: {text} ({spent:.3g} s in all)"
-        text = self._definiteness(float(stats[6]), float(stats[10]), indef, buckling=False)
-        return (f"panel {self.panel.name}: {text}, for {spent:.3g} s in all: a transient "
-                f"shorter than the grace of {self._grace(control):.3g} s (1 / omega_1), not "
-                "counted as buckling (e.g. a spin started abruptly, until the centrifugal "
-                "stretch has built up)")
+    def _transient_warning(self, stats: np.ndarray, q: np.ndarray,
+                           control: StepControl) -> str:
+        """The warning of a run whose stiffness was indefinite at times, but not on
+        average over the definiteness window."""
+        text = self._definiteness(float(stats[6]), float(stats[10]), q, buckling=False)
+        return (f"panel {self.panel.name}: {text}, for {float(stats[11]):.3g} s in all, but "
+                f"not on average over {self._window(control):.3g} s (1 / omega_1): a "
+                "transient or a fast modulation (e.g. the ringing centrifugal stretch of a "
+                "spin started abruptly), not counted as buckling")
 
     def coordinate_name(self, j: int) -> str:
         n = self.basis.n_modes

@@ -268,26 +268,29 @@ def test_offline_stage_under_mpirun_matches_serial(tmp_path, cache_env):
     np.testing.assert_allclose(histories["mpi"], histories["serial"], rtol=0, atol=1e-6 * scale)
 
 
-def plate1_damped(tmp_path: Path):
-    """The paper's plate 1 (coarse) at 4 rad/s from t = 0, with Rayleigh beta = 1e-4 s."""
+def plate1(tmp_path: Path, damping: str = "", t_end: float = 2.0):
+    """The paper's plate 1 (coarse) at 4 rad/s from t = 0; ``damping``: its table."""
     from conftest import beam_scene
 
     return scene_file(tmp_path, beam_scene(
         length=2.0, width=1.2, thickness=0.002, nx=6, ny=4, E=7.0e10, rho=2766.0, rate="4",
-        axis=(0, 1, 0), t_end=2.0, extra="output_dt = 0.01",
-        panel_extra="damping = {alpha = 0.0, beta = 1e-4}"))
+        axis=(0, 1, 0), t_end=t_end, extra="output_dt = 0.01",
+        panel_extra=f"damping = {damping}" if damping else ""), f"plate1{bool(damping)}.toml")
 
 
 def test_abrupt_spin_is_a_transient_not_buckling(tmp_path):
     """The paper's plate 1 at 4 rad/s from t = 0 (above its first bending frequency,
-    2.65 rad/s): until the centrifugal stretch has built up (a few axial periods, damped
-    here) nl's tangent stiffness is indefinite. On its own error-controlled steps nl goes
-    through that transient (shorter than the grace 1 / omega_1) and ends with the full
-    model's centrifugal stretch of the tip; with no grace it would stop as buckling."""
+    2.65 rad/s): until the centrifugal stretch has built up, and then at times while it
+    rings, nl's tangent stiffness is indefinite, but not on average over 1 / omega_1 (the
+    definiteness window). On its own error-controlled steps nl goes through: damped, it
+    ends with the full model's centrifugal stretch of the tip; undamped, the stretch rings
+    on and the stiffness is indefinite a third of the time, still no buckling. Judged step
+    by step (window 0) it would stop at once as buckling."""
+    from flexdyn.motion import active_scalars
     from flexdyn.nl import NonlinearPanel, StepControl, output_times
     from flexdyn.nlbasis import nonlinear_operators
 
-    scene = plate1_damped(tmp_path)
+    scene = plate1(tmp_path, "{alpha = 0.0, beta = 1e-4}")
     nl = run(scene, "nl", tmp_path / "nl", rtol=1e-5)
     assert nl.status == 0 and nl.summary["stable"], nl.summary["reason"]
     assert any("not counted as buckling" in w for w in nl.summary["warnings"])
@@ -297,11 +300,14 @@ def test_abrupt_spin_is_a_transient_not_buckling(tmp_path):
     assert 1e-6 < u1_full[-1] < 3e-6                   # rho Omega^2 L^3 / 3E = 1.7e-6 m
     assert abs(u1[-1] / u1_full[-1] - 1) < 0.02, (u1[-1], u1_full[-1])
     panel = scene.panels["beam"]
-    from flexdyn.motion import active_scalars
-
-    cases = active_scalars(scene, panel, 2.0)
-    system = NonlinearPanel(nonlinear_operators(panel, 8, cases), scene, panel)
+    system = NonlinearPanel(nonlinear_operators(panel, 8, active_scalars(scene, panel, 2.0)),
+                            scene, panel)
     traj = system.integrate(2.0, output_times(2.0, None, 0.01), None, 0.9,
-                            StepControl(indefinite_grace=0.0))
+                            StepControl(definiteness_window=0.0))
     assert not traj.completed and "buckling" in traj.error.cause and traj.error.time < 1e-3
-    assert traj.stats["time_indefinite"] > 0
+
+    undamped = run(plate1(tmp_path), "nl", tmp_path / "undamped", rtol=1e-5)
+    assert undamped.status == 0, undamped.summary["reason"]
+    warning = undamped.summary["warnings"][0]
+    spent, window = (float(warning.split(k)[1].split(" s")[0]) for k in ("for ", "over "))
+    assert window < spent < 2.0 and "not on average" in warning   # longer than the window
