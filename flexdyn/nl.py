@@ -378,14 +378,15 @@ def _workspace(m, pairs, motion_columns):  # pragma: no cover - compiled by numb
 def _run(grid, gh, ops, packed, coef, cfg, out_t, D_out, V_out, A_out, stats,  # pragma: no cover
          indef):
     """The whole run of one panel from rest (module docstring; ``cfg`` in ``CFG`` order).
-    Writes the output rows D_out (and their velocities V_out, accelerations A_out), ``stats`` = [status (0 done, 1 Newton, 2 motion,
-    3 bound, 4 indefinite), t, steps, rejected, cuts, iterations, t_indefinite, dt_min,
-    dt_max, rows, t_mid_indefinite, time_indefinite, t_spell, t_mid_spell, t_buckled
-    (when not stopping there)] and the
-    intermediate states where the effective stiffness first lost definiteness and where its
-    latest loss of definiteness began into ``indef`` (2, m); status 4 once the stiffness
-    averaged over ``window`` is indefinite, the run then ending (t and rows) where that
-    loss of definiteness began."""
+
+    Writes the output rows D_out (and their velocities V_out, accelerations A_out);
+    ``stats`` = [status (0 done, 1 Newton, 2 motion, 3 bound, 4 indefinite), t, steps,
+    rejected, cuts, iterations, t_indefinite, dt_min, dt_max, rows, t_mid_indefinite,
+    time_indefinite, t_spell, t_mid_spell, t_buckled (when not stopping there)]; into
+    ``indef`` (2, m) the intermediate states where the effective stiffness first lost
+    definiteness and where its latest loss of definiteness began. Status 4 once the
+    stiffness averaged over ``window`` is indefinite, the run then ending (t and rows)
+    where that loss of definiteness began."""
     m = ops[0].shape[0]
     state, work = _workspace(m, packed[0].shape[0], grid.shape[1])
     d, v, a, d1, v1, a1, dm = state
