@@ -298,9 +298,12 @@ def _advance_numpy(Z: np.ndarray, S_inv: np.ndarray, G: np.ndarray, newmark: np.
 def numba_jit():
     """numba's cached ``njit`` (numba ships with Debian's DOLFINx, through basix), or None.
 
-    ``FLEXDYN_NO_NUMBA=1`` disables it (one switch for every compiled loop of flexdyn)."""
+    ``FLEXDYN_NO_NUMBA=1`` disables it (one switch for every compiled loop of flexdyn).
+    numba's coloured error messages are switched off: through colorama they write an ANSI
+    reset to stdout at exit, after (or, from another MPI rank, into) ``--json`` output."""
     if os.environ.get("FLEXDYN_NO_NUMBA"):
         return None
+    os.environ.setdefault("NUMBA_DISABLE_ERROR_MESSAGE_HIGHLIGHTING", "1")
     try:
         import numba
     except ImportError:

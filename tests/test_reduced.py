@@ -143,16 +143,18 @@ def test_paper_demo_runs_end_to_end_coarse(tmp_path, cache_env):
 
 @pytest.mark.mpi
 def test_reduced_offline_stage_under_mpirun_matches_serial(tmp_path, cache_env):
-    """Modes, static solves and projections in parallel give the serial history."""
+    """Modes, static solves and projections in parallel give the serial history; --json
+    prints summary.json and nothing else (no terminal codes from numba at exit)."""
     text = beam_scene(length=0.5, width=0.04, thickness=0.02, nx=12, ny=2, layers=2,
                       rate="spinup(60, 0.4)", axis=(0, 0.3, 1), t_end=0.5, n_modes=6,
                       extra="output_dt = 0.01")
     path = write_scene(tmp_path, text.replace('frame = "hub"', 'frame = "hub"\norigin = [0.05, 0, 0]'))
     runs = {}
     for label, mpi in (("serial", 0), ("mpi", 2)):
-        r = run_cli(["run", path, "--model", "kg", "--no-cache", "--out", tmp_path / label],
-                    cache_env, mpi=mpi)
+        r = run_cli(["run", path, "--model", "kg", "--no-cache", "--out", tmp_path / label,
+                     "--json"], cache_env, mpi=mpi)
         assert r.returncode == 0, r.stderr
+        assert json.loads(r.stdout)["model"] == "kg"   # the whole of stdout is the JSON
         runs[label] = np.loadtxt(tmp_path / label / "history.csv", delimiter=",", skiprows=1)
     scale = np.abs(runs["serial"][:, 1:]).max()
     assert scale > 1e-5
