@@ -38,8 +38,10 @@ ranks; direct with idle CPUs (--idle 0.85 --repeat), iterative with the other co
 
 mpirun -n 2 speeds the direct solver up 1.79x at 35k dofs and 1.66x at 140k (both CPUs
 idle; with another process on one of the two cores it is slower than serial). The
-iterative solver saves 27-40 % of the peak memory at 100-400 times the time per step; the
-states agree to 1e-11 after two steps.
+iterative solver saves 23-40 % of the peak memory at 100-400 times the time per step; the
+states agree to 1e-11 after two steps. Again on the run's own wiring (``--solver``), 35,721
+dofs: direct 0.122 s serial, 0.069 s on 2 idle ranks (1.77x); iterative 21.9 s and 13.5 s
+(488 and 720 MB), with less load on the machine than the table's.
 
 Run:
     python3 bench/bench_solvers.py                      # 2.5k and 35k dofs, ranks 1 and 2
