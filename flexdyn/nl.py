@@ -134,8 +134,12 @@ def _interpolate_motion(grid, gh, t, out):  # pragma: no cover - compiled by num
 
 @_kernel
 def _linear_operators(mo, K, G, S, W, Qc, D, Cg, Kl, Q):  # pragma: no cover - compiled by numba
-    """G(t) + D, K + K_alpha + K_omega and Q(t) from the motion (a_O, alpha, omega) ``mo``
-    (D: the Rayleigh damping alpha I + beta K projected on the basis, FORMULATION.md sec. 8)."""
+    """G(t) + D(t), K + K_alpha + K_omega and Q(t) from the motion (a_O, alpha, omega) ``mo``.
+
+    D (13, m, m): D[0] the Rayleigh damping alpha I + beta K on the basis (FORMULATION.md
+    sec. 8), D[1 + c] = -beta K_G^c, so that D(t) = D[0] - beta sum_c s_c(t) K_G^c takes out
+    of the Kelvin-Voigt damping beta K_t(q) q_dot the geometric stiffness of the
+    quasi-static stress (the centrifugal tension), which does not damp (``_newton``)."""
     m = K.shape[0]
     s = np.empty(12)
     for c in range(6):
@@ -156,7 +160,10 @@ def _linear_operators(mo, K, G, S, W, Qc, D, Cg, Kl, Q):  # pragma: no cover - c
                 kij += s[3 + k] * S[k, i, j]
             for p in range(6):
                 kij += s[6 + p] * W[p, i, j]
-            Cg[i, j] = cij + D[i, j]
+            dij = D[0, i, j]
+            for c in range(12):
+                dij += s[c] * D[1 + c, i, j]
+            Cg[i, j] = cij + dij
             Kl[i, j] = kij
 
 
@@ -216,9 +223,11 @@ def _newton(d, v, a, h, coef, Kl, Cg, Q, packed, rtol, atol, max_it, d1, v1, a1,
 
     ``kv`` is the stiffness-proportional damping beta in its Kelvin-Voigt form, as in the
     full model: the force beta K_t(q) q_dot with the tangent of the internal force, so that
-    the foreshortening of bending (no strain rate) is not damped; its linear part beta K is
-    in Cg, beta (2 B(q) + 3 C(q, q)) q_dot is added here (its q-derivative is left out of
-    the Jacobian: Newton still converges, a little slower)."""
+    the foreshortening of bending (no strain rate) is not damped, less the geometric
+    stiffness of the quasi-static stress, which Kelvin-Voigt does not damp either (in Cg,
+    ``_linear_operators``); its linear part beta K is in Cg, beta (2 B(q) + 3 C(q, q)) q_dot
+    is added here (its q-derivative is left out of the Jacobian: Newton still converges, a
+    little slower)."""
     am, af, beta, gamma = coef[0], coef[1], coef[2], coef[3]
     m = d.shape[0]
     bh2 = beta * h * h
@@ -459,7 +468,7 @@ def prepare() -> None:
         return
     m = 2
     ops = (np.eye(m), np.zeros((3, m, m)), np.zeros((3, m, m)), np.zeros((6, m, m)),
-           np.zeros((12, m)), np.zeros((m, m)))
+           np.zeros((12, m)), np.zeros((13, m, m)))
     cfg = np.array([1.0, 0.5, 1.0, 1e-3, 1e-9, 1e-9, 1.0, 1e-10, 0.0, 5, 3, 1e9, 0.0, 1.0, 0.0,
                     1.0])
     _run(np.zeros((8, 9)), 1.0, ops, pack(np.zeros((m, m, m)), np.zeros((m, m, m, m))),
@@ -498,7 +507,9 @@ class NonlinearPanel:
     def __init__(self, basis: NonlinearBasis, scene: Scene, panel: Panel):
         self.basis, self.scene, self.panel = basis, scene, panel
         b = basis
-        damping = panel.damping.alpha * np.eye(b.m) + panel.damping.beta * b.stiffness
+        damping = np.concatenate([
+            (panel.damping.alpha * np.eye(b.m) + panel.damping.beta * b.stiffness)[None],
+            -panel.damping.beta * b.prestress])
         self.ops = tuple(np.ascontiguousarray(x, dtype=float) for x in
                          (b.stiffness, b.gyroscopic, b.coupling, b.spin, b.load, damping))
         self.B, self.C = b.quadratic, b.cubic

@@ -29,7 +29,13 @@ The internal force of St Venant-Kirchhoff is exactly cubic in u, so on V
 
 with d2f, d3f the UFL derivatives of ``forms.internal_work`` at u = 0 (never a hand-derived
 formula). B and C are fully symmetric (they are derivatives of the strain energy); the
-assembled values are symmetrized to enforce it to round-off. The inertia of (W) is exactly
+assembled values are symmetrized to enforce it to round-off.
+
+``prestress`` (12, m, m) is kg's K_G^c on V (``reduce``: the geometric stiffness of the
+static solution of each unit load case c). nl needs no K_G for its stiffness, but its
+Kelvin-Voigt damping does: beta K_t(q) q_dot counts the geometric stiffness of the stress
+with the material part, and sum_c s_c(t) K_G^c is that of the quasi-static stress of the
+motion, the centrifugal tension (``nl._linear_operators`` subtracts it). The inertia of (W) is exactly
 linear in u: its operators are section 4's, projected onto V by ``reduce.reduce_panel``.
 
 Everything is cached as ``.npz`` next to the ``kg`` operators (``PANEL-nl-KEY.npz``), keyed
@@ -49,11 +55,12 @@ from pathlib import Path
 import numpy as np
 
 from .modes import Modes, PanelModel, build_panel_model, fix_sign, solve_modes
-from .reduce import (SCALARS, StaticSolver, cache_directory, load_operators, operator_key,
-                     project, read_cache, reduce_panel, save_operators, unit_loads, write_cache)
+from .reduce import (SCALARS, StaticSolver, cache_directory, load_case_geometric_stiffness,
+                     load_operators, operator_key, project, read_cache, reduce_panel,
+                     save_operators, unit_loads, write_cache)
 from .scene import Panel
 
-BASIS_VERSION = 2
+BASIS_VERSION = 3
 
 
 @dataclass(frozen=True)
@@ -91,6 +98,7 @@ class NonlinearBasis:
     stiffness: np.ndarray        # (m, m)
     quadratic: np.ndarray        # (m, m, m)
     cubic: np.ndarray            # (m, m, m, m)
+    prestress: np.ndarray        # (12, m, m) K_G^c on V (zero for cases not loaded)
     gyroscopic: np.ndarray       # (3, m, m)
     coupling: np.ndarray         # (3, m, m)
     spin: np.ndarray             # (6, m, m)
@@ -347,6 +355,7 @@ def build_basis(model: PanelModel, modes: Modes, load_cases: tuple,
     K = 0.5 * (K + K.T)
     t1 = time.perf_counter()
     B, C = internal_force_tensors(model, vectors)
+    prestress = load_case_geometric_stiffness(model, vectors, unit_loads(model, load_cases))[0]
     t2 = time.perf_counter()
     m, n = len(vectors), len(modes.vectors)
     red = reduce_panel(model, Modes(panel.name, np.diag(K).copy(), vectors, np.zeros(m),
@@ -365,6 +374,7 @@ def build_basis(model: PanelModel, modes: Modes, load_cases: tuple,
     return NonlinearBasis(
         panel=panel.name, key=basis_key(panel, n, load_cases, options), n_modes=n,
         eigenvalues=np.asarray(modes.eigenvalues, float), stiffness=K, quadratic=B, cubic=C,
+        prestress=prestress,
         gyroscopic=red.gyroscopic, coupling=red.coupling, spin=red.spin, load=red.load,
         load_rigid=red.load_rigid, load_q=red.load_q, load_qdot=red.load_qdot,
         load_qddot=red.load_qddot,
@@ -385,7 +395,8 @@ def basis_path(panel: Panel, key: str, cache_dir: Path | None = None) -> Path:
     return (cache_dir or cache_directory()) / f"{panel.name}-nl-{key}.npz"
 
 
-_ARRAYS = ("eigenvalues", "stiffness", "quadratic", "cubic", "gyroscopic", "coupling", "spin",
+_ARRAYS = ("eigenvalues", "stiffness", "quadratic", "cubic", "prestress", "gyroscopic",
+           "coupling", "spin",
            "load", "mode_peak", "load_rigid", "load_q", "load_qdot", "load_qddot")
 
 

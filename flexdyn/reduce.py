@@ -219,7 +219,7 @@ def reduce_panel(model: PanelModel, modes: Modes, load_cases: tuple[str, ...]) -
     forms.motion.set()
     t1 = time.perf_counter()
     unit = {name: _negated(forces[c]) for c, name in enumerate(SCALARS) if name in load_cases}
-    geometric, residuals = _geometric_stiffness(model, vecs, unit)
+    geometric, residuals = load_case_geometric_stiffness(model, vecs, unit)
     t2 = time.perf_counter()
     monitor_modes = _monitor_modes(model, vecs)
     peak = np.array([comm.allreduce(np.abs(v.array).max() if v.array.size else 0.0, op=MPI.MAX)
@@ -294,7 +294,7 @@ class StaticSolver:
         self.ksp.destroy()
 
 
-def _geometric_stiffness(model: PanelModel, vecs: list, loads: dict) -> tuple:
+def load_case_geometric_stiffness(model: PanelModel, vecs: list, loads: dict) -> tuple:
     """K_G^c from the static solution K_e u_c = f_c of each unit load case in ``loads``
     (name -> f_c, ``unit_loads``); returns (K_G (12, n, n), residuals by case name)."""
     from . import compat

@@ -303,6 +303,37 @@ def test_damped_free_decay_follows_modal_damping_ratio(model, tmp_path, cache_en
     assert abs(fitted - zeta) < 0.02 * zeta, (fitted, zeta)
 
 
+SPIN_PULSE = PULSE.replace('name = "pulse"', 'name = "spin_pulse"').replace(
+    't_end = 2.0\ndt = 0.006', 't_end = 4.5\ndt = 0.004').replace(
+    '[frames.hub]\nhinge = {axis = [0, 1, 0], rate = "where(t < 0.25, 0.2*(1 - cos(2*pi*t/0.25)), 0)"}',
+    '[frames.hub]\nhinge = {axis = [0, 0, 1], rate = "spinup(24, 1.0)"}\n[frames.tilt]\n'
+    'parent = "hub"\nhinge = {axis = [0, 1, 0], angle = "where(t < 1.5, 0, where(t < 1.75, '
+    '0.002*(1 - cos(2*pi*(t - 1.5)/0.25)), 0))"}').replace(
+    'frame = "hub"', 'frame = "tilt"').replace(
+    'damping = {alpha = 0.5, beta = 8e-4}', 'damping = {alpha = 0.0, beta = 8e-4}')
+
+
+def test_spin_stiffened_mode_is_damped_by_its_material_stiffness(tmp_path, cache_env):
+    """The same strip spun up to 24 rad/s about x3, then kicked flapwise (a 0.25 s tilt
+    pulse of its frame): the centrifugal tension raises the first flapwise frequency from
+    w_1 = 25.7 to w = sqrt(w_1^2 + 1.193 W^2) = 36.7 rad/s (Southwell), but Kelvin-Voigt
+    damping acts on the strain rate only: zeta = beta w_1^2 / (2 w) = 0.0072, not
+    beta w / 2 = 0.0147 (what beta K_t would give: the tension's geometric stiffness
+    damping too). nl and full within 3 % of the estimate and 2 % of each other."""
+    assert SPIN_PULSE.count("tilt") == 2 and "spinup(24" in SPIN_PULSE
+    path = write_scene(tmp_path, SPIN_PULSE)
+    w1 = 3.516 * np.sqrt(2e11 * 0.02 * 0.005 ** 3 / 12 / (7800 * 0.02 * 0.005))
+    zeta_kv = 8e-4 * w1 ** 2 / (2 * np.sqrt(w1 ** 2 + 1.193 * 24.0 ** 2))
+    fitted = {}
+    for model in ("nl", "full"):
+        cols, data, _ = run(path, model, tmp_path / model)
+        t, u = data[:, 0], col(cols, data, "beam.tip.u3")
+        fitted[model], count = fitted_damping_ratio(t, u - u[t > 2.0].mean(), 2.0)
+        assert count >= 20
+        assert abs(fitted[model] / zeta_kv - 1) < 0.03, (model, fitted[model], zeta_kv)
+    assert abs(fitted["nl"] / fitted["full"] - 1) < 0.02, fitted
+
+
 def test_damping_ratios_of_modes_json_are_rayleigh(tmp_path, cache_env):
     """``modes --json``: zeta_i = alpha / (2 w_i) + beta w_i / 2 for each listed mode."""
     path = write_scene(tmp_path, PULSE)
