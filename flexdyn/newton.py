@@ -112,7 +112,9 @@ class ModifiedNewton:
         try:
             self.ksp.solve(R, self.du)
         except PETSc.Error as exc:
-            raise NewtonFailure(f"linear solve failed (PETSc error {exc.ierr})") from None
+            what = ("the iterative linear solve did not converge" if self.method == "iterative"
+                    else "linear solve failed")
+            raise NewtonFailure(f"{what} (PETSc error {exc.ierr})") from None
         self.stats.iterations += 1
         if self.method == "iterative":
             self.stats.krylov_iterations += self.ksp.getIterationNumber()
