@@ -38,7 +38,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import NumericalError
-from .modes import Modes, MonitorProbe, PanelModel, build_panel_model, solve_modes
+from .modes import (Modes, MonitorProbe, PanelModel, build_panel_model, solve_failure_cause,
+                    solve_modes)
 from .motion import MotionScalars
 from .output import atomic_write, world
 from .scene import Panel
@@ -262,10 +263,7 @@ class StaticSolver:
 
         self.model, self.compat = model, compat
         self.ksp = compat.linear_solver(model.K, model.V, model.solver, "stiffness")
-        self.cause = ("the iterative solver (CG + BoomerAMG) did not converge on K_e, which "
-                      "thin panels make too ill-conditioned for it: use --solver direct"
-                      if compat.solver_method(self.ksp) == "iterative"
-                      else "singular stiffness?")
+        self.cause = solve_failure_cause(model)
         self.residuals = {}
 
     def solve(self, b: PETSc.Vec, name: str, what: str | None = None) -> PETSc.Vec:
