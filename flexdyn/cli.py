@@ -129,7 +129,7 @@ def _solver_argument(p: argparse.ArgumentParser) -> None:
                    help="finite-element linear solves (full model's Newton steps, modal and "
                         "static solves): direct (MUMPS), iterative (Krylov + BoomerAMG), or "
                         "auto (default: direct where its factor fits in memory). PETSc options "
-                        "under -flexdyn_newton_, -flexdyn_stiffness_, -flexdyn_mass_ override")
+                        "under -flexdyn_newton_, _stiffness_, _modes_, _mass_ override")
 
 
 def _derivatives(text: str) -> int:
