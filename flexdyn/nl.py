@@ -136,8 +136,8 @@ def _interpolate_motion(grid, gh, t, out):  # pragma: no cover - compiled by num
 def _linear_operators(mo, K, G, S, W, Qc, D, Cg, Kl, Q):  # pragma: no cover - compiled by numba
     """G(t) + D(t), K + K_alpha + K_omega and Q(t) from the motion (a_O, alpha, omega) ``mo``.
 
-    D (13, m, m): D[0] the Rayleigh damping alpha I + beta K on the basis (FORMULATION.md
-    sec. 8), D[1 + c] = -beta K_G^c, so that D(t) = D[0] - beta sum_c s_c(t) K_G^c takes out
+    D (13 or 1, m, m): D[0] the Rayleigh damping alpha I + beta K on the basis (FORMULATION.md
+    sec. 8), D[1 + c] = -beta K_G^c (only when beta K_G is not zero), so that D(t) = D[0] - beta sum_c s_c(t) K_G^c takes out
     of the Kelvin-Voigt damping beta K_t(q) q_dot the geometric stiffness of the
     quasi-static stress (the centrifugal tension), which does not damp (``_newton``)."""
     m = K.shape[0]
@@ -161,7 +161,7 @@ def _linear_operators(mo, K, G, S, W, Qc, D, Cg, Kl, Q):  # pragma: no cover - c
             for p in range(6):
                 kij += s[6 + p] * W[p, i, j]
             dij = D[0, i, j]
-            for c in range(12):
+            for c in range(D.shape[0] - 1):     # none without beta or a stressing load
                 dij += s[c] * D[1 + c, i, j]
             Cg[i, j] = cij + dij
             Kl[i, j] = kij
@@ -507,9 +507,10 @@ class NonlinearPanel:
     def __init__(self, basis: NonlinearBasis, scene: Scene, panel: Panel):
         self.basis, self.scene, self.panel = basis, scene, panel
         b = basis
-        damping = np.concatenate([
-            (panel.damping.alpha * np.eye(b.m) + panel.damping.beta * b.stiffness)[None],
-            -panel.damping.beta * b.prestress])
+        rayleigh = panel.damping.alpha * np.eye(b.m) + panel.damping.beta * b.stiffness
+        prestress = -panel.damping.beta * b.prestress
+        damping = (np.concatenate([rayleigh[None], prestress]) if np.any(prestress)
+                   else rayleigh[None])
         self.ops = tuple(np.ascontiguousarray(x, dtype=float) for x in
                          (b.stiffness, b.gyroscopic, b.coupling, b.spin, b.load, damping))
         self.B, self.C = b.quadratic, b.cubic
