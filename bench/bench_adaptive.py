@@ -1,6 +1,6 @@
 """Error-controlled against fixed steps on the paper's plate 2 (kg model, real operators).
 
-The scene (written here): plate 2 of the paper, 2.0 m x 1.2 m x 2 mm aluminium, clamped
+The scene (``demos/paper_two_plates/plate2.toml``): plate 2 of the paper, 2.0 m x 1.2 m x 2 mm aluminium, clamped
 along its 1.2 m edge to a hub turning about that edge's line (the panel's x2 axis) at
 theta_dot = 0.1 (t - (20/pi) sin(pi t/20)) rad/s over 80 s (FORMULATION.md, the default
 reading), 20 modes. The operators come from ``flexdyn.reduce.reduced_operators`` (cached
@@ -15,7 +15,6 @@ Run: ``python3 bench/bench_adaptive.py [n_modes]``.
 """
 
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -27,35 +26,11 @@ from flexdyn.reduce import reduced_operators
 from flexdyn.reduced import ReducedSystem, monitor_matrix
 from flexdyn.scene import load_scene
 
-SCENE = """
-name = "plate2"
-t_end = 80.0
-dt = 1e-3
-output_dt = 0.05
-[materials.aluminium]
-E = 7.0e10
-nu = 0.3
-rho = 2766.0
-[frames.hub]
-parent = "ground"
-hinge = {axis = [0, 1, 0], rate = "0.1*(t - (20/pi)*sin(pi*t/20))"}
-[panels.plate2]
-frame = "hub"
-length = 2.0
-width = 1.2
-thickness = 0.002
-material = "aluminium"
-mesh = {nx = 10, ny = 6, layers = 1, order = 2}
-monitors = {center = [1.0, 0.0, 0.0]}
-n_modes = 20
-"""
+SCENE = Path(__file__).resolve().parent.parent / "demos" / "paper_two_plates" / "plate2.toml"
 
 
 def plate2_system(n_modes: int):
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "plate2.toml"
-        path.write_text(SCENE)
-        scene = load_scene(path)
+    scene = load_scene(SCENE)
     panel = scene.panels["plate2"]
     t0 = time.perf_counter()
     red = reduced_operators(panel, n_modes, active_scalars(scene, panel, scene.t_end))

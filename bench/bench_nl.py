@@ -20,77 +20,27 @@ from __future__ import annotations
 import os
 import sys
 import tempfile
-import textwrap
 import time
 from pathlib import Path
 
 import numpy as np
 
-SECTION = 0.0774597
-
-BEAM = """
-name = "spinup3d_{omega}"
-t_end = 20.0
-output_dt = 0.02
-[materials.m]
-E = 4.66667e9
-nu = 0.0
-rho = 200.0
-[frames.hub]
-hinge = {{axis = [0, 0, 1], rate = "spinup({omega}, 15)"}}
-[panels.beam]
-frame = "hub"
-length = 10.0
-width = {s}
-thickness = {s}
-material = "m"
-mesh = {{nx = 20, ny = 1, layers = 1, order = 2}}
-monitors = {{tip = [10.0, 0.0, 0.0]}}
-n_modes = 8
-"""
-
-PLATE2 = """
-name = "plate2"
-t_end = {t_end}
-output_dt = 0.05
-[materials.aluminium]
-E = 7.0e10
-nu = 0.3
-rho = 2766.0
-[frames.hub]
-hinge = {{axis = [0, 1, 0], rate = "0.1*(t - (20/pi)*sin(pi*t/20))"}}
-[panels.plate2]
-frame = "hub"
-length = 2.0
-width = 1.2
-thickness = 0.002
-material = "aluminium"
-mesh = {{nx = 10, ny = 6, layers = 1, order = 2}}
-monitors = {{center = [1.0, 0.0, 0.0], tip = [2.0, 0.0, 0.0]}}
-n_modes = 20
-"""
+DEMOS = Path(__file__).resolve().parent.parent / "demos"
+BEAM = DEMOS / "spinup_beam" / "omega{omega}.toml"         # the 3D-stable section
+PLATE2 = DEMOS / "paper_two_plates" / "plate2.toml"
 
 
-def scene(tmp: Path, name: str, text: str):
+def scene(path: Path, **overrides):
     from flexdyn.scene import load_scene
 
-    path = tmp / f"{name}.toml"
-    path.write_text(textwrap.dedent(text))
-    return load_scene(path)
+    return load_scene(path, overrides=overrides)
 
 
 def run(sc, model: str, out: Path, **kw):
-    from flexdyn.run import RunOptions
+    from flexdyn import models
+    from flexdyn.driver import RunOptions
 
-    opts = RunOptions(model=model, out=out, quiet=True, plots=False, **kw)
-    if model == "nl":
-        from flexdyn.nl import run_nl
-        return run_nl(sc, opts)
-    if model == "full":
-        from flexdyn.full import run_full
-        return run_full(sc, opts)
-    from flexdyn.run import run_reduced
-    return run_reduced(sc, opts)
+    return models.run(sc, RunOptions(model=model, out=out, quiet=True, plots=False, **kw))
 
 
 def errors(res, ref, columns) -> dict:
@@ -104,11 +54,11 @@ def errors(res, ref, columns) -> dict:
     return out
 
 
-def offline(tmp: Path) -> None:
+def offline() -> None:
     from flexdyn.motion import active_scalars
     from flexdyn.nlbasis import nonlinear_operators
 
-    sc = scene(tmp, "plate2", PLATE2.format(t_end=80.0))
+    sc = scene(PLATE2)
     panel = sc.panels["plate2"]
     cases = active_scalars(sc, panel, sc.t_end)
     for label, cache in (("cold", False), ("cached", True)):
@@ -154,11 +104,11 @@ def main() -> None:
         os.environ["FLEXDYN_CACHE_DIR"] = str(tmp / "operators")
         from flexdyn.nl import prepare
         prepare()                                   # numba compile, outside every timing
-        offline(tmp)
+        offline()
         for omega in (6, 10):
-            sc = scene(tmp, f"beam{omega}", BEAM.format(omega=omega, s=SECTION))
+            sc = scene(Path(str(BEAM).format(omega=omega)))
             compare(tmp, sc, {"beam.tip.u2": "< 0.5 %", "beam.tip.u1": "< 5 %"})
-        sc = scene(tmp, "plate2", PLATE2.format(t_end=20.0 if quick else 80.0))
+        sc = scene(PLATE2, t_end=20.0 if quick else 80.0)
         compare(tmp, sc, {"plate2.center.u3": "< 0.5 %", "plate2.tip.u1": "< 10 %",
                           "plate2.tip.u3": "-"})
 

@@ -49,9 +49,10 @@ def write_scene(directory: Path, text: str, name: str = "scene.toml") -> Path:
 
 def beam_scene(length=1.0, width=0.02, thickness=0.01, nx=40, ny=1, layers=1, order=2,
                E=2e11, nu=0.3, rho=7800.0, rate="0", axis=(0, 0, 1), t_end=1.0,
-               n_modes=8, extra="", panel_extra="") -> str:
-    """A clamped beam-like panel on a hub hinged about ``axis`` (``extra``: top-level keys,
-    ``panel_extra``: the panel's)."""
+               n_modes=8, extra="", panel_extra="", frame: str | None = None) -> str:
+    """A clamped beam-like panel on a hub hinged about ``axis`` at ``rate`` (``frame``:
+    the hub's own keys instead; ``extra``: top-level keys, ``panel_extra``: the panel's)."""
+    frame = frame or f'hinge = {{axis = [{axis[0]}, {axis[1]}, {axis[2]}], rate = "{rate}"}}'
     return f"""
     name = "beam"
     t_end = {t_end}
@@ -61,7 +62,7 @@ def beam_scene(length=1.0, width=0.02, thickness=0.01, nx=40, ny=1, layers=1, or
     nu = {nu}
     rho = {rho}
     [frames.hub]
-    hinge = {{axis = [{axis[0]}, {axis[1]}, {axis[2]}], rate = "{rate}"}}
+    {frame}
     [panels.beam]
     frame = "hub"
     length = {length}

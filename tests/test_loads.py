@@ -10,7 +10,7 @@ import json
 import numpy as np
 import pytest
 
-from conftest import run_cli, write_scene
+from conftest import DEMOS, run_cli, write_scene
 from flexdyn import models
 from flexdyn.driver import RunOptions
 from flexdyn.scene import load_scene
@@ -154,25 +154,14 @@ def test_two_link_chain_torques_match_the_planar_manipulator(tmp_path):
 
 # --- spin-up beam: kg against full, and the reaction against -int rho a dV ------------------
 
-SPINUP = """
-name = "spinup3d"
-t_end = 4.0
-output_dt = {output_dt}
-[materials.equiv]
-E = 4.66667e9
-nu = 0.0
-rho = 200.0
-[frames.hub]
-hinge = {{axis = [0, 0, 1], rate = "spinup(4, 15)"}}
-[panels.beam]
-frame = "hub"
-length = 10.0
-width = 0.0774597
-thickness = 0.0774597
-material = "equiv"
-mesh = {{nx = 10, ny = 1, layers = 1, order = 2}}
-n_modes = 6
-"""
+def spinup_scene(directory) -> "Path":
+    """The spin-up beam (demos/spinup_beam/scene.toml, 3D-stable section) over its first
+    4 s, coarse: 10 elements, 6 modes, a row every 0.02 s."""
+    from flexdyn.scene import write_scene as derive
+
+    return derive(DEMOS / "spinup_beam" / "scene.toml",
+                  {"t_end": 4.0, "output_dt": 0.02, "panels.beam.mesh.nx": 10,
+                   "panels.beam.n_modes": 6}, directory / "spinup.toml")
 
 
 def simpson_weights(points: np.ndarray) -> np.ndarray:
@@ -227,7 +216,7 @@ def test_spinup_beam_kg_torque_matches_full_and_reaction_matches_field(tmp_path)
     drive torque against the full model's (relative L2 within 2 %); the full model's clamp
     force and moment, reactions at the clamped dofs, against -int rho a dV and
     -int (X + u) x rho a dV computed here from its written displacement field."""
-    path = write_scene(tmp_path, SPINUP.format(output_dt=0.02))
+    path = spinup_scene(tmp_path)
     cf, full, _ = run(path, "full", tmp_path / "full", dt=0.02)
     ck, kg, _ = run(path, "kg", tmp_path / "kg", dt=0.02)
     tau_f = col(cf, full, "hub.torque")

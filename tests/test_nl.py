@@ -25,40 +25,19 @@ def beam(tmp_path: Path, *, rate: str, t_end: float, length=10.0, width=SECTION,
          thickness=SECTION, E=4.66667e9, nu=0.0, rho=200.0, nx=10, n_modes=8,
          axis=(0, 0, 1), frame: str | None = None, output_dt=0.05, name="scene.toml"):
     """A cantilever on a hub hinged about ``axis`` at ``rate`` (or on ``frame``)."""
-    frame = frame or f'hinge = {{axis = [{axis[0]}, {axis[1]}, {axis[2]}], rate = "{rate}"}}'
-    return scene_file(tmp_path, f"""
-        name = "beam"
-        t_end = {t_end}
-        output_dt = {output_dt}
-        [materials.m]
-        E = {E}
-        nu = {nu}
-        rho = {rho}
-        [frames.hub]
-        {frame}
-        [panels.beam]
-        frame = "hub"
-        length = {length}
-        width = {width}
-        thickness = {thickness}
-        material = "m"
-        mesh = {{nx = {nx}, ny = 1, layers = 1, order = 2}}
-        monitors = {{tip = [{length}, 0, 0]}}
-        n_modes = {n_modes}
-        """, name)
+    from conftest import beam_scene
+
+    return scene_file(tmp_path, beam_scene(
+        length=length, width=width, thickness=thickness, nx=nx, E=E, nu=nu, rho=rho,
+        rate=rate, axis=axis, t_end=t_end, n_modes=n_modes, frame=frame,
+        extra=f"output_dt = {output_dt}"), name)
 
 
 def run(scene, model: str, out: Path, **kw):
-    """A run of ``model`` (nl, kg or full) quietly, without plots."""
-    opts = RunOptions(model=model, out=out, quiet=True, plots=False, **kw)
-    if model == "nl":
-        from flexdyn.nl import run_nl
-        return run_nl(scene, opts)
-    if model == "full":
-        from flexdyn.full import run_full
-        return run_full(scene, opts)
-    from flexdyn.run import run_reduced
-    return run_reduced(scene, opts)
+    """A run of ``model`` (nl, kg or full) quietly, without plots, through the registry."""
+    from flexdyn import models
+
+    return models.run(scene, RunOptions(model=model, out=out, quiet=True, plots=False, **kw))
 
 
 def component(result, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -197,26 +176,7 @@ def test_newton_failure_and_non_finite_motion_are_reported(tmp_path):
     assert 0.48 < res.history[-1, 0] <= 0.5 and np.isfinite(res.history).all()
 
 
-PLATE2 = """
-    name = "plate2"
-    t_end = {t_end}
-    output_dt = 0.1
-    [materials.aluminium]
-    E = 7.0e10
-    nu = 0.3
-    rho = 2766.0
-    [frames.hub]
-    hinge = {{axis = [0, 1, 0], rate = "0.1*(t - (20/pi)*sin(pi*t/20))"}}
-    [panels.plate2]
-    frame = "hub"
-    length = 2.0
-    width = 1.2
-    thickness = 0.002
-    material = "aluminium"
-    mesh = {{nx = {nx}, ny = {ny}, layers = 1, order = 2}}
-    monitors = {{center = [1.0, 0.0, 0.0], tip = [2.0, 0.0, 0.0]}}
-    n_modes = 20
-    """
+PLATE2 = Path(__file__).resolve().parent.parent / "demos" / "paper_two_plates" / "plate2.toml"
 
 
 def test_paper_plate2_nl_is_closer_to_full_than_kg(tmp_path):
@@ -225,7 +185,8 @@ def test_paper_plate2_nl_is_closer_to_full_than_kg(tmp_path):
     angular acceleration (20 s, coarse 6 x 4 mesh, the same steps for every model): the
     2 mm plate deflects by 26 thicknesses at the tip, where kg, without the membrane
     stiffening, is 10 % off full; nl is within 0.5 %, and shows the tip's axial motion."""
-    scene = scene_file(tmp_path, PLATE2.format(t_end=20.0, nx=6, ny=4))
+    scene = load_scene(PLATE2, overrides={"t_end": 20.0, "output_dt": 0.1,
+                                          "panels.plate2.mesh": {"nx": 6, "ny": 4}})
     full, nl, kg = (run(scene, model, tmp_path / model, dt=0.025) for model in ("full", "nl", "kg"))
     for c in ("center.u3", "tip.u3"):
         ref = component(full, f"plate2.{c}")[1]
