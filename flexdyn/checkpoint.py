@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import asdict
+from dataclasses import asdict, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -128,14 +128,10 @@ def resume_options(scene: Scene, opts: RunOptions, resume: Path, comm: MPI.Comm)
     if meta["scene"] != scene.name:
         raise InputError(str(path), f"checkpoint is of scene {meta['scene']!r}, not "
                          f"{scene.name!r}")
-    saved = meta["options"]
-    new = RunOptions(model="full", n=saved.get("n"), dt=saved["dt"], t_end=saved["t_end"],
-                     out=Path(resume), use_cache=saved.get("use_cache", True),
-                     rho_inf=saved["rho_inf"], output_dt=saved.get("output_dt"),
-                     quiet=opts.quiet, plots=opts.plots, fields=True,
-                     resume=True)
-    if "rtol" in saved and hasattr(new, "rtol"):
-        new.rtol = saved["rtol"]
+    known = {f.name for f in fields(RunOptions)}
+    saved = {k: v for k, v in meta["options"].items() if k in known}
+    new = replace(RunOptions(**saved), model="full", out=Path(resume), quiet=opts.quiet,
+                  plots=opts.plots, resume=True)
     return new, meta, path
 
 

@@ -190,8 +190,7 @@ def reduced_entry(scene: Scene, res, ref, n: int | None = None) -> dict:
                     "total": sum(ref_w.values()) / max(w["online"] + w["offline"], 1e-12)},
         "history": str(Path(res.out.name) / "history.csv"),
         "panels": s["panels"], "errors": errors,
-        "axial_shortening": bool(registry.REGISTRY.get(s["model"]) is None
-                                 or registry.get(s["model"]).capabilities.axial_shortening),
+        "axial_shortening": represents(s["model"], AXIAL),
         "monitors": monitor_verdicts(errors, s["model"], lengths, s["panels"])}
 
 
@@ -262,7 +261,7 @@ def _details(e: dict) -> str:
         verdict = e.get("monitors", {}).get(key, {})
         top = max(x["ref_norm"] for n, x in e["errors"].items() if n.rsplit(".", 1)[0] == key)
         rel = "-" if v["rel_l2"] is None else f"{v['rel_l2']:.3g}"
-        note = (" (not represented)" if not represents(e["model"], comp)
+        note = (" (not represented)" if not represents_kind(e.get("axial_shortening", True), comp)
                 else f" ({verdict['status']})" if verdict.get("status", "ok") != "ok"
                 else " (ref. ~0)" if v["ref_norm"] < 1e-3 * top else "")
         parts.append(f"{k}: {rel} / {v['peak']:.3g}{note}")

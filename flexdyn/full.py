@@ -49,8 +49,6 @@ __all__ = ["AdaptivePanelStepper", "ErrorControl", "NewtonSettings", "NewtonStat
            "PanelStepper", "default_full_dt",
            "newmark_update", "run_full"]
 
-_motion_at = motion_at  # the name bench scripts used before the split
-
 
 def default_full_dt(models: list[PanelModel], t_end: float, mode: int = 6) -> float:
     """``integrate.default_dt`` of the highest ``mode``-th mode frequency of the panels (a

@@ -259,7 +259,8 @@ class ClampReaction:
         mass = compat.compile_form(f.mass())
         self.M_free = compat.assemble_matrix(mass, model.bcs, diagonal=1.0)
         self.M = compat.assemble_matrix(mass, [], diagonal=0.0)
-        self.ksp = compat.lu_solver(self.M_free, model.comm, prefix="flexdyn_reaction_")
+        self.ksp = compat.linear_solver(self.M_free, model.V, model.solver, "mass",
+                                        prefix="flexdyn_reaction_")
         self.r0 = compat.create_vector(self.r0_form)
         self.b, self.acc, self.r = self.r0.duplicate(), self.r0.duplicate(), self.r0.duplicate()
         self.rigid = [_clamped_rigid_vector(model, j) for j in range(6)]

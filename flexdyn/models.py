@@ -1,9 +1,7 @@
 """The models, one object each behind one protocol, and their registry.
 
 A model is a :class:`Model`: its name and description (the command line's help), its
-offline stage (the operators of every panel, or None when it has no separate one), its
-online run (offline + online + the run directory, through :mod:`flexdyn.driver`), the
-extra keys its ``summary.json`` adds to the driver's core, and its capabilities. The
+run (offline + online + the run directory, through :mod:`flexdyn.driver`), the extra keys its ``summary.json`` adds to the driver's core, and its capabilities. The
 command line (``run --model``, ``compare --models``), ``compare``, ``check``, the plots,
 the demos and the tests read :data:`REGISTRY`. A new model is one module with its
 ``run_X(scene, opts) -> RunResult`` plus one :func:`register` call below.
@@ -31,14 +29,10 @@ class Capabilities:
     axial_shortening
         It represents the second-order axial displacement (u1) of a bent panel
         (FORMULATION.md section 5); models linear in q do not.
-    fields
-        Its runs can give the displacement field (``--fields``, ``flexdyn render``).
     resume
         An interrupted run continues (``--resume DIR``).
     adaptive
         Error-controlled steps (``--rtol``).
-    modal
-        It has a modal basis (``--n``, ``--modes`` in compare, ``campbell``).
     reference
         It is the reference other models are judged against (``compare``).
     campbell
@@ -47,10 +41,8 @@ class Capabilities:
     """
 
     axial_shortening: bool = False
-    fields: bool = True
     resume: bool = False
     adaptive: bool = True
-    modal: bool = True
     reference: bool = False
     campbell: bool = True
 
@@ -63,7 +55,6 @@ class Model:
     description: str
     run: Callable[[Scene, RunOptions], RunResult]
     capabilities: Capabilities
-    offline: Callable | None = None      # (scene, opts, t_end) -> (operators, cases, seconds)
     summary_fields: tuple = ()           # keys added to driver.SUMMARY_KEYS
 
 
@@ -118,22 +109,10 @@ def _run_reduced(scene: Scene, opts: RunOptions) -> RunResult:
     return run_reduced(scene, opts)
 
 
-def _offline_reduced(scene: Scene, opts: RunOptions, t_end: float):
-    from .run import offline_reduced
-
-    return offline_reduced(scene, opts, t_end)
-
-
 def _run_nl(scene: Scene, opts: RunOptions) -> RunResult:
     from .nl import run_nl_options
 
     return run_nl_options(scene, opts)
-
-
-def _offline_nl(scene: Scene, opts: RunOptions, t_end: float):
-    from .nl import basis_options, offline_nl
-
-    return offline_nl(scene, opts, t_end, basis_options(opts))
 
 
 def _run_full(scene: Scene, opts: RunOptions, resume=None) -> RunResult:
@@ -146,16 +125,14 @@ REDUCED_FIELDS = ("rtol", "time_steps", "frequencies_hz", "operators_from_cache"
                   "load_peaks")
 
 register(Model("linear", "modal model without the geometric stiffness K_G", _run_reduced,
-               Capabilities(), _offline_reduced, REDUCED_FIELDS))
+               Capabilities(), REDUCED_FIELDS))
 register(Model("kg", "modal model with the motion-induced geometric stiffness K_G (default)",
-               _run_reduced, Capabilities(), _offline_reduced, REDUCED_FIELDS))
+               _run_reduced, Capabilities(), REDUCED_FIELDS))
 register(Model("nl", "nonlinear reduced model: modes, static corrections and modal "
                "derivatives, cubic St Venant-Kirchhoff force", _run_nl,
-               Capabilities(axial_shortening=True, campbell=False), _offline_nl,
-               ("rtol", "time_steps", "frequencies_hz", "operators_from_cache", "peaks", "basis",
-                "basis_options",
-                "integration")))
+               Capabilities(axial_shortening=True, campbell=False),
+               REDUCED_FIELDS + ("basis", "basis_options", "integration")))
 register(Model("full", "full-order nonlinear finite elements (the reference)", _run_full,
-               Capabilities(axial_shortening=True, resume=True, modal=False, reference=True,
-                            campbell=False),
-               None, ("rtol", "time_steps", "n_dofs", "peaks", "load_peaks", "newton", "mpi_processes", "resumed")))
+               Capabilities(axial_shortening=True, resume=True, reference=True, campbell=False),
+               ("rtol", "time_steps", "n_dofs", "peaks", "load_peaks", "newton", "linear_solver",
+                "mpi_processes", "resumed", "field_every")))

@@ -33,7 +33,7 @@ class PanelModel:
     K: PETSc.Mat
     M: PETSc.Mat
     timings: dict = field(default_factory=dict)
-    solver: str = "auto"   # linear solvers: auto, direct or iterative (compat.linear_solver)
+    solver: str = "direct"   # its linear solves: direct or iterative (compat.linear_solver)
 
     @property
     def comm(self) -> MPI.Comm:
@@ -47,7 +47,8 @@ class PanelModel:
 
 def build_panel_model(panel: Panel, comm=None, solver: str = "auto") -> PanelModel:
     """Mesh the panel, build its space and forms, assemble K_e and M (``comm``: default
-    MPI.COMM_WORLD; ``solver``: the method of its linear solves, ``compat.linear_solver``)."""
+    MPI.COMM_WORLD; ``solver``: the method of its linear solves, ``auto`` resolved here once
+    by ``compat.choose_solver``)."""
     from . import compat
     from .forms import PanelForms
 
@@ -62,7 +63,8 @@ def build_panel_model(panel: Panel, comm=None, solver: str = "auto") -> PanelMod
     M = compat.assemble_matrix(compat.compile_form(forms.mass()), bcs, diagonal=0.0)
     t2 = time.perf_counter()
     return PanelModel(panel, pmesh, V, forms, bcs, K, M,
-                      timings={"mesh": t1 - t0, "assemble": t2 - t1}, solver=solver)
+                      timings={"mesh": t1 - t0, "assemble": t2 - t1},
+                      solver=compat.choose_solver(V, solver))
 
 
 @dataclass
@@ -105,9 +107,7 @@ def _eigensolver(model: PanelModel, n: int, tol: float):
 
 def solve_failure_cause(model: PanelModel) -> str:
     """Why a solve with K_e most likely failed, for the message of a NumericalError."""
-    from . import compat
-
-    if compat.choose_solver(model.V, model.solver, "stiffness") == "iterative":
+    if model.solver == "iterative":
         return ("the iterative solver (CG + BoomerAMG) did not converge on K_e, which thin "
                 "panels make too ill-conditioned for it: use --solver direct")
     return "singular stiffness?"

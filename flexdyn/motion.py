@@ -72,10 +72,6 @@ class MotionScalars:
         arguments of ``forms`` motion constants."""
         return {"acc_origin": vector[0:3], "omega": vector[3:6], "alpha": vector[6:9]}
 
-    @classmethod
-    def index(cls, name: str) -> int:
-        return cls.NAMES.index(name)
-
 
 SCALARS, PAIRS = MotionScalars.NAMES, MotionScalars.PAIRS
 

@@ -711,13 +711,8 @@ def basis_options(opts: RunOptions) -> BasisOptions:
 
 
 def run_nl_options(scene: Scene, opts: RunOptions) -> RunResult:
-    """:func:`run_nl` with the basis options and the tolerance taken from ``opts``
-    (``--modal-derivatives``, ``--rtol`` or the scene's ``rtol``)."""
-    rtol = driver.step_tolerance(scene, opts)
-    control = StepControl() if rtol is None else replace(StepControl(), tolerance=rtol)
-    if rtol is not None and opts.rtol is None:
-        opts = replace(opts, rtol=rtol)
-    return run_nl(scene, opts, basis_options(opts), control)
+    """:func:`run_nl` with the basis options taken from ``opts`` (``--modal-derivatives``)."""
+    return run_nl(scene, opts, basis_options(opts))
 
 
 def run_nl(scene: Scene, opts: RunOptions, basis_options: BasisOptions = BasisOptions(),
@@ -726,8 +721,11 @@ def run_nl(scene: Scene, opts: RunOptions, basis_options: BasisOptions = BasisOp
     models (:mod:`flexdyn.driver`) and ``modal_PANEL.npz`` (``flexdyn render``). A failed
     panel (Newton, runaway, non-finite motion) gives ``stable: false``, its NumericalError
     text as the reason, and status 3; the rows every panel reached are kept. Adaptive
-    steps unless a dt is given without ``--rtol``."""
+    steps unless a dt is given without ``--rtol``, at the tolerance of ``--rtol`` or the
+    scene's ``rtol`` (else ``control``'s)."""
     setup = driver.begin(scene, replace(opts, model="nl"))
+    if setup.rtol is not None:
+        control = replace(control, tolerance=setup.rtol)
     t_end = setup.t_end
     dt = None if setup.rtol is not None else (opts.dt or scene.dt)
     bases, cases, t_offline = offline_nl(scene, opts, t_end, basis_options)

@@ -55,7 +55,7 @@ from pathlib import Path
 import numpy as np
 
 from .modes import Modes, PanelModel, build_panel_model, fix_sign, solve_modes
-from .reduce import (SCALARS, StaticSolver, cache_directory, load_case_geometric_stiffness,
+from .reduce import (SCALARS, StaticSolver, cache_directory, geometric_stiffness_of,
                      load_operators, operator_key, project, read_cache, reduce_panel,
                      save_operators, unit_loads, write_cache)
 from .scene import Panel
@@ -355,7 +355,8 @@ def build_basis(model: PanelModel, modes: Modes, load_cases: tuple,
     K = 0.5 * (K + K.T)
     t1 = time.perf_counter()
     B, C = internal_force_tensors(model, vectors)
-    prestress = load_case_geometric_stiffness(model, vectors, unit_loads(model, load_cases))[0]
+    statics = {name[len("static_"):]: u for name, u in candidates if name.startswith("static_")}
+    prestress = geometric_stiffness_of(model, vectors, statics)   # K_G^c, no new solves
     t2 = time.perf_counter()
     m, n = len(vectors), len(modes.vectors)
     red = reduce_panel(model, Modes(panel.name, np.diag(K).copy(), vectors, np.zeros(m),

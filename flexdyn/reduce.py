@@ -295,23 +295,30 @@ class StaticSolver:
 def load_case_geometric_stiffness(model: PanelModel, vecs: list, loads: dict) -> tuple:
     """K_G^c from the static solution K_e u_c = f_c of each unit load case in ``loads``
     (name -> f_c, ``unit_loads``); returns (K_G (12, n, n), residuals by case name)."""
+    if not loads:
+        return np.zeros((12, len(vecs), len(vecs))), {}
+    solver = StaticSolver(model)
+    try:
+        statics = {name: solver.solve(f, name, f"load case {name}") for name, f in loads.items()}
+    finally:
+        solver.destroy()
+    return geometric_stiffness_of(model, vecs, statics), solver.residuals
+
+
+def geometric_stiffness_of(model: PanelModel, vecs: list, statics: dict) -> np.ndarray:
+    """(12, n, n): V^T K_G(sigma(u_c)) V (``forms.geometric_stiffness``) for the static
+    solution u_c of each load case c in ``statics`` (name -> PETSc Vec), zero elsewhere."""
     from . import compat
 
     geometric = np.zeros((12, len(vecs), len(vecs)))
-    if not loads:
-        return geometric, {}
-    solver = StaticSolver(model)
     u_c = compat.function(model.V)
     kg_form = compat.compile_form(model.forms.geometric_stiffness(u_c))
-    try:
-        for name, f in loads.items():
-            solver.solve(f, name, f"load case {name}").copy(compat.petsc_vec(u_c))
-            compat.scatter_forward(u_c)
-            geometric[SCALARS.index(name)] = project(
-                compat.assemble_matrix(kg_form, [], diagonal=0.0), vecs, model.comm)
-    finally:
-        solver.destroy()
-    return geometric, solver.residuals
+    for name, u in statics.items():
+        u.copy(compat.petsc_vec(u_c))
+        compat.scatter_forward(u_c)
+        geometric[SCALARS.index(name)] = project(
+            compat.assemble_matrix(kg_form, [], diagonal=0.0), vecs, model.comm)
+    return geometric
 
 
 def _monitor_modes(model: PanelModel, vecs: list) -> dict:

@@ -16,8 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import driver, loads, output
-from .driver import (RunOptions, RunResult, check_step_count, default_out,  # noqa: F401
-                     n_modes, output_every)
+from .driver import RunOptions, RunResult, check_step_count, n_modes, output_every
 from .errors import NumericalError
 from .fields import write_modal
 from .integrate import integrate, prepare as prepare_integrator

@@ -1,5 +1,5 @@
-"""One number per comparison entry (FORMULATION.md section 6), below both ``compare`` (which
-builds the entries) and ``viz`` (which plots them): no model registry, no run here."""
+"""One number per comparison entry (FORMULATION.md section 6), below ``compare`` (which
+builds the entries) and ``sweep`` (which ranks them): no model registry, no run here."""
 
 from __future__ import annotations
 

@@ -26,6 +26,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass, replace
 
 import numpy as np
+from mpi4py import MPI
+from petsc4py import PETSc
 
 from . import compat
 from .errors import NumericalError
@@ -49,8 +51,7 @@ class PanelStepper:
         self.settings = settings or NewtonSettings()
         self.comm = model.comm
         self.problem = GeneralizedAlphaProblem(model, coeffs, quadrature_degree)
-        self.u, self.v, self.a, self.um = (self.problem.u, self.problem.v, self.problem.a,
-                                           self.problem.um)
+        self.u, self.v, self.a = self.problem.u, self.problem.v, self.problem.a
         atol = self.settings.atol_scale * self.panel.length * math.sqrt(
             max(compat.global_size(model.V), 1))
         ksp = compat.linear_solver(self.problem.J, model.V, model.solver, "newton")
@@ -148,10 +149,6 @@ class ErrorControl:
     @property
     def unit(self) -> float:
         return self.h_out * 2.0 ** -self.sub_levels
-
-    @property
-    def span(self) -> float:
-        return self.n_out * self.h_out
 
     @property
     def end_tick(self) -> int:
@@ -261,7 +258,7 @@ class AdaptivePanelStepper(PanelStepper):
         local = np.array([np.abs(diff).max(initial=0.0) if self._norm is None else 0.0,
                           np.abs(u1).max(initial=0.0)])
         if self.comm.size > 1:
-            local = _allreduce_max(self.comm, local)
+            self.comm.Allreduce(MPI.IN_PLACE, local, op=MPI.MAX)
         da, u_max = float(local[0]), float(local[1])
         if self._norm is not None:
             da = self._norm(diff)
@@ -322,7 +319,7 @@ class _ModalNorm:
 
     def __init__(self, model: PanelModel, modes):
         self.M, self.phi = model.M, list(modes.vectors)
-        self.peaks = np.array([v.norm(PETSc_NORM_INF()) for v in self.phi])
+        self.peaks = np.array([v.norm(PETSc.NormType.NORM_INFINITY) for v in self.phi])
         self.work = compat.function(model.V)
         self.Me = self.M.createVecLeft()
 
@@ -331,16 +328,3 @@ class _ModalNorm:
         self.M.mult(compat.petsc_vec(self.work), self.Me)
         return float(sum(abs(self.Me.dot(v)) * p for v, p in zip(self.phi, self.peaks)))
 
-
-def PETSc_NORM_INF():
-    from petsc4py import PETSc
-
-    return PETSc.NormType.NORM_INFINITY
-
-
-def _allreduce_max(comm, local: np.ndarray) -> np.ndarray:
-    from mpi4py import MPI
-
-    out = np.empty_like(local)
-    comm.Allreduce(local, out, op=MPI.MAX)
-    return out

@@ -25,6 +25,7 @@ from itertools import product
 from typing import Callable, Iterable, Sequence
 
 from .errors import InputError
+from .scores import main_component_error
 
 THRESHOLDS = (1e-2, 1e-3)      # the errors report.md asks about: 1 % and 0.1 %
 REFERENCE_RTOL_FACTOR = 10.0   # reference rtol = min(swept rtols) / 10
@@ -152,14 +153,9 @@ def tighter_than_all(reference: ReferenceSettings, configs: Iterable[Config]) ->
 
 
 def main_error(entry: dict) -> float | None:
-    """The entry's main error: the largest relative L2 error over the moving monitors'
-    dominant components (the same number as ``compare.main_component_error``), or None
-    for an unstable entry or one without a moving monitor."""
-    if not entry.get("stable", False):
-        return None
-    rel = [v["rel_l2"] for v in entry.get("monitors", {}).values()
-           if v["status"] == "ok" and v.get("rel_l2") is not None]
-    return max(rel, default=None)
+    """The entry's main error (``scores.main_component_error``), or None for an unstable
+    entry or one without a moving monitor."""
+    return main_component_error(entry) if entry.get("stable", False) else None
 
 
 def entry_cost(entry: dict, cost: str = "online") -> float:
