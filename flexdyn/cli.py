@@ -96,14 +96,14 @@ def _run_arguments(p: argparse.ArgumentParser) -> None:
     """``flexdyn run``'s options; the model choices are the registry's."""
     from . import models
 
-    p.add_argument("--model", choices=models.names(), default="kg",
-                   help="; ".join(f"{m.name}: {m.description}" for m in models.REGISTRY.values()))
+    p.add_argument("--model", choices=models.names(), default=None,
+                   help="; ".join(f"{m.name}: {m.description}" for m in models.REGISTRY.values())
+                   + " (default kg; with --resume, the model that can resume)")
     p.add_argument("--n", type=_count, default=None, help="modes per panel")
     p.add_argument("--dt", type=_positive("--dt"), default=None, help="time step (s)")
     p.add_argument("--rtol", type=_positive("--rtol"), default=None,
                    help="error-controlled steps at this relative tolerance (models "
-                        + ", ".join(m.name for m in models.REGISTRY.values()
-                                    if m.capabilities.adaptive) + "; scene key rtol)")
+                        + ", ".join(models.names("adaptive")) + "; scene key rtol)")
     p.add_argument("--modal-derivatives", type=_derivatives, default=None, metavar="K",
                    help="nl: modal derivatives in the basis (default "
                         "nlbasis.BasisOptions.modal_derivatives, 10)")
@@ -116,8 +116,8 @@ def _run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-plots", action="store_true", help="skip plots/")
     p.add_argument("--fields", action="store_true", help="write the displacement field (XDMF)")
     p.add_argument("--resume", type=Path, default=None, metavar="DIR",
-                   help="continue an interrupted run in DIR (models " + ", ".join(
-                       m.name for m in models.REGISTRY.values() if m.capabilities.resume) + ")")
+                   help="continue an interrupted run in DIR (models "
+                        + ", ".join(models.names("resume")) + ")")
     _solver_argument(p)
     p.add_argument("--json", action="store_true", help="print summary.json on stdout")
 
@@ -156,8 +156,7 @@ def _other_commands(command) -> None:
     p.add_argument("--gyroscopic", action="store_true", help="include Coriolis coupling (quadratic eigenproblem)")
     p.add_argument("--linear", action="store_true", help="without geometric stiffness "
                    "(the same as --model linear)")
-    p.add_argument("--model", choices=[m.name for m in models.REGISTRY.values()
-                                       if m.capabilities.campbell], default=None,
+    p.add_argument("--model", choices=models.names("campbell"), default=None,
                    help="the model whose frequencies to show (default kg; nl and full have "
                         "none of their own: their stiffness depends on the deformation)")
     p.add_argument("--no-cache", action="store_true")
@@ -341,13 +340,12 @@ def cmd_run(args, scene) -> int:
 
     if args.rho_inf is not None and not 0 <= args.rho_inf <= 1:
         raise InputError("--rho-inf", "must lie in [0, 1]")
-    opts = RunOptions(model=args.model, n=args.n, dt=args.dt, t_end=args.t_end, out=args.out,
+    model = args.model or (models.resumable().name if args.resume else "kg")
+    opts = RunOptions(model=model, n=args.n, dt=args.dt, t_end=args.t_end, out=args.out,
                       use_cache=not args.no_cache, rho_inf=args.rho_inf,
                       output_dt=args.output_dt, quiet=args.quiet or args.json,
                       plots=not args.no_plots, fields=args.fields, rtol=args.rtol,
                       modal_derivatives=args.modal_derivatives, solver=args.solver)
-    if args.resume and args.model == "kg":      # --resume alone: the model that can
-        opts.model = models.reference().name
     result = models.run(scene, opts, resume=args.resume)
     s = result.summary
     if args.json:

@@ -174,12 +174,11 @@ def panel_field(scene: Scene, name: str, modal: dict, out: Path, t_stop: float |
     A warning (one line) if the recomputed modes do not reproduce the run's monitor
     values, else "".
     """
-    from mpi4py import MPI
-
     from .modes import build_panel_model, solve_modes
+    from .output import mpi_world
     from .reduce import _monitor_modes
 
-    comm = comm or MPI.COMM_WORLD
+    comm = comm or mpi_world()
     t, q = modal["t"], modal["q"]
     keep = np.isfinite(q).all(axis=1) & (t <= (np.inf if t_stop is None else t_stop * (1 + 1e-12)))
     model = build_panel_model(scene.panels[name], comm)

@@ -137,7 +137,7 @@ def _setup(scene: Scene, opts: RunOptions, meta: dict | None, comm: MPI.Comm) ->
     grid = (dt, n_steps, every, None) if rtol is None else _adaptive_grid(rtol, t_end, dt,
                                                                           n_steps, every)
     steppers = _steppers(models, coeffs, grid[3], dt)
-    _release_operators(models, keep_mass=grid[3] is not None)
+    _release_operators(models)
     probes = {name: MonitorProbe(m) for name, m in models.items()}
     clamp = loads.FullLoads(scene, steppers, grid[2] * grid[0])  # clamp loads (issue 12)
     columns = output.monitor_columns(scene.panels.values()) + loads.load_columns(scene)
@@ -155,15 +155,13 @@ def _adaptive_grid(rtol: float, t_end: float, dt: float, n_steps: int, every: in
     return h_out, n_out, 1, ErrorControl(rtol, h_out, n_out, max_level)
 
 
-def _release_operators(models: dict, keep_mass: bool) -> None:
-    """Free K_e (and M, unless the error control's modal norm needs it): the steppers
-    assemble their own Jacobians; each of the two holds ~4.5 kB per dof."""
+def _release_operators(models: dict) -> None:
+    """Free K_e and M once the steppers are built (they assemble their own Jacobians; the
+    error control keeps M phi_i): each of the two holds ~4.5 kB per dof."""
     for m in models.values():
-        m.K.destroy()
-        m.K = None
-        if not keep_mass:
-            m.M.destroy()
-            m.M = None
+        for name in ("K", "M"):
+            getattr(m, name).destroy()
+            setattr(m, name, None)
 
 
 def _steppers(models: dict, coeffs: GeneralizedAlpha, control: ErrorControl | None,

@@ -448,7 +448,7 @@ def prepare() -> None:
 
 
 _LOOPS = ("_newmark_next", "solve_dense_inplace", "_advance_kernel", "_solve_step", "_advance_varying_kernel",
-          "_cubic_weights_kernel", "_interpolate_into", "_assemble", "_hermite_rows",
+          "_cubic_weights_kernel", "interpolate_row_into", "_assemble", "_hermite_rows",
           "_trial_step", "_adaptive_kernel")
 
 
@@ -809,9 +809,9 @@ def _cubic_weights(s):
 _cubic_weights_kernel = _kernel(_cubic_weights)
 
 
-def _interpolate(values: np.ndarray, t0: float, h: float, t: np.ndarray) -> np.ndarray:
+def interpolate_rows(values: np.ndarray, t0: float, h: float, t: np.ndarray) -> np.ndarray:
     """Piecewise-cubic interpolation (4 nearest samples) of values (N+1, m) sampled at
-    t0 + k h, at the times t; the numpy twin of :func:`_interpolate_into`."""
+    t0 + k h, at the times t; the numpy twin of :func:`interpolate_row_into`."""
     x = (t - t0) / h
     j = np.clip(np.floor(x).astype(np.int64) - 1, 0, len(values) - 4)
     w = _cubic_weights(x - j)
@@ -819,8 +819,8 @@ def _interpolate(values: np.ndarray, t0: float, h: float, t: np.ndarray) -> np.n
 
 
 @_kernel
-def _interpolate_into(values, t0, h, t, out):  # pragma: no cover - compiled by numba
-    """out (m,) = the cubic interpolation of :func:`_interpolate` at the time t."""
+def interpolate_row_into(values, t0, h, t, out):  # pragma: no cover - compiled by numba
+    """out (m,) = the cubic interpolation of :func:`interpolate_rows` at the time t."""
     x = (t - t0) / h
     j = min(max(int(math.floor(x)) - 1, 0), values.shape[0] - 4)
     w0, w1, w2, w3 = _cubic_weights_kernel(x - j)
@@ -861,7 +861,7 @@ def coefficient_table(system: StackedSystem, t_a: float, t_b: float,
         mids = t_a + (np.arange(N) + 0.5) * h
         exact = sample(mids)
         with np.errstate(invalid="ignore"):
-            miss = np.abs(_interpolate(values, t_a, h, mids) - exact)
+            miss = np.abs(interpolate_rows(values, t_a, h, mids) - exact)
         merged = np.empty((2 * N + 1, values.shape[1]))
         merged[0::2], merged[1::2] = values, exact
         finite = np.where(np.isfinite(merged), np.abs(merged), 0.0)
@@ -925,7 +925,7 @@ def _trial_step(Z, t, h, w, table, tab_t0, tab_h, k0, ks, cs, qs, mass, mats, ve
     am, af, beta, gamma = ctl[6], ctl[7], ctl[8], ctl[9]
     K, C, S = mats[0], mats[1], mats[2]
     Q, rhs, wd, wv = vecs[0], vecs[1], vecs[2], vecs[3]
-    _interpolate_into(table, tab_t0, tab_h, t + (1.0 - af) * h, w)
+    interpolate_row_into(table, tab_t0, tab_h, t + (1.0 - af) * h, w)
     _assemble(w, k0, ks, cs, qs, K, C, Q)
     _solve_step(Z, 0, C, K, Q, mass, S, rhs, wd, wv, am, (1.0 - af) * h, h, beta, gamma)
     newmark[0, 0], newmark[0, 1], newmark[0, 2], newmark[0, 3] = \

@@ -69,8 +69,10 @@ def register(model: Model) -> Model:
     return model
 
 
-def names() -> tuple[str, ...]:
-    return tuple(REGISTRY)
+def names(can: str | None = None) -> tuple[str, ...]:
+    """The registered models' names, those with the capability ``can`` if given."""
+    return tuple(m.name for m in REGISTRY.values()
+                 if can is None or getattr(m.capabilities, can))
 
 
 def get(name: str, where: str = "--model") -> Model:
@@ -82,7 +84,12 @@ def get(name: str, where: str = "--model") -> Model:
 
 def reference() -> Model:
     """The model every comparison is judged against."""
-    return next(m for m in REGISTRY.values() if m.capabilities.reference)
+    return get(names("reference")[0])
+
+
+def resumable() -> Model:
+    """The model ``--resume`` continues when none is named."""
+    return get(names("resume")[0])
 
 
 def run(scene: Scene, opts: RunOptions, resume=None) -> RunResult:
@@ -92,7 +99,7 @@ def run(scene: Scene, opts: RunOptions, resume=None) -> RunResult:
     model = get(opts.model)
     if resume is not None and not model.capabilities.resume:
         raise InputError("--resume", f"the {model.name} model cannot resume a run "
-                         f"(models that can: {', '.join(m.name for m in REGISTRY.values() if m.capabilities.resume)})")
+                         f"(models that can: {', '.join(names('resume'))})")
     try:
         if resume is not None:
             return model.run(scene, opts, resume=resume)

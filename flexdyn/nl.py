@@ -44,7 +44,8 @@ import numpy as np
 from . import driver, loads, output
 from .driver import RunOptions, RunResult, check_step_count, n_modes, output_every
 from .errors import NumericalError
-from .integrate import GeneralizedAlpha, numba_jit, solve_dense_inplace, step_count
+from .integrate import (GeneralizedAlpha, interpolate_row_into, interpolate_rows, numba_jit,
+                        solve_dense_inplace, step_count)
 from .motion import MotionScalars, active_scalars, panel_motion
 from .nlbasis import BasisOptions, NonlinearBasis, nonlinear_operators
 from .reduced import RUNAWAY
@@ -114,22 +115,6 @@ def _dot(a, b):  # pragma: no cover - compiled by numba
     for i in range(a.shape[0]):
         acc += a[i] * b[i]
     return acc
-
-
-@_kernel
-def _interpolate_motion(grid, gh, t, out):  # pragma: no cover - compiled by numba
-    """4-point Lagrange interpolation of the motion grid (rows t = k gh) at t."""
-    ng = grid.shape[0]
-    x = t / gh
-    i = int(math.floor(x)) - 1
-    i = min(max(i, 0), ng - 4)
-    s = x - i
-    w0 = -(s - 1.0) * (s - 2.0) * (s - 3.0) / 6.0
-    w1 = s * (s - 2.0) * (s - 3.0) / 2.0
-    w2 = -s * (s - 1.0) * (s - 3.0) / 2.0
-    w3 = s * (s - 1.0) * (s - 2.0) / 6.0
-    for c in range(grid.shape[1]):
-        out[c] = w0 * grid[i, c] + w1 * grid[i + 1, c] + w2 * grid[i + 2, c] + w3 * grid[i + 3, c]
 
 
 @_kernel
@@ -304,7 +289,7 @@ def _operators_at(grid, gh, ops, t, work):  # pragma: no cover - compiled by num
     """G, K + K_alpha + K_omega and Q at time t into ``work``; False if the motion there is
     not finite."""
     mo = work[10]
-    _interpolate_motion(grid, gh, t, mo)
+    interpolate_row_into(grid, 0.0, gh, t, mo)   # the rows are t = k gh
     if not np.isfinite(mo).all():
         return False
     K, G, S, W, Qc, D = ops
@@ -492,15 +477,6 @@ class PanelTrajectory:
     a: np.ndarray | None = None  # (rows, m) accelerations (generalized-alpha, interpolated)
 
 
-def _lagrange(grid: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """The compiled loop's 4-point Lagrange interpolation of grid rows at fractional rows x."""
-    i = np.clip(np.floor(x).astype(int) - 1, 0, grid.shape[0] - 4)
-    s = (x - i)[:, None]
-    w = (-(s - 1) * (s - 2) * (s - 3) / 6, s * (s - 2) * (s - 3) / 2,
-         -s * (s - 1) * (s - 3) / 2, s * (s - 1) * (s - 2) / 6)
-    return sum(w[k] * grid[i + k] for k in range(4))
-
-
 class NonlinearPanel:
     """One panel's nl equations (module docstring) for a scene's motion."""
 
@@ -545,7 +521,7 @@ class NonlinearPanel:
                 return np.ascontiguousarray(grid), gh
             mid = self._sample(gh * (np.arange(count + 3) + 0.5))
             rows = np.arange(min(count + 1, finite - 3)) + 0.5
-            x = _lagrange(grid[:finite], rows)
+            x = interpolate_rows(grid[:finite], 0.0, 1.0, rows)
             scale = np.abs(grid[:finite]).max(axis=0)
             if (np.abs(x - mid[:len(rows)]) <= tol * scale + 1e-300).all():
                 return np.ascontiguousarray(grid), gh

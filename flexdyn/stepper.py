@@ -318,13 +318,19 @@ class _ModalNorm:
     damped high modes excited from rest would otherwise hold the step at their period."""
 
     def __init__(self, model: PanelModel, modes):
-        self.M, self.phi = model.M, list(modes.vectors)
-        self.peaks = np.array([v.norm(PETSc.NormType.NORM_INFINITY) for v in self.phi])
-        self.work = compat.function(model.V)
-        self.Me = self.M.createVecLeft()
+        self.comm = model.comm
+        self.peaks = np.array([v.norm(PETSc.NormType.NORM_INFINITY) for v in modes.vectors])
+        Mphi = model.M.createVecLeft()
+        rows = []
+        for v in modes.vectors:            # M phi_i once (M symmetric: phi_i^T M e = (M phi_i)^T e)
+            model.M.mult(v, Mphi)
+            rows.append(Mphi.array.copy())
+        self.Mphi = np.array(rows).reshape(len(rows), -1)   # (n, owned dofs)
+        self.owned = self.Mphi.shape[1]
 
     def __call__(self, field: np.ndarray) -> float:
-        self.work.x.array[:] = field
-        self.M.mult(compat.petsc_vec(self.work), self.Me)
-        return float(sum(abs(self.Me.dot(v)) * p for v, p in zip(self.phi, self.peaks)))
+        proj = self.Mphi @ field[:self.owned]
+        if self.comm.size > 1:
+            self.comm.Allreduce(MPI.IN_PLACE, proj, op=MPI.SUM)
+        return float(np.abs(proj) @ self.peaks)
 

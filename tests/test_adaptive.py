@@ -256,9 +256,9 @@ def test_coefficient_table_accuracy():
                                 np.zeros((len(t), 0)), np.zeros((len(t), 0))))
     table = coefficient_table(system, 0.0, 30.0, 1e-9)
     assert table.error <= 1e-9 and len(table.values) > 1025
-    from flexdyn.integrate import _interpolate
+    from flexdyn.integrate import interpolate_rows
     t = np.linspace(0.0, 30.0, 7777)
-    values = _interpolate(table.values, table.t0, table.h, t)
+    values = interpolate_rows(table.values, table.t0, table.h, t)
     exact = system.coefficients(t)[0]
     assert np.abs(values - exact).max() < 1e-9 * np.exp(3.0)
     assert np.abs(values[:, 1] - 2).max() < 1e-14
