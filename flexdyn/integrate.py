@@ -175,6 +175,9 @@ class Trajectory:
         Smallest and largest step taken (both dt at fixed dt).
     t_failed
         When the run stopped early: the time of the step that failed (else None).
+    stop
+        Why it stopped early: ``bound`` (the response exceeded the bound), ``non-finite``
+        (a non-finite state) or ``newton`` (a nonlinear system's step failed); "" if not.
     """
 
     t: np.ndarray
@@ -191,6 +194,7 @@ class Trajectory:
     smallest_step: float = math.nan
     largest_step: float = math.nan
     t_failed: float | None = None
+    stop: str = ""
 
 
 def default_chunk(n: int) -> int:
@@ -750,8 +754,10 @@ def _run_fixed(stepper, grid: TimeGrid, out: _Outputs, z: np.ndarray, n: int,
             out.add(k_last, float(grid.time(k_last)), Z[k_last - k_a, 1:3 * n + 1])
         out.emit()
         t_fail = float(grid.time(k_a + failure[1]))
+        stop = failure[2] if failure[2] in ("bound", "non-finite") else "newton"
         return out.trajectory(k_last, False, _failure_reason(failure[2], bound, t_fail),
-                              grid.h, (grid.h, grid.origin), t_failed=t_fail, **stats)
+                              grid.h, (grid.h, grid.origin), t_failed=t_fail, stop=stop,
+                              **stats)
     return out.trajectory(grid.last, True, "", grid.h, (grid.h, grid.origin), **stats)
 
 
@@ -1116,8 +1122,9 @@ def _adaptive_result(out: _Outputs, grid: TimeGrid, x: np.ndarray, stats: np.nda
         out.add(step, t, x[2:])
     out.emit()
     t_fail = t if status == 1 else float(stats[5])
-    reason = _failure_reason("bound" if status == 1 else "non-finite", bound, t_fail)
-    return out.trajectory(step, False, reason, grid.h, (None, None), t_failed=t_fail, **counts)
+    stop = "bound" if status == 1 else "non-finite"
+    return out.trajectory(step, False, _failure_reason(stop, bound, t_fail), grid.h, (None, None),
+                          t_failed=t_fail, stop=stop, **counts)
 
 
 def _initial_state(system, mass: np.ndarray, t: float, q0, v0, start: State | None):
@@ -1237,7 +1244,8 @@ def integrate(system: LinearSystem | NonlinearSystem, t_end: float, dt: float, *
     if not (np.isfinite(d0).all() and np.isfinite(vel0).all() and np.isfinite(acc0).all()):
         out.emit()
         return out.trajectory(grid.first, False, f"non-finite state at t = {grid.t_start:.6g} s",
-                              grid.h, (grid.h, grid.origin), t_failed=grid.t_start)
+                              grid.h, (grid.h, grid.origin), t_failed=grid.t_start,
+                              stop="non-finite")
     if control is not None:
         return _run_adaptive(system, grid, out, size, coef, mass, out.x[0].copy(), dt, bound,
                              control)

@@ -72,8 +72,8 @@ class PanelRun:
 def _failure_reason(system: ReducedSystem, panel, traj, message: str) -> str:
     """Why a panel's integration stopped early (motion not finite, or growth)."""
     cause = traj.reason
-    if "non-finite" in cause:
-        t_bad = traj.t_failed if traj.t_failed is not None else float(traj.final.t) + traj.dt
+    if traj.stop == "non-finite":
+        t_bad = traj.t_failed
         with np.errstate(all="ignore"):
             motion_ok = all(np.isfinite(m).all() for m in system.motion_scalars(
                 np.array([traj.final.t, t_bad])))
@@ -104,7 +104,7 @@ def integrate_panel(scene: Scene, panel, red, opts: RunOptions, t_end: float, dt
                      bound=response_bound(red, panel), rtol=rtol)
     block = traj.d @ monitor_matrix(red, panel).T
     keep = traj.step % every == 0                # rows on the output grid, the last step
-    keep[-1] = traj.completed or (keep[-1] and "bound" not in traj.reason)  # when reached,
+    keep[-1] = traj.completed or (keep[-1] and traj.stop != "bound")  # when reached,
     #                                            never a step that ran away
     stable, reason = traj.completed, ""
     if not traj.completed:
