@@ -21,7 +21,8 @@ from .loads import UNITS, column_quantity
 from .scene import Scene
 from .scores import (AXIAL, kind, main_component_error,  # noqa: F401  (re-exported)
                      represents_kind, worst_component_error)
-from .sweep import knob_text, sweep_report_lines
+from .sweep import (configurations, knob_text, reference_settings, run_sweep,
+                    sweep_report_lines)
 
 AT_REST = 1e-4   # a monitor whose reference stays below this fraction of its panel's length
 
@@ -119,7 +120,7 @@ def monitor_verdicts(errors: dict, model: str, lengths: dict, panels: dict) -> d
 
 def compare(scene: Scene, models: list[str], mode_counts: list[int], out: Path,
             t_end: float | None = None, dt: float | None = None,
-            use_cache: bool = True, quiet: bool = False, rtol: float | None = None,
+            use_cache: bool = True, quiet: bool = False,
             rtols: list[float] | None = None, dts: list[float] | None = None,
             solver: str = "auto") -> dict:
     """Run the reference model (the registry's, ``full``) once, tighter than any swept
@@ -127,10 +128,9 @@ def compare(scene: Scene, models: list[str], mode_counts: list[int], out: Path,
     (``rtols``) or step (``dts``) (:mod:`flexdyn.sweep`); write ``report.json``,
     ``report.md``, ``error_vs_runtime.png`` and overlay plots."""
     from .progress import Stage
-    from .sweep import configurations, reference_settings, run_sweep
 
     reduced_models = [m for m in models if not registry.get(m, "--models").capabilities.reference]
-    rtols = list(rtols or ([rtol] if rtol else []))
+    rtols = list(rtols or [])
     configs = [c for c in configurations(reduced_models, mode_counts, rtols, dts)
                if c.rtol is None or registry.get(c.model).capabilities.adaptive]
     try:
