@@ -153,11 +153,12 @@ def compare(scene: Scene, models: list[str], mode_counts: list[int], out: Path,
 
 
 def make_report(scene: Scene, ref, entries: list[dict]) -> dict:
-    """``report.json``'s content: the reference run (a ``RunResult`` of the full model,
-    its history at ``full/history.csv``) and the entries (:func:`reduced_entry`)."""
+    """``report.json``'s content: the reference run (a ``RunResult`` of the reference model,
+    its history in its run directory) and the entries (:func:`reduced_entry`)."""
     return {"scene": scene.name,
-            "reference": {"model": "full", "wall_time_s": ref.summary["wall_time_s"],
-                          "history": "full/history.csv", "t_end": ref.summary["t_reached"],
+            "reference": {"model": ref.summary["model"], "wall_time_s": ref.summary["wall_time_s"],
+                          "history": str(Path(ref.out.name) / "history.csv"),
+                          "t_end": ref.summary["t_reached"],
                           "stable": ref.summary["stable"], "reason": ref.summary["reason"]},
             "monitors": list(dict.fromkeys(c.rsplit(".", 1)[0] for c in ref.columns
                                            if column_quantity(c) == "displacement")),

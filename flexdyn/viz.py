@@ -142,7 +142,7 @@ def plot_campbell(speeds: np.ndarray, freqs_hz: np.ndarray, path: Path, title: s
 
 
 def plot_models(runs: dict, monitor: str, component: str, directory: Path,
-                title: str = "") -> dict[str, Path]:
+                title: str = "", reference: str = "full") -> dict[str, Path]:
     """One figure per panel: ``monitor``'s ``component`` against time, every model overlaid
     (the paper's Figs. 4-5 are the plates' centre deflections).
 
@@ -150,8 +150,8 @@ def plot_models(runs: dict, monitor: str, component: str, directory: Path,
     ----------
     runs
         Label -> (columns, data, panels): a run's history and its per-panel states
-        (``summary.json``'s ``panels``). The label ``full`` is drawn solid black, the others
-        dashed. A panel that failed in a run is drawn up to where it stopped (a dotted
+        (``summary.json``'s ``panels``). The label ``reference`` is drawn solid black, the
+        others dashed. A panel that failed in a run is drawn up to where it stopped (a dotted
         line there), and the axes are scaled to the runs in which it did not fail.
 
     Returns
@@ -173,7 +173,7 @@ def plot_models(runs: dict, monitor: str, component: str, directory: Path,
                 continue
             t, u = data[:, 0], data[:, cols.index(name) + 1]
             state = states.get(panel, {"stable": True})
-            style = {"color": "k", "lw": 1.6} if label == "full" else {"ls": "--", "lw": 1.2,
+            style = {"color": "k", "lw": 1.6} if label == reference else {"ls": "--", "lw": 1.2,
                                                                        "color": f"C{i}"}
             if state["stable"]:
                 span += [np.nanmin(u), np.nanmax(u)]

@@ -107,7 +107,7 @@ def table(results: dict, entries: dict, panels: list[str]) -> str:
         peaks = [f"{s['peaks'][f'{p}.{MONITOR}.{DEFLECTION}']['value']:.4g} at "
                  f"{s['peaks'][f'{p}.{MONITOR}.{DEFLECTION}']['time']:.3g} s"
                  if s["panels"][p]["stable"] else "-" for p in panels]
-        errors = ["reference" if model == "full" else
+        errors = ["reference" if model == models.reference().name else
                   verdict_cell(entries[model]["monitors"].get(f"{p}.{MONITOR}"))
                   if model in entries else "-" for p in panels]
         w = s["wall_time_s"]
@@ -135,7 +135,7 @@ def report(scene, results: dict, out: Path) -> dict:
         write_report(make_report(scene, ref, list(entries.values())), out, ref, overlays)
     runs = {m: (r.columns, r.history, r.summary["panels"]) for m, r in results.items()}
     figures = plot_models(runs, MONITOR, DEFLECTION, out / "figures",
-                          title=f"{scene.name}: every model")
+                          title=f"{scene.name}: every model", reference=reference)
     for i, (panel, path) in enumerate(figures.items()):
         shutil.copyfile(path, out / f"fig{4 + i}_{panel}_{MONITOR}.png")
     return entries
