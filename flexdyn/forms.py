@@ -23,6 +23,10 @@ from . import compat
 from .scene import Damping, Material
 
 
+# The panel formulations (scene key ``mesh.element``; README, "Elements of thin panels").
+ELEMENTS = ("solid", "sri")
+
+
 def quadrature_degree(order: int) -> int:
     """Quadrature degree for Q``order`` hexahedra: full integration of the mass and
     linear stiffness (Gauss with order + 1 points per direction). FFCx's automatic choice
@@ -35,6 +39,34 @@ def measure(mesh, order: int, degree: int | None = None) -> ufl.Measure:
     leaves the choice to FFCx (the naive baseline of the benchmarks)."""
     degree = quadrature_degree(order) if degree is None else degree
     return ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": degree} if degree else {})
+
+
+@dataclass(frozen=True)
+class Quadrature:
+    """The measures of one panel's element (FORMULATION.md section 11).
+
+    ``dx`` integrates the inertia and every strain term but the transverse shear;
+    ``shear`` integrates the transverse-shear terms E13, E23 of the stress work. For the
+    ``solid`` element they are the same (full Gauss integration); for ``sri`` (selective
+    reduced integration) ``shear`` has one Gauss point fewer per direction, which frees a
+    thin panel's elements of shear locking: a transverse shear strain that must vanish in
+    bending is asked to vanish only at the reduced points, where the element can satisfy it.
+    """
+
+    dx: ufl.Measure
+    shear: ufl.Measure
+
+    @classmethod
+    def create(cls, mesh, order: int, element: str = "solid",
+               degree: int | None = None) -> "Quadrature":
+        """The measures of Q``order`` elements of formulation ``element`` (``degree``
+        overrides the full degree; 0 leaves it to FFCx, and then ``sri`` is not reduced)."""
+        if element not in ELEMENTS:
+            raise ValueError(f"unknown element {element!r} (choose from {ELEMENTS})")
+        dx = measure(mesh, order, degree)
+        if element == "solid" or degree == 0:
+            return cls(dx, dx)
+        return cls(dx, measure(mesh, order, quadrature_degree(order - 1) or 1))
 
 
 @dataclass
@@ -110,6 +142,23 @@ def svk_stress(E, material: Material):
     return lmbda * ufl.tr(E) * ufl.Identity(3) + 2 * mu * E
 
 
+def transverse_shear(E):
+    """The transverse-shear entries E13, E23 (with their symmetric twins) of a 3x3 tensor,
+    the others zero (x3 is the panel's thickness direction)."""
+    return ufl.as_matrix([[0, 0, E[0, 2]], [0, 0, E[1, 2]], [E[2, 0], E[2, 1], 0]])
+
+
+def stress_work(E, dE, material: Material, quad: Quadrature):
+    """int S(E) : dE dV, its transverse-shear part (S13 = 2 mu E13, S23 = 2 mu E23: the
+    trace term has no shear entries) integrated on ``quad.shear`` (section 11)."""
+    if quad.shear is quad.dx:
+        return ufl.inner(svk_stress(E, material), dE) * quad.dx
+    _, mu = lame(material)
+    Es, dEs = transverse_shear(E), transverse_shear(dE)
+    return (ufl.inner(svk_stress(E, material), dE - dEs) * quad.dx
+            + 2 * mu * ufl.inner(Es, dEs) * quad.shear)
+
+
 def absolute_acceleration(X, u, u_t, u_tt, motion: MotionConstants):
     """Acceleration of the material point X + u in B components (FORMULATION.md sec. 2)."""
     w, al, a0 = motion.omega, motion.alpha, motion.acc_origin
@@ -122,14 +171,16 @@ def inertia_work(material: Material, X, u, u_t, u_tt, v, motion: MotionConstants
     return material.rho * ufl.dot(absolute_acceleration(X, u, u_t, u_tt, motion), v) * dx
 
 
-def internal_work(material: Material, u, v, dx):
-    """int S(E(u)) : dE(u; v) dV  (= int F S : grad v dV)."""
-    return ufl.inner(svk_stress(green_lagrange(u), material), strain_variation(u, v)) * dx
+def internal_work(material: Material, u, v, quad: Quadrature):
+    """int S(E(u)) : dE(u; v) dV  (= int F S : grad v dV), on the element's quadrature."""
+    return stress_work(green_lagrange(u), strain_variation(u, v), material, quad)
 
 
-def residual(material: Material, X, u, u_t, u_tt, v, motion: MotionConstants, dx):
+def residual(material: Material, X, u, u_t, u_tt, v, motion: MotionConstants,
+             quad: Quadrature):
     """The weak form (W) with no external load."""
-    return inertia_work(material, X, u, u_t, u_tt, v, motion, dx) + internal_work(material, u, v, dx)
+    return (inertia_work(material, X, u, u_t, u_tt, v, motion, quad.dx)
+            + internal_work(material, u, v, quad))
 
 
 def clamp_load(material: Material, X, u, u_t, u_tt, motion: MotionConstants,
@@ -159,7 +210,7 @@ class PanelForms:
     """
 
     V: object
-    dx: object
+    quad: Quadrature
     material: Material
     X: object
     motion: MotionConstants
@@ -172,16 +223,20 @@ class PanelForms:
     damping: RayleighConstants | None
 
     @classmethod
-    def create(cls, V, material: Material, order: int,
+    def create(cls, V, material: Material, order: int, element: str = "solid",
                damping: Damping | None = None) -> "PanelForms":
-
         mesh = V.mesh
-        return cls(V=V, dx=measure(mesh, order), material=material,
+        return cls(V=V, quad=Quadrature.create(mesh, order, element), material=material,
                    X=ufl.SpatialCoordinate(mesh), motion=MotionConstants.create(mesh),
                    u0=compat.function(V), u0_t=compat.function(V), u0_tt=compat.function(V),
                    v=ufl.TestFunction(V), du=ufl.TrialFunction(V),
                    weights=RigidWeights.create(mesh),
                    damping=RayleighConstants.create(mesh, damping) if damping else None)
+
+    @property
+    def dx(self) -> ufl.Measure:
+        """The full measure (inertia, loads)."""
+        return self.quad.dx
 
     def _inertia(self):
         return inertia_work(self.material, self.X, self.u0, self.u0_t, self.u0_tt, self.v,
@@ -189,7 +244,8 @@ class PanelForms:
 
     def elastic_stiffness(self):
         """K_e: derivative of the internal work at u = 0."""
-        return ufl.derivative(internal_work(self.material, self.u0, self.v, self.dx), self.u0, self.du)
+        return ufl.derivative(internal_work(self.material, self.u0, self.v, self.quad), self.u0,
+                              self.du)
 
     def mass(self):
         """M: derivative of the inertia with respect to u_tt."""
@@ -209,7 +265,7 @@ class PanelForms:
         undeformed panel, i.e. (W) at u = 0 (its negative is the modal load)."""
         return self._inertia()
 
-    def damping_work(self, u, u_t, v=None, dx=None):
+    def damping_work(self, u, u_t, v=None, quad=None):
         """Rayleigh damping work at displacement u and velocity u_t (FORMULATION.md sec. 8),
         alpha int rho u_t . v dV + beta int S(E_dot) : dE(u; v) dV, None without damping.
 
@@ -222,17 +278,17 @@ class PanelForms:
         that doubles the first mode's damping)."""
         if self.damping is None:
             return None
-        v, dx = self.v if v is None else v, self.dx if dx is None else dx
+        v, quad = self.v if v is None else v, self.quad if quad is None else quad
         inertia = inertia_work(self.material, self.X, self.u0, self.u0_t, self.u0_tt, v,
-                               self.motion, dx)
+                               self.motion, quad.dx)
         mass = at_rest(ufl.derivative(inertia, self.u0_tt, self.du), self.u0, self.du, u_t)
         rate = ufl.replace(expand_derivatives(strain_variation(u, self.du)), {self.du: u_t})
-        viscous = ufl.inner(svk_stress(rate, self.material), strain_variation(u, v)) * dx
+        viscous = stress_work(rate, strain_variation(u, v), self.material, quad)
         return self.damping.alpha * mass + self.damping.beta * viscous
 
-    def with_damping(self, form, u, u_t, dx=None):
+    def with_damping(self, form, u, u_t, quad=None):
         """``form`` plus the damping work at (u, u_t) (unchanged without damping)."""
-        work = self.damping_work(u, u_t, dx=dx)
+        work = self.damping_work(u, u_t, quad=quad)
         return form if work is None else form + work
 
     def clamp_load(self):
@@ -249,6 +305,6 @@ class PanelForms:
     def geometric_stiffness(self, u_static):
         """int S_c : d2E(du, v) dV, the stress of a static solution u_c acting on the
         second variation of E (= sigma_c : grad du^T grad v, sym.)."""
-        stress = svk_stress(ufl.derivative(green_lagrange(self.u0), self.u0, u_static), self.material)
+        strain = ufl.derivative(green_lagrange(self.u0), self.u0, u_static)
         second = ufl.derivative(strain_variation(self.u0, self.v), self.u0, self.du)
-        return ufl.inner(stress, second) * self.dx
+        return stress_work(strain, second, self.material, self.quad)

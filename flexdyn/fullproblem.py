@@ -64,21 +64,21 @@ class GeneralizedAlphaProblem:
         self.um = compat.function(V)
         self.dt_c = compat.constant(V.mesh, 1.0)
         self.motion = f.motion
-        dx = f.dx if quadrature_degree is None else forms.measure(
-            V.mesh, model.panel.mesh.order, quadrature_degree)
-        self.residual_form, self.jacobian_form = self._forms(dx)
+        quad = f.quad if quadrature_degree is None else forms.Quadrature.create(
+            V.mesh, model.panel.mesh.order, model.panel.mesh.element, quadrature_degree)
+        self.residual_form, self.jacobian_form = self._forms(quad)
         self.R = compat.create_vector(self.residual_form)
         self.J = compat.assemble_matrix(self.jacobian_form, self.bcs, diagonal=1.0)
 
-    def _forms(self, dx):
+    def _forms(self, quad):
         """R(u_m; u_n, v_n, a_n, dt) of (W) at the intermediate time, and dR/du_m."""
         c, f = self.coeffs, self.model.forms
         af, am = c.alpha_f, c.alpha_m
         u1, v1, a1 = newmark_update(c, self.um, self.u, self.v, self.a, self.dt_c)
         v_mid = (1 - af) * v1 + af * self.v
         a_mid = (1 - am) * a1 + am * self.a
-        R = forms.residual(f.material, f.X, self.um, v_mid, a_mid, f.v, self.motion, dx)
-        R = f.with_damping(R, self.um, v_mid, dx)  # Rayleigh damping (FORMULATION.md sec. 8)
+        R = forms.residual(f.material, f.X, self.um, v_mid, a_mid, f.v, self.motion, quad)
+        R = f.with_damping(R, self.um, v_mid, quad)  # Rayleigh damping (FORMULATION.md sec. 8)
         J = ufl.derivative(R, self.um, f.du)
         return compat.compile_form(R), compat.compile_form(J)
 

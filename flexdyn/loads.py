@@ -254,7 +254,7 @@ class ClampReaction:
         f = model.forms
         self.panel, self.forms, self.bcs = model.panel, f, model.bcs
         r0 = forms.residual(f.material, f.X, stepper.u, stepper.v, ufl.as_vector((0.0, 0.0, 0.0)),
-                            f.v, f.motion, f.dx)
+                            f.v, f.motion, f.quad)
         self.r0_form = compat.compile_form(f.with_damping(r0, stepper.u, stepper.v))
         mass = compat.compile_form(f.mass())
         self.M_free = compat.assemble_matrix(mass, model.bcs, diagonal=1.0)

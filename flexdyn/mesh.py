@@ -2,7 +2,8 @@
 
 A panel is the box 0 <= x1 <= length, |x2| <= width/2, |x3| <= thickness/2 in its own
 coordinates: a transfinite rectangle in (x1, x2), recombined into quadrilaterals and
-extruded through the thickness in ``layers`` layers of hexahedra, of order 1 or 2. The
+extruded through the thickness in ``layers`` layers of hexahedra, of geometry order 1 or 2
+(the displacement's degree, 1 to 4, is the function space's: ``modes.build_panel_model``). The
 clamped face x1 = 0 is the physical surface ``CLAMPED_TAG``.
 """
 
@@ -48,7 +49,8 @@ def mesh_parameters(panel: Panel) -> dict:
     """Everything the mesh depends on (its cache key)."""
     m = panel.mesh
     return {"length": panel.length, "width": panel.width, "thickness": panel.thickness,
-            "nx": m.nx, "ny": m.ny, "layers": m.layers, "order": m.order, "version": 1}
+            "nx": m.nx, "ny": m.ny, "layers": m.layers, "order": m.geometry_order,
+            "grading": m.grading, "version": 2}
 
 
 def mesh_key(panel: Panel) -> str:
@@ -58,7 +60,7 @@ def mesh_key(panel: Panel) -> str:
 
 def mesh_path(panel: Panel, directory: Path | None = None) -> Path:
     m = panel.mesh
-    name = f"box-{m.nx}x{m.ny}x{m.layers}-p{m.order}-{mesh_key(panel)}.msh"
+    name = f"box-{m.nx}x{m.ny}x{m.layers}-g{m.geometry_order}-{mesh_key(panel)}.msh"
     return (directory or mesh_directory()) / name
 
 
@@ -74,8 +76,9 @@ def _build_box(panel: Panel) -> None:
     lines = [geo.addLine(p[i], p[(i + 1) % 4]) for i in range(4)]
     loop = geo.addCurveLoop(lines)
     surface = geo.addPlaneSurface([loop])
-    for line, n in zip(lines, (m.nx, m.ny, m.nx, m.ny)):
-        geo.mesh.setTransfiniteCurve(line, n + 1)
+    growth = m.grading ** (1.0 / max(m.nx - 1, 1))   # successive element lengths along x1
+    for line, n, coef in zip(lines, (m.nx, m.ny, m.nx, m.ny), (growth, 1.0, 1 / growth, 1.0)):
+        geo.mesh.setTransfiniteCurve(line, n + 1, "Progression", coef)
     geo.mesh.setTransfiniteSurface(surface)
     geo.mesh.setRecombine(2, surface)
     extruded = geo.extrude([(2, surface)], 0, 0, H, numElements=[m.layers], recombine=True)
@@ -86,7 +89,7 @@ def _build_box(panel: Panel) -> None:
     gmsh.model.addPhysicalGroup(3, volume, VOLUME_TAG)
     gmsh.model.addPhysicalGroup(2, [tag for _, tag in clamped], CLAMPED_TAG)
     gmsh.model.mesh.generate(3)
-    gmsh.model.mesh.setOrder(m.order)
+    gmsh.model.mesh.setOrder(m.geometry_order)
 
 
 def write_mesh(panel: Panel, directory: Path | None = None, force: bool = False) -> Path:
@@ -140,8 +143,18 @@ def load_panel_mesh(panel: Panel, comm=None, directory: Path | None = None) -> P
                      order=panel.mesh.order, path=Path(path), key=mesh_key(panel))
 
 
-def element_aspect_ratio(panel: Panel) -> float:
-    """Largest over smallest edge of the (uniform) hexahedra."""
+def element_lengths(panel: Panel) -> np.ndarray:
+    """(nx,) element lengths along x1 of the box: a geometric progression from the clamp
+    whose last over first is ``mesh.grading`` (``_build_box``)."""
     m = panel.mesh
-    h = np.array([panel.length / m.nx, panel.width / m.ny, panel.thickness / m.layers])
+    growth = m.grading ** (1.0 / max(m.nx - 1, 1))
+    h = growth ** np.arange(m.nx)
+    return panel.length * h / h.sum()
+
+
+def element_aspect_ratio(panel: Panel) -> float:
+    """Largest over smallest edge of the hexahedra."""
+    m = panel.mesh
+    h1 = element_lengths(panel)
+    h = np.array([h1.max(), h1.min(), panel.width / m.ny, panel.thickness / m.layers])
     return float(h.max() / h.min())

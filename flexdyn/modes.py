@@ -57,7 +57,8 @@ def build_panel_model(panel: Panel, comm=None, solver: str = "auto") -> PanelMod
     pmesh = load_panel_mesh(panel, comm)
     t1 = time.perf_counter()
     V = compat.vector_space(pmesh.mesh, panel.mesh.order)
-    forms = PanelForms.create(V, panel.material, panel.mesh.order, panel.damping)
+    forms = PanelForms.create(V, panel.material, panel.mesh.order, panel.mesh.element,
+                              panel.damping)
     bcs = [compat.clamped_bc(V, pmesh.facet_tags, CLAMPED_TAG)]
     K = compat.assemble_matrix(compat.compile_form(forms.elastic_stiffness()), bcs, diagonal=1.0)
     M = compat.assemble_matrix(compat.compile_form(forms.mass()), bcs, diagonal=0.0)

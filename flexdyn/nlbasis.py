@@ -139,7 +139,7 @@ class _Directions:
         f = model.forms
         self.model = model
         self.dirs = [compat.function(model.V) for _ in range(3)]
-        work = forms.internal_work(f.material, f.u0, f.v, f.dx)
+        work = forms.internal_work(f.material, f.u0, f.v, f.quad)
         second = ufl.derivative(ufl.derivative(work, f.u0, self.dirs[0]), f.u0, self.dirs[1])
         third = ufl.derivative(second, f.u0, self.dirs[2])
         self.second = compat.compile_form(second)

@@ -95,7 +95,8 @@ def operator_key(panel: Panel, n: int) -> str:
     panel components and the offset is carried by the panel's motion (``motion``)."""
     m, mat = panel.mesh, panel.material
     blob = {"L": panel.length, "W": panel.width, "H": panel.thickness,
-            "E": mat.E, "nu": mat.nu, "rho": mat.rho, "mesh": [m.nx, m.ny, m.layers, m.order],
+            "E": mat.E, "nu": mat.nu, "rho": mat.rho, "mesh": [m.nx, m.ny, m.layers, m.order,
+                                                               m.geometry_order, m.element],
             "monitors": {k: list(map(float, v)) for k, v in sorted(panel.monitors.items())},
             "n": n, "version": CACHE_VERSION}
     return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:20]

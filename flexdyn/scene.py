@@ -102,6 +102,9 @@ class MeshSpec:
     ny: int
     layers: int
     order: int
+    geometry_order: int = 2
+    element: str = "solid"
+    grading: float = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -208,6 +211,8 @@ def _frozen(array: np.ndarray) -> np.ndarray:
 def _string(value: Any, key: Key, loc: Loc) -> str:
     if not isinstance(value, str):
         raise loc.error(f"expected a string, {_got(value)}")
+    if key.choices is not None and value not in key.choices:
+        raise loc.error(f"must be one of {', '.join(key.choices)}, got {value!r}")
     return value
 
 
@@ -451,12 +456,26 @@ def _reference(name: str, known: dict, what: str, loc: Loc) -> None:
         raise loc.error(f"unknown {what} {name!r}{_did_you_mean(name, list(known))}")
 
 
-def _mesh(values: dict[str, Any], loc: Loc) -> MeshSpec:
+def default_element(width: float, thickness: float) -> str:
+    """``sri`` for a plate or strip (width >= PLATE_WIDTH_RATIO thickness: x3 is its thin
+    direction and its transverse shear locks), ``solid`` for a bar of compact section."""
+    return "sri" if width >= schema.PLATE_WIDTH_RATIO * thickness else "solid"
+
+
+def _mesh(values: dict[str, Any], panel: dict[str, Any], loc: Loc) -> MeshSpec:
     cells = values["nx"] * values["ny"] * values["layers"]
     if cells > schema.MAX_CELLS:
         raise loc.error(f"mesh too large: nx*ny*layers = {cells} cells "
                         f"(limit {schema.MAX_CELLS})")
-    return MeshSpec(values["nx"], values["ny"], values["layers"], values["order"])
+    order = values["order"]
+    geometry = values["geometry_order"] or min(order, 2)
+    if geometry > order:
+        raise loc.child("geometry_order").error(
+            f"must not exceed the displacement order {order}, got {geometry}")
+    element = values["element"] or default_element(panel["width"], panel["thickness"])
+    grading = values["grading"] or (schema.PLATE_GRADING if element == "sri" else 1.0)
+    return MeshSpec(values["nx"], values["ny"], values["layers"], order, geometry, element,
+                    grading)
 
 
 def _monitors(values: dict[str, Any], loc: Loc) -> dict[str, np.ndarray]:
@@ -480,7 +499,7 @@ def _panel(name: str, values: dict[str, Any], materials: dict[str, Material],
     _reference(values["material"], materials, "material", loc.child("material"))
     return Panel(name, values["frame"], values["origin"], values["rotation"],
                  values["length"], values["width"], values["thickness"],
-                 materials[values["material"]], _mesh(values["mesh"], loc.child("mesh")),
+                 materials[values["material"]], _mesh(values["mesh"], values, loc.child("mesh")),
                  _monitors(values, loc.child("monitors")), values["n_modes"],
                  Damping(**values["damping"]))
 

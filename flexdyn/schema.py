@@ -16,6 +16,12 @@ from flexdyn import expr
 
 # the methods of the finite-element linear solves (``--solver``; ``compat.linear_solver``)
 SOLVER_METHODS = ("auto", "direct", "iterative")
+# the panel formulations (``mesh.element``; ``forms.Quadrature``)
+ELEMENTS = ("solid", "sri")
+# a panel at least this many times wider than thick is a plate or strip: ``sri`` by default
+PLATE_WIDTH_RATIO = 5.0
+# their default grading towards the clamp (README, "Elements of thin panels")
+PLATE_GRADING = 5.0
 
 NAME_PATTERN = r"[A-Za-z_][A-Za-z0-9_-]*"
 MAX_CELLS = 2_000_000
@@ -170,7 +176,17 @@ MESH = Table("[panels.NAME].mesh", (
     Key("ny", "int", "elements across the width x2", default=4, bounds=AT_LEAST_ONE),
     Key("layers", "int", "element layers through the thickness x3", default=1,
         bounds=AT_LEAST_ONE),
-    Key("order", "int", "polynomial degree of the hexahedra", default=2, choices=(1, 2)),
+    Key("order", "int", "polynomial degree of the displacement", default=2,
+        choices=(1, 2, 3, 4)),
+    Key("geometry_order", "int", "polynomial degree of the hexahedra's geometry",
+        choices=(1, 2), default_doc="min(order, 2)"),
+    Key("element", "string", "formulation: `solid` (full Gauss integration) or `sri` "
+        "(transverse shear E13, E23 on one Gauss point fewer per direction; README, "
+        "\"Elements of thin panels\")", choices=ELEMENTS,
+        default_doc=f"`sri` when width >= {PLATE_WIDTH_RATIO:g} thickness, else `solid`"),
+    Key("grading", "float", "ratio of the longest to the shortest element along x1, "
+        "lengths in geometric progression from the clamp (1: uniform)",
+        bounds=Range(1.0, 1e3), default_doc=f"{PLATE_GRADING:g} for `sri`, 1 for `solid`"),
 ), doc="Structured hexahedral mesh of the panel.",
     rules=(f"nx*ny*layers <= {MAX_CELLS} cells",))
 
