@@ -1,4 +1,5 @@
-"""The ``flexdyn`` command line: mesh, modes, run, campbell, compare, check, render, init.
+"""The ``flexdyn`` command line: mesh, modes, run, campbell, compare, converge, check, render,
+init.
 
 Bad input ends with one line naming file, key and reason (exit 2); numerical failure with
 one line naming panel, time and cause (exit 3). Only MPI rank 0 prints.
@@ -21,6 +22,7 @@ EXAMPLES = {
     "run": "flexdyn run demos/spinup_beam/scene.toml --model kg --n 8 --out results/beam",
     "check": "flexdyn check demos/spinup_beam/scene.toml",
     "compare": "flexdyn compare demos/spinup_beam/scene.toml --models kg,full --modes 4,8 --t-end 3",
+    "converge": "flexdyn converge demos/spinup_beam/scene.toml --model kg --levels 3 --t-end 3",
     "campbell": ("flexdyn campbell demos/spinup_beam/scene.toml --panel beam --axis 0,0,1 "
                  "--speeds 0:10:11 --plot campbell.png"),
     "render": "flexdyn render results/beam --time 10 --out beam.png",
@@ -183,6 +185,7 @@ def _compare_and_check(command) -> None:
     p.add_argument("--no-cache", action="store_true")
     _solver_argument(p)
     p.add_argument("--json", action="store_true", help="print report.json")
+    _converge_arguments(command)
     p = command("check", "stability and accuracy report before a run (linear, kg, and the "
                 "nl model's basis)")
     p.add_argument("--n", type=_count, default=None, help="modes per panel")
@@ -192,6 +195,27 @@ def _compare_and_check(command) -> None:
     p.add_argument("--no-cache", action="store_true")
     _solver_argument(p)
     p.add_argument("--json", action="store_true")
+
+
+def _converge_arguments(command) -> None:
+    from . import models
+
+    p = command("converge", "one model on meshes refined by 2 (every panel's nx and ny): "
+                "observed order, Richardson-extrapolated value and each level's estimated "
+                "discretization error of every monitored peak and history norm")
+    p.add_argument("--model", default=None,
+                   help=f"one of {', '.join(models.names())} (default {models.reference().name})")
+    p.add_argument("--levels", default="3", help="number of meshes, the scene's first "
+                   "(default 3; 2 gives a difference, 3 or more an order)")
+    p.add_argument("--t-end", type=_positive("--t-end"), default=None, help="end time (s)")
+    p.add_argument("--dt", type=_positive("--dt"), default=None,
+                   help="time step (s; default the scene's or the model's on level 0), kept "
+                        "on every level")
+    p.add_argument("--out", type=Path, default=None,
+                   help="report directory (default results/SCENE-converge; levels in level-K/)")
+    p.add_argument("--json", action="store_true", help="print converge.json")
+    p.add_argument("--quiet", action="store_true", default=argparse.SUPPRESS,
+                   help="no progress output (as flexdyn --quiet)")
 
 
 def _render_and_init(command) -> None:
@@ -294,6 +318,25 @@ def cmd_compare(args, scene) -> int:
         say(report_markdown(report))
         say(f"report in {out}/ (report.md, report.json, error_vs_runtime.png, overlays/)")
     return 0
+
+
+def cmd_converge(args, scene) -> int:
+    from . import models
+    from .converge import converge, parse_levels, report_markdown
+
+    levels = parse_levels(args.levels)
+    model = models.get(args.model or models.reference().name, "--model").name
+    out = args.out or Path("results") / f"{scene.name}-converge"
+    report = converge(scene.path, model, levels, out, t_end=args.t_end, dt=args.dt,
+                      quiet=args.quiet or args.json)
+    if args.json:
+        say(json.dumps(report, indent=2))
+    else:
+        say(report_markdown(report))
+        say(f"report in {out}/ (converge.md, converge.json, converge.png, level-K/)")
+    if report["status"] and _rank() == 0:
+        print(f"flexdyn: error: {report['reason']}", file=sys.stderr, flush=True)
+    return report["status"]
 
 
 def cmd_mesh(args, scene) -> int:
@@ -400,7 +443,8 @@ def cmd_campbell(args, scene) -> int:
 
 
 COMMANDS = {"mesh": cmd_mesh, "modes": cmd_modes, "run": cmd_run, "campbell": cmd_campbell,
-            "compare": cmd_compare, "check": cmd_check, "render": cmd_render, "init": cmd_init}
+            "compare": cmd_compare, "converge": cmd_converge, "check": cmd_check,
+            "render": cmd_render, "init": cmd_init}
 SCENELESS = ("render", "init")  # commands whose argument is not a scene file
 
 
