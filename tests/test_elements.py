@@ -1,0 +1,74 @@
+"""Thin-panel elements (FORMULATION.md section 11) against an independent Kirchhoff plate.
+
+The paper's plate (2.0 m x 1.2 m x 2 mm, one layer of elements 100 times longer than
+thick) on its 10 x 6 in-plane mesh: the linear static deflection under the uniform load
+case a_O,3 (the static solution kg's K_G is built from) and the natural frequencies, against
+a Ritz solution of the Kirchhoff plate (``kirchhoff_ritz``, converged to ~1e-6). The 3D
+solution equals Kirchhoff's to O(t/L) ~ 1e-3 away from the clamp's boundary layer.
+"""
+
+import numpy as np
+import pytest
+
+import kirchhoff_ritz as ritz
+from conftest import DEMOS
+
+PLATE2 = DEMOS / "paper_two_plates" / "plate2.toml"
+A, B, H, E, NU, RHO = 2.0, 1.2, 0.002, 7.0e10, 0.3, 2766.0
+
+
+def plate_model(**mesh):
+    """The finite-element model of plate 2 with its mesh keys replaced by ``mesh``."""
+    from flexdyn.modes import build_panel_model
+    from flexdyn.scene import load_scene
+
+    scene = load_scene(PLATE2, {f"panels.plate2.mesh.{k}": v for k, v in mesh.items()})
+    return build_panel_model(scene.panels["plate2"], solver="direct")
+
+
+def static_u3(model) -> np.ndarray:
+    """u3 at the monitors (centre, tip) of the static solution K_e u = f for a_O,3 = 1."""
+    from flexdyn import compat, reduce
+    from flexdyn.modes import MonitorProbe
+
+    case = reduce.SCALARS[2]   # a_O,3
+    solver = reduce.StaticSolver(model)
+    x = solver.solve(reduce.unit_loads(model, (case,))[case], case)
+    u = compat.function(model.V)
+    x.copy(compat.petsc_vec(u))
+    compat.scatter_forward(u)
+    return MonitorProbe(model).values(u).reshape(-1, 3)[:, 2]
+
+
+@pytest.fixture(scope="module")
+def kirchhoff():
+    """The Kirchhoff plate's deflection (centre, tip) under the inertial load rho h of
+    a_O,3 = 1 (acting along -x3) and its first 20 frequencies (rad/s)."""
+    w = ritz.static_deflection(A, B, H, E, NU, -RHO * H, np.array([[1.0, 0.0], [2.0, 0.0]]))
+    return w, ritz.frequencies(A, B, H, E, NU, RHO, 20)
+
+
+def test_default_element_is_within_half_a_percent_of_kirchhoff_on_10x6(kirchhoff):
+    model = plate_model()
+    assert (model.panel.mesh.element, model.panel.mesh.nx, model.panel.mesh.ny) == ("sri", 10, 6)
+    np.testing.assert_allclose(static_u3(model), kirchhoff[0], rtol=5e-3)
+
+
+def test_fully_integrated_uniform_mesh_locks(kirchhoff):
+    """Today's element on the same mesh is too stiff by more than 1 % (the cause of the
+    issue): the test above measures a real improvement, not a loose tolerance."""
+    u3 = static_u3(plate_model(element="solid", grading=1))
+    assert np.all(np.abs(u3) < 0.99 * np.abs(kirchhoff[0]))
+
+
+def test_frequencies_and_no_spurious_modes(kirchhoff):
+    """The first eight frequencies on 10 x 6 within 0.5 % of Kirchhoff's, and the first 20
+    one-to-one with them: reduced integration brings no zero-energy (hourglass) mode, which
+    would appear as an extra low frequency and shift every later one."""
+    from flexdyn.modes import solve_modes
+
+    omega = np.sqrt(solve_modes(plate_model(), 20).eigenvalues)
+    reference = kirchhoff[1]
+    np.testing.assert_allclose(omega[:8], reference[:8], rtol=5e-3)
+    assert omega[0] > 0.995 * reference[0]
+    np.testing.assert_allclose(omega, reference, rtol=5e-2)
