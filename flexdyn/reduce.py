@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import NumericalError
+from .mesh import mesh_key
 from .modes import (Modes, MonitorProbe, PanelModel, build_panel_model, solve_failure_cause,
                     solve_modes)
 from .motion import MotionScalars
@@ -45,7 +46,7 @@ from .output import atomic_write, world
 from .scene import Panel
 
 SCALARS, PAIRS = MotionScalars.NAMES, MotionScalars.PAIRS  # the motion's one order
-CACHE_VERSION = 4
+CACHE_VERSION = 5
 CACHE_ENV = "FLEXDYN_CACHE_DIR"
 
 
@@ -95,8 +96,7 @@ def operator_key(panel: Panel, n: int) -> str:
     panel components and the offset is carried by the panel's motion (``motion``)."""
     m, mat = panel.mesh, panel.material
     blob = {"L": panel.length, "W": panel.width, "H": panel.thickness,
-            "E": mat.E, "nu": mat.nu, "rho": mat.rho, "mesh": [m.nx, m.ny, m.layers, m.order,
-                                                               m.geometry_order, m.element],
+            "E": mat.E, "nu": mat.nu, "rho": mat.rho, "mesh": [m.order, m.element, mesh_key(panel)],
             "monitors": {k: list(map(float, v)) for k, v in sorted(panel.monitors.items())},
             "n": n, "version": CACHE_VERSION}
     return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:20]
