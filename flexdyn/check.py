@@ -4,12 +4,15 @@ Per panel: the lowest eigenvalue of the symmetric effective stiffness over [0, t
 with and without K_G, the spin rate about the panel's main spin axis at which the model
 without K_G loses definiteness, the step that resolves the retained modes, the elements'
 aspect ratio, and the residual norms of the modal and static solves; with warnings for
-anything that will spoil a result.
+anything that will spoil a result. The mesh's discretization error is estimated from one
+refinement (nx and ny doubled): the change of the lowest frequencies.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from dataclasses import replace
 
 from .mesh import element_aspect_ratio
 from .motion import MotionScalars, active_scalars, panel_motion
@@ -46,11 +49,35 @@ def check_scene(scene: Scene, n: int | None = None, use_cache: bool = True,
         with_kg = definiteness(ReducedSystem(red, scene, panel, True), t_end)
         without = definiteness(ReducedSystem(red, scene, panel, False), t_end)
         entry = _panel_entry(scene, panel, red, cases, with_kg, without, t_end)
+        entry["mesh_error"] = mesh_error_estimate(panel, red, use_cache, solver)
         entry["nl"] = nl_view(panel, red.n, cases, modal_derivatives)
         entry["warnings"] = _panel_warnings(panel, red, entry, with_kg, without, dt)
         report["panels"][panel.name] = entry
         report["warnings"] += entry["warnings"]
     return report
+
+
+MESH_ERROR_MODES = 3      # the frequencies whose change under refinement estimates the error
+MESH_ERROR_WARNING = 1e-2
+SOLID_ASPECT_WARNING = 20.0
+
+
+def refined(panel):
+    """The panel on its mesh refined by 2 in the plane (nx, ny doubled; as ``converge``)."""
+    m = panel.mesh
+    return replace(panel, mesh=replace(m, nx=2 * m.nx, ny=2 * m.ny))
+
+
+def mesh_error_estimate(panel, red, use_cache: bool = True, solver: str = "auto") -> dict:
+    """The lowest frequencies on the panel's mesh and on one refinement: their largest
+    relative change estimates the mesh's discretization error (FORMULATION.md section
+    11: with an observed order p >= 1 the coarse mesh's error is 1 to 2 times it)."""
+    k = min(MESH_ERROR_MODES, red.n)
+    fine = reduced_operators(refined(panel), k, (), use_cache=use_cache, solver=solver)
+    f0, f1 = red.frequencies_hz[:k], fine.frequencies_hz[:k]
+    change = np.abs(f0 - f1) / f1
+    return {"refined_mesh": [2 * panel.mesh.nx, 2 * panel.mesh.ny], "modes": k,
+            "frequency_change": change.tolist(), "estimate": float(change.max())}
 
 
 def _panel_entry(scene, panel, red, cases, with_kg, without, t_end: float) -> dict:
@@ -72,9 +99,15 @@ def _panel_entry(scene, panel, red, cases, with_kg, without, t_end: float) -> di
         "critical_spin_linear_rad_s": critical_spin(red, axis) if axis is not None else None,
         "dt_resolving_modes": 2 * np.pi / w_max / 20,
         "element_aspect_ratio": element_aspect_ratio(panel),
+        "mesh": _mesh_text(panel.mesh),
         "modal_residual_max": float(np.max(red.modal_residuals)),
         "static_residuals": red.static_residuals,
     }
+
+
+def _mesh_text(m) -> str:
+    return (f"{m.nx} x {m.ny} x {m.layers}, Q{m.order} {m.element}, geometry order "
+            f"{m.geometry_order}, grading {m.grading:g}")
 
 
 def _panel_warnings(panel, red, entry: dict, with_kg, without, dt: float | None) -> list:
@@ -88,9 +121,16 @@ def _panel_warnings(panel, red, entry: dict, with_kg, without, dt: float | None)
     if dt is not None and dt > resolving_dt:
         warnings.append(f"panel {panel.name}: dt = {dt:.3g} s does not resolve mode {red.n} "
                         f"(needs <= {resolving_dt:.3g} s); rho_inf damps what it misses")
-    if aspect > 50:
-        warnings.append(f"panel {panel.name}: element aspect ratio {aspect:.0f} > 50 "
-                        "(refine nx/ny or add layers)")
+    if panel.mesh.element == "solid" and aspect > SOLID_ASPECT_WARNING:
+        warnings.append(f"panel {panel.name}: element aspect ratio {aspect:.0f} > "
+                        f"{SOLID_ASPECT_WARNING:g} with element = \"solid\": the transverse "
+                        "shear locks (use element = \"sri\", or refine nx/ny)")
+    error = entry["mesh_error"]
+    if error["estimate"] > MESH_ERROR_WARNING:
+        warnings.append(f"panel {panel.name}: the lowest {error['modes']} frequencies change by "
+                        f"up to {100 * error['estimate']:.2g} % when nx, ny are doubled: the mesh "
+                        "is far from converged (refine it, raise mesh.order, or see "
+                        "flexdyn converge)")
     if entry["modal_residual_max"] > 1e-4:
         warnings.append(f"panel {panel.name}: modal residual {entry['modal_residual_max']:.2g} "
                         "(ill-conditioned stiffness: very thin panel)")
@@ -142,7 +182,10 @@ def format_report(report: dict) -> str:
             f"  peak spin {e['max_spin_rad_s']:.4g} rad/s; without K_G definiteness is lost above "
             + (f"{crit:.4g} rad/s" if crit else "no spin rate"),
             f"  step resolving the retained modes      {e['dt_resolving_modes']:.3g} s",
-            f"  element aspect ratio                   {e['element_aspect_ratio']:.3g}",
+            f"  element aspect ratio                   {e['element_aspect_ratio']:.3g} "
+            f"({e['mesh']})",
+            f"  mesh error (frequencies, 1 refinement) {100 * e['mesh_error']['estimate']:.2g} % "
+            f"(against {e['mesh_error']['refined_mesh'][0]} x {e['mesh_error']['refined_mesh'][1]})",
             f"  residuals: modal {e['modal_residual_max']:.2g}, static "
             + (", ".join(f"{k} {v:.2g}" for k, v in e["static_residuals"].items()) or "-"),
             "  nl basis                               " + _nl_line(e["nl"]),

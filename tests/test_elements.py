@@ -72,3 +72,58 @@ def test_frequencies_and_no_spurious_modes(kirchhoff):
     np.testing.assert_allclose(omega[:8], reference[:8], rtol=5e-3)
     assert omega[0] > 0.995 * reference[0]
     np.testing.assert_allclose(omega, reference, rtol=5e-2)
+
+
+def strip_scene(nx: int, element: str, grading: float) -> str:
+    """A 1 m x 50 mm x 2 mm aluminium strip (aspect 25: ``sri`` by default) on a hub spun
+    up about its x2 axis to 3 rad/s in 2 s: the angular acceleration bends it by 3.3 cm,
+    17 thicknesses, and the tip shortens by 0.6 mm."""
+    return f"""
+    name = "strip"
+    t_end = 2.5
+    dt = 0.005
+    [materials.al]
+    E = 7.0e10
+    nu = 0.3
+    rho = 2766.0
+    [frames.hub]
+    hinge = {{axis = [0, 1, 0], rate = "spinup(3, 2)"}}
+    [panels.strip]
+    frame = "hub"
+    length = 1.0
+    width = 0.05
+    thickness = 0.002
+    material = "al"
+    mesh = {{nx = {nx}, ny = 1, layers = 1, order = 2, element = "{element}", grading = {grading}}}
+    monitors = {{tip = [1.0, 0.0, 0.0]}}
+    n_modes = 6
+    """
+
+
+def tip_peaks(tmp_path, env, name: str, scene: str, model: str) -> np.ndarray:
+    """Peak |u3| and |u1| of the strip's tip over the run."""
+    import csv
+
+    from conftest import run_cli, write_scene
+
+    path = write_scene(tmp_path, scene, f"{name}.toml")
+    out = tmp_path / f"{name}-{model}"
+    result = run_cli(["run", path, "--model", model, "--out", out, "--no-plots"], env)
+    assert result.returncode == 0, result.stderr
+    rows = list(csv.DictReader(open(out / "history.csv")))
+    return np.array([max(abs(float(r[f"strip.tip.{c}"])) for r in rows) for c in ("u3", "u1")])
+
+
+@pytest.mark.parametrize("model", ["full", "nl"])
+def test_large_deflection_of_a_strip_coarse_new_element_against_fine_old(tmp_path, cache_env,
+                                                                        model):
+    """The new element on 8 elements against the fully integrated one on 48 (the fine
+    reference: elements 12 times longer than thick): 0.5 % on the deflection, 1 % on the
+    second-order shortening; the old element on the coarse mesh is 3 % (5 %) off."""
+    fine = tip_peaks(tmp_path, cache_env, "fine", strip_scene(48, "solid", 1), model)
+    new = tip_peaks(tmp_path, cache_env, "new", strip_scene(8, "sri", 5), model)
+    old = tip_peaks(tmp_path, cache_env, "old", strip_scene(8, "solid", 1), model)
+    assert fine[0] > 15 * 0.002                      # a large deflection: 15+ thicknesses
+    np.testing.assert_allclose(new[0], fine[0], rtol=5e-3)
+    np.testing.assert_allclose(new[1], fine[1], rtol=1e-2)
+    assert abs(old[0] / fine[0] - 1) > 2e-2
