@@ -24,7 +24,7 @@ from numpy.polynomial import legendre as L
 from scipy.linalg import cho_factor, cho_solve, cholesky, eigh, solve_triangular
 from scipy.sparse.linalg import LinearOperator, eigsh
 
-NX, NY = 48, 40  # default numbers of polynomials in x and y
+NX, NY = 52, 36  # default numbers of polynomials in x and y
 
 
 def _coefs(nx: int, ny: int, a: float, b: float) -> tuple[list, list]:
@@ -52,7 +52,7 @@ def _blocks(a: float, b: float, nu: float, nx: int, ny: int) -> list[tuple]:
     cx, cy = _coefs(nx, ny, a, b)
     gx, gy = _grams(cx, nx + 3, a / 2), _grams(cy, ny + 2, b / 2)
     out = []
-    for p in (0, 1):
+    for p in range(min(ny, 2)):
         g = {k: v[p::2, p::2] if v.ndim == 2 else v[p::2] for k, v in gy.items()}
         cross = np.kron(gx["20"], g["20"].T)  # int w_xx w_yy
         K = (np.kron(gx["22"], g["00"]) + np.kron(gx["00"], g["22"])
@@ -103,18 +103,16 @@ def static_deflection(a: float, b: float, h: float, E: float, nu: float, q: floa
     np.ndarray, shape (k,)
         Transverse deflection w at the points.
     """
-    K, _, f = _blocks(a, b, nu, nx, ny)[0]  # odd Y_n have zero load: only block 0
-    c = np.zeros((nx, ny))
-    c[:, 0::2] = cho_solve(cho_factor(_rigidity(E, h, nu) * K), q * f).reshape(nx, -1)
-    p = np.atleast_2d(np.asarray(points, dtype=float))
-    cx, cy = _coefs(nx, ny, a, b)
-    X, Y = L.legval(2 * p[:, 0] / a - 1, cx[0]), L.legval(2 * p[:, 1] / b, cy[0])
+    K, _, f = _blocks(a, b, nu, nx, ny)[0]  # odd Y_n carry no load: block 0 only
+    c = cho_solve(cho_factor(_rigidity(E, h, nu) * K), q * f).reshape(nx, -1)
+    p, (cx, cy) = np.atleast_2d(np.asarray(points, dtype=float)), _coefs(nx, ny, a, b)
+    X, Y = L.legval(2 * p[:, 0] / a - 1, cx[0]), L.legval(2 * p[:, 1] / b, cy[0][:, 0::2])
     return np.einsum("ik,ij,jk->k", X, c, Y)
 
 
 def frequencies(a: float, b: float, h: float, E: float, nu: float, rho: float,
                 n: int, nx: int = NX, ny: int = NY) -> np.ndarray:
-    """Lowest natural circular frequencies: stationary values of U / (T / omega^2).
+    """Lowest natural circular frequencies: omega^2 = stationary values of U / (T / omega^2).
 
     Parameters
     ----------
@@ -140,10 +138,9 @@ def frequencies(a: float, b: float, h: float, E: float, nu: float, rho: float,
 
 if __name__ == "__main__":
     np.set_printoptions(precision=8, linewidth=110)
-    a, b, h, E, rho = 1.0, 0.02, 1e-3, 1e9, 1.0  # beam limit: a/b = 50, nu = 0
-    D = _rigidity(E, h, 0.0)
+    a, b, h, E, rho, D = 1.0, 0.02, 1e-3, 1e9, 1.0, _rigidity(1e9, 1e-3, 0.0)  # a/b = 50
     w = static_deflection(a, b, h, E, 0.0, 1.0, [(a, 0.0)])[0]
-    lam = frequencies(a, b, h, E, 0.0, rho, 2) / np.sqrt(D / (rho * h * a**4))
+    lam = frequencies(a, b, h, E, 0.0, rho, 2) / np.sqrt(D / (rho * h * a**4))  # nu = 0
     print("beam: w_tip / (q a^4 / 8D) =", w * 8 * D, " (beta L)^2 =", lam, "[3.5160 22.0345]")
     print("Leissa square, nu = 0.3:", frequencies(1, 1, 1, 1, 0.3, 1, 5) / np.sqrt(_rigidity(1, 1, 0.3)),
           "[3.471 8.51 21.3 27.2 30.9]")
