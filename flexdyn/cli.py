@@ -181,6 +181,11 @@ def _compare_and_check(command) -> None:
     p.add_argument("--rtol", default=None, metavar="R1,R2,...",
                    help="tolerances of error-controlled steps, comma-separated (e.g. "
                    "1e-3,1e-4,1e-5): every model at each; the reference runs tighter than any")
+    p.add_argument("--meshes", default=None, metavar="NXxNY,...",
+                   help="meshes, each every panel's nx x ny, refining in order (e.g. "
+                   "10x6,20x12,40x24): every model and full on each, full's discretization "
+                   "error and each model's error against the extrapolated value beside the "
+                   "model error")
     p.add_argument("--out", type=Path, default=None, help="report directory (default results/SCENE-compare)")
     p.add_argument("--no-cache", action="store_true")
     _solver_argument(p)
@@ -308,15 +313,23 @@ def cmd_compare(args, scene) -> int:
     from .sweep import parse_values
     rtols = parse_values(args.rtol, "--rtol") if args.rtol is not None else None
     out = args.out or Path("results") / f"{scene.name}-compare"
-    report = compare(scene, models, counts, out, t_end=args.t_end, dt=args.dt, rtols=rtols,
-                     use_cache=not args.no_cache, quiet=args.quiet or args.json,
-                     solver=args.solver)
+    options = dict(t_end=args.t_end, dt=args.dt, rtols=rtols, use_cache=not args.no_cache,
+                   quiet=args.quiet or args.json, solver=args.solver)
+    if args.meshes is not None:
+        from .meshsweep import compare_meshes, parse_meshes
+        report = compare_meshes(scene, parse_meshes(args.meshes), models, counts, out, **options)
+    else:
+        report = compare(scene, models, counts, out, **options)
     if args.json:
         say(json.dumps(report, indent=2))
     else:
         from .compare import report_markdown
-        say(report_markdown(report))
-        say(f"report in {out}/ (report.md, report.json, error_vs_runtime.png, overlays/)")
+        if args.meshes is None:
+            say(report_markdown(report))
+        elif _rank() == 0:
+            say((out / "report.md").read_text())
+        say(f"report in {out}/ (report.md, report.json, error_vs_runtime.png, "
+            + ("mesh-NXxNY/)" if args.meshes else "overlays/)"))
     return 0
 
 

@@ -127,6 +127,19 @@ def compare(scene: Scene, models: list[str], mode_counts: list[int], out: Path,
     configuration, and every other model at every mode count and every tolerance
     (``rtols``) or step (``dts``) (:mod:`flexdyn.sweep`); write ``report.json``,
     ``report.md``, ``error_vs_runtime.png`` and overlay plots."""
+    report, ref, overlays = run_comparison(scene, models, mode_counts, out, t_end, dt,
+                                           use_cache, quiet, rtols, dts, solver)
+    write_report(report, out, ref, overlays)
+    return report
+
+
+def run_comparison(scene: Scene, models: list[str], mode_counts: list[int], out: Path,
+                   t_end: float | None = None, dt: float | None = None,
+                   use_cache: bool = True, quiet: bool = False,
+                   rtols: list[float] | None = None, dts: list[float] | None = None,
+                   solver: str = "auto") -> tuple[dict, object, dict]:
+    """:func:`compare`'s runs, nothing written but the runs' directories: the report, the
+    reference's ``RunResult`` and the overlays (per model and mode count a history)."""
     from .progress import Stage
 
     reduced_models = [m for m in models if not registry.get(m, "--models").capabilities.reference]
@@ -148,8 +161,7 @@ def compare(scene: Scene, models: list[str], mode_counts: list[int], out: Path,
                            knobs, configs, stage)
     report = make_report(scene, ref, result["entries"])
     report["sweep"] = result["sweep"]
-    write_report(report, out, ref, overlays)
-    return report
+    return report, ref, overlays
 
 
 def make_report(scene: Scene, ref, entries: list[dict]) -> dict:

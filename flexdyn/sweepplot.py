@@ -51,28 +51,65 @@ def _draw_cost_axis(ax, report: dict, cost: str, styles: dict) -> None:
     ax.set_yscale("log")
 
 
-def plot_pareto(report: dict, path: Path) -> Path:
+def _draw_mesh_axis(ax, meshes: dict, styles: dict) -> None:
+    """The mesh configurations (``compare --meshes``, :mod:`flexdyn.meshsweep`): each run's
+    total error (against the extrapolated value, else against full on the finest mesh)
+    at each mesh against its total wall time, a line per model and configuration."""
+    against = "the extrapolated value" if meshes["extrapolated"] else "full on the finest mesh"
+    series: dict = {}
+    for e in meshes["entries"]:
+        err = e["total_error"] if meshes["extrapolated"] else e["error_vs_finest_full"]
+        if err is not None:
+            w = e["wall_time_s"]
+            series.setdefault((e["model"], e["label"]), []).append(
+                (w["online"] + w["offline"], max(err, 1e-16), e["mesh"]))
+    for (model, config), pts in series.items():
+        marker, color = styles.get(model, ("x", "k"))
+        x, y, names = zip(*pts)
+        ax.plot(x, y, marker=marker, color=color, ms=4, lw=1,
+                label=f"{model} {config}" if model != "full" else "full (each mesh)")
+        for xi, yi, name in zip(x, y, names):
+            ax.annotate(name, (xi, yi), fontsize=6, xytext=(3, 3), color=color,
+                        textcoords="offset points")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("offline + online wall time (s), per mesh")
+    ax.set_ylabel(f"total relative L2 error against {against}")
+    if series:
+        ax.legend(loc="best", fontsize=7)
+    ax.set_title("mesh configurations", fontsize=9)
+
+
+def plot_pareto(report: dict, path: Path, meshes: dict | None = None) -> Path:
     """Main error (largest relative L2 error over the moving monitors' dominant
     components) of every stable configuration against its online and its total wall time
     (log-log): per model one marker style, each point labelled with its mode count and
     step knob; the model's Pareto front as a line; 1 % and 0.1 % dashed. Unstable
-    configurations are named in the legend."""
+    configurations are named in the legend. With ``meshes`` (``compare --meshes``'s
+    report; ``report`` is then its finest mesh's), a third panel: the mesh configurations
+    (:func:`_draw_mesh_axis`)."""
     from .viz import _pyplot
 
     plt = _pyplot()
     entries = report["entries"]
-    styles = _model_style(list(dict.fromkeys(e["model"] for e in entries)))
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4.4), sharey=True)
+    models = [e["model"] for e in entries] + ["full"]
+    styles = _model_style(list(dict.fromkeys(models)))
+    panels = 2 + (meshes is not None)
+    fig, axes = plt.subplots(1, panels, figsize=(5 * panels, 4.4))
     for ax, (cost, label) in zip(axes, COSTS):
         _draw_cost_axis(ax, report, cost, styles)
         ax.set_xlabel(label)
-    axes[0].set_ylabel("main relative L2 error against the reference")
+    axes[1].sharey(axes[0])
+    where = f" on mesh {meshes['meshes'][-1]['mesh']}" if meshes else ""
+    axes[0].set_ylabel(f"main relative L2 error against the reference{where}")
     unstable = [f"{e['model']} {entry_label(e)}" for e in entries if not e.get("stable", False)]
     if unstable:
         axes[1].plot([], [], " ", label="unstable: " + "; ".join(unstable))
-    if any(ax.has_data() for ax in axes):
+    if any(ax.has_data() for ax in axes[:2]):
         axes[1].legend(loc="best", fontsize=7)
-    fig.suptitle(f"{report.get('scene', '')}: error against cost, every configuration")
+    if meshes is not None:
+        _draw_mesh_axis(axes[2], meshes, styles)
+    fig.suptitle(f"{report.get('scene', '')}: error against cost, every configuration{where}")
     fig.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)
