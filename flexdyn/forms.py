@@ -21,10 +21,9 @@ from ufl.algorithms import expand_derivatives
 
 from . import compat
 from .scene import Damping, Material
+from .schema import ELEMENTS  # the panel formulations (README, "Elements of thin panels")
 
 
-# The panel formulations (scene key ``mesh.element``; README, "Elements of thin panels").
-ELEMENTS = ("solid", "sri")
 
 
 def quadrature_degree(order: int) -> int:
