@@ -356,3 +356,54 @@ def configure_st_solver(st, A: PETSc.Mat, V, method: str = "auto") -> str:
     else:
         _configure_iterative(st.getKSP(), A, V, "stiffness", "flexdyn_modes_")
     return chosen
+
+
+# --- thickness coordinates (flexdyn/thickness.py) --------------------------------------------
+
+def owned_nodes(V) -> tuple[np.ndarray, int]:
+    """Coordinates (n_owned, 3) of the owned nodes of a blocked space and the global index of
+    the first (node i's dofs are block i: global dof 3 i + k)."""
+    index_map = V.dofmap.index_map
+    x = V.tabulate_dof_coordinates()[:index_map.size_local]
+    return np.array(x, dtype=float), int(index_map.local_range[0])
+
+
+def matrix_from_rows(like: PETSc.Mat, rows: np.ndarray, cols: np.ndarray,
+                     values: np.ndarray) -> PETSc.Mat:
+    """A matrix with ``like``'s row and column layout from (global row, global column, value)
+    triplets of this process's owned rows."""
+    r0, r1 = like.getOwnershipRange()
+    order = np.lexsort((cols, rows))
+    rows, cols, values = rows[order], cols[order], values[order]
+    indptr = np.searchsorted(rows, np.arange(r0, r1 + 1)).astype(PETSc.IntType)
+    A = PETSc.Mat().createAIJ(size=like.getSizes(), comm=like.comm,
+                              csr=(indptr, cols.astype(PETSc.IntType),
+                                   values.astype(PETSc.ScalarType)))
+    A.assemble()
+    return A
+
+
+def triple_product(A: PETSc.Mat, P: PETSc.Mat) -> PETSc.Mat:
+    """P^T A P (PETSc MatPtAP), a new matrix."""
+    return A.ptap(P)
+
+
+def add_matrix(Y: PETSc.Mat, a: float, X: PETSc.Mat, same_pattern: bool = False) -> None:
+    """Y += a X."""
+    structure = (PETSc.Mat.Structure.SAME_NONZERO_PATTERN if same_pattern
+                 else PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
+    Y.axpy(a, X, structure=structure)
+
+
+def zero_rows_columns(A: PETSc.Mat, rows: np.ndarray, diagonal: float = 0.0) -> None:
+    """Zero the rows and columns ``rows`` (global indices, each process its own) of A."""
+    A.zeroRowsColumns(np.asarray(rows, dtype=PETSc.IntType), diag=diagonal)
+
+
+def absolute_matrix(A: PETSc.Mat) -> PETSc.Mat:
+    """|A| entrywise, same layout."""
+    indptr, indices, values = A.getValuesCSR()
+    B = PETSc.Mat().createAIJ(size=A.getSizes(), comm=A.comm,
+                              csr=(indptr, indices, np.abs(values)))
+    B.assemble()
+    return B

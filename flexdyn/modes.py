@@ -2,6 +2,9 @@
 
 K_e phi = lambda M phi, K assembled with 1 and M with 0 on the constrained diagonal so
 the constrained dofs give no spurious finite eigenvalues; modes are mass-normalized.
+With the direct solver the problem is solved in thickness coordinates
+(:mod:`flexdyn.thickness`), which keeps panels down to thickness/length ~ 1e-5 within
+double precision; the modes are returned as nodal values.
 
 The finite-element stack (DOLFINx, PETSc, SLEPc, mpi4py) is imported inside the functions
 that use it: importing this module (e.g. for the ``Modes``/``PanelModel`` types when
@@ -19,6 +22,7 @@ from .errors import InputError, NumericalError
 from .mesh import CLAMPED_TAG, PanelMesh, load_panel_mesh
 from .output import mpi_world
 from .scene import Panel
+from .thickness import ThicknessBasis
 
 
 @dataclass
@@ -34,6 +38,7 @@ class PanelModel:
     M: PETSc.Mat
     timings: dict = field(default_factory=dict)
     solver: str = "direct"   # its linear solves: direct or iterative (compat.linear_solver)
+    basis: ThicknessBasis | None = None   # K, M in thickness coordinates (direct solver)
 
     @property
     def comm(self) -> MPI.Comm:
@@ -51,6 +56,7 @@ def build_panel_model(panel: Panel, comm=None, solver: str = "auto") -> PanelMod
     by ``compat.choose_solver``)."""
     from . import compat
     from .forms import PanelForms
+    from .thickness import thickness_basis
 
     comm = comm or mpi_world()
     t0 = time.perf_counter()
@@ -63,9 +69,37 @@ def build_panel_model(panel: Panel, comm=None, solver: str = "auto") -> PanelMod
     K = compat.assemble_matrix(compat.compile_form(forms.elastic_stiffness()), bcs, diagonal=1.0)
     M = compat.assemble_matrix(compat.compile_form(forms.mass()), bcs, diagonal=0.0)
     t2 = time.perf_counter()
+    method = compat.choose_solver(V, solver)
+    basis = thickness_basis(forms, bcs, K, M, panel.length) if method == "direct" else None
+    t3 = time.perf_counter()
     return PanelModel(panel, pmesh, V, forms, bcs, K, M,
-                      timings={"mesh": t1 - t0, "assemble": t2 - t1},
-                      solver=compat.choose_solver(V, solver))
+                      timings={"mesh": t1 - t0, "assemble": t2 - t1, "thickness": t3 - t2},
+                      solver=method, basis=basis)
+
+
+def solve_operators(model: PanelModel) -> tuple:
+    """(K, M) in the coordinates the solves use: the thickness coordinates when the model
+    has them (vectors then map back by ``model.basis.to_nodal``), else the nodal K_e, M."""
+    if model.basis is not None:
+        return model.basis.K, model.basis.M
+    return model.K, model.M
+
+
+def project_stiffness(model: PanelModel, vectors: list) -> np.ndarray:
+    """V^T K_e V for nodal vectors V, in thickness coordinates when the model has them
+    (V^T K_e V with the assembled nodal K_e carries its round-off: for the first mode of
+    a 1e-4 strip +7 %, of a 1e-5 strip x800)."""
+    from mpi4py import MPI
+
+    if model.basis is None:
+        coords, K = vectors, model.K
+    else:
+        coords, K = [model.basis.coefficients(v) for v in vectors], model.basis.K
+    Kc = [K.createVecLeft() for _ in coords]
+    for c, y in zip(coords, Kc):
+        K.mult(c, y)
+    local = np.array([[c.array @ y.array for y in Kc] for c in coords]).reshape(len(coords), -1)
+    return model.comm.allreduce(local, op=MPI.SUM)
 
 
 @dataclass
@@ -75,9 +109,10 @@ class Modes:
     panel: str
     eigenvalues: np.ndarray  # (n,)
     vectors: list            # n PETSc Vecs (distributed)
-    residuals: np.ndarray    # relative residual ||K phi - lambda M phi|| / ||K phi||
+    residuals: np.ndarray    # ||K phi - lambda M phi|| / || |K| |phi| + lambda |M| |phi| ||
     n_dofs: int
     wall_time_s: float
+    error_estimates: np.ndarray | None = None   # relative round-off in lambda (``round_off``)
 
     @property
     def frequencies_hz(self) -> np.ndarray:
@@ -91,8 +126,9 @@ def _eigensolver(model: PanelModel, n: int, tol: float):
 
     from . import compat
 
+    K, M = solve_operators(model)
     eps = SLEPc.EPS().create(model.comm)
-    eps.setOperators(model.K, model.M)
+    eps.setOperators(K, M)
     eps.setProblemType(SLEPc.EPS.ProblemType.GHEP)
     eps.setType(SLEPc.EPS.Type.KRYLOVSCHUR)
     eps.setDimensions(nev=n, ncv=max(2 * n + 1, n + 15))
@@ -102,7 +138,7 @@ def _eigensolver(model: PanelModel, n: int, tol: float):
     st = eps.getST()
     st.setType(SLEPc.ST.Type.SINVERT)
     st.setShift(0.0)
-    compat.configure_st_solver(st, model.K, model.V, model.solver)
+    compat.configure_st_solver(st, K, model.V, model.solver)
     return eps
 
 
@@ -118,6 +154,8 @@ def solve_modes(model: PanelModel, n: int, tol: float = 1e-13) -> Modes:
     """The ``n`` lowest modes by shift-invert Krylov-Schur about zero."""
     from mpi4py import MPI
     from petsc4py import PETSc
+
+    from . import compat
 
     t0 = time.perf_counter()
     free = model.comm.allreduce(int(np.count_nonzero(model.M.getDiagonal().array)), op=MPI.SUM)
@@ -136,48 +174,106 @@ def solve_modes(model: PanelModel, n: int, tol: float = 1e-13) -> Modes:
         raise NumericalError(model.panel.name, None,
                              f"SLEPc converged {nconv} of {n} requested modes "
                              f"(reason {eps.getConvergedReason()})")
-    lam = np.empty(n)
+    K, M = solve_operators(model)
+    lam, estimates = np.empty(n), np.empty(n)
     vectors, residuals = [], np.empty(n)
-    Mphi = model.M.createVecRight()
-    Kphi = model.M.createVecRight()
+    absolute = (compat.absolute_matrix(K), compat.absolute_matrix(M))
+    weights = sign_weights(model)
     for i in range(n):
-        vr = model.K.createVecRight()
-        lam[i] = eps.getEigenpair(i, vr).real
-        model.M.mult(vr, Mphi)
-        vr.scale(1.0 / np.sqrt(vr.dot(Mphi)))
-        fix_sign(vr)
-        model.K.mult(vr, Kphi)
-        model.M.mult(vr, Mphi)
-        # Rayleigh quotient: second-order accurate in the eigenvector, so the eigenvalue
-        # does not carry the round-off of the shift-invert solves (serial == parallel)
-        lam[i] = vr.dot(Kphi) / vr.dot(Mphi)
-        scale = Kphi.norm()
-        Kphi.axpy(-lam[i], Mphi)
-        residuals[i] = Kphi.norm() / max(scale, 1e-300)
-        vectors.append(vr)
+        vr = K.createVecRight()
+        eps.getEigenpair(i, vr)
+        lam[i], residuals[i], estimates[i] = _rayleigh(K, M, vr, absolute)
+        phi = model.basis.to_nodal(vr) if model.basis is not None else vr
+        fix_sign(phi, weights)
+        vectors.append(phi)
+    for A in absolute:
+        A.destroy()
     order = np.argsort(lam)
-    low, res = lam[order[0]], residuals[order[0]]
-    if np.all(np.isfinite(lam)) and low <= 0 and res > 1e-2:
+    low, estimate = lam[order[0]], estimates[order[0]]
+    if np.all(np.isfinite(lam)) and estimate > ROUND_OFF_LIMIT:
         p = model.panel
         raise NumericalError(p.name, None,
-                             f"modal solve inaccurate (eigenvalue {low:.3g}, relative residual "
-                             f"{res:.2g}): the stiffness is too ill-conditioned for double "
-                             f"precision (thickness/length = {p.thickness / p.length:.2g}; the "
-                             "solid model resolves about 5e-4 and above)")
-    if not np.all(np.isfinite(lam)) or lam[order[0]] <= 0:
+                             f"modal solve inaccurate (eigenvalue {low:.3g}, which round-off "
+                             f"in the stiffness may change by {100 * estimate:.2g} %): the "
+                             "stiffness is too ill-conditioned for double precision "
+                             f"(thickness/length = {p.thickness / p.length:.2g}; "
+                             f"{_resolvable(model)}), or the panel is not clamped")
+    if not np.all(np.isfinite(lam)) or low <= 0:
         raise NumericalError(model.panel.name, None,
-                             f"modal solve gave a non-positive eigenvalue {lam[order[0]]:.3g}: "
+                             f"modal solve gave a non-positive eigenvalue {low:.3g}: "
                              "the panel is not properly clamped")
     return Modes(model.panel.name, lam[order], [vectors[i] for i in order], residuals[order],
-                 model.n_dofs, time.perf_counter() - t0)
+                 model.n_dofs, time.perf_counter() - t0, estimates[order])
 
 
-def fix_sign(vec: PETSc.Vec) -> None:
-    """Make the largest-magnitude entry positive, so mode signs agree across runs and ranks."""
+# Largest relative round-off estimate (``_rayleigh``) of the lowest eigenvalue accepted. The
+# estimate is pessimistic: on the thin strips of bench/bench_thin.py the eigenvalue errors
+# were 1/25 to 1/50 of it (0.07 estimated, 0.27 % observed at thickness/length 1e-5).
+ROUND_OFF_LIMIT = 0.25
+
+
+def _rayleigh(K, M, vec, absolute) -> tuple:
+    """Mass-normalize ``vec`` (in place); its Rayleigh quotient lambda, the relative residual
+    ||K v - lambda M v|| / || |K| |v| + lambda |M| |v| || (a backward error: round-off
+    level when the solve converged), and the estimated relative round-off in lambda,
+    eps |v|^T |K| |v| / lambda: the shift of lambda by entrywise round-off in the stored
+    (or assembled) K, ~ eps (L/t)^4 in the nodal unknowns of a thin panel and
+    ~ eps (L/t)^2 (L/h)^2 in thickness coordinates (:mod:`flexdyn.thickness`)."""
+    Mv, Kv = M.createVecLeft(), M.createVecLeft()
+    M.mult(vec, Mv)
+    vec.scale(1.0 / np.sqrt(vec.dot(Mv)))
+    K.mult(vec, Kv)
+    M.mult(vec, Mv)
+    # Rayleigh quotient: second-order accurate in the eigenvector, so the eigenvalue
+    # does not carry the round-off of the shift-invert solves (serial == parallel)
+    lam = vec.dot(Kv) / vec.dot(Mv)
+    Kv.axpy(-lam, Mv)
+    mag = vec.copy()
+    mag.abs()
+    aK, aM = M.createVecLeft(), M.createVecLeft()
+    absolute[0].mult(mag, aK)
+    absolute[1].mult(mag, aM)
+    estimate = np.finfo(float).eps * mag.dot(aK) / max(abs(lam), 1e-300)
+    aK.axpy(abs(lam), aM)
+    return lam, Kv.norm() / max(aK.norm(), 1e-300), estimate
+
+
+def _resolvable(model: PanelModel) -> str:
+    """What the solver resolves, for the refusal's message."""
+    if model.basis is not None:
+        return ("in thickness coordinates about 1e-5 on 20 elements per length: fewer, "
+                "longer elements resolve thinner panels")
+    return "in nodal unknowns about 5e-4: use --solver direct for thickness coordinates"
+
+
+
+def fix_sign(vec: PETSc.Vec, weights: PETSc.Vec | None = None) -> None:
+    """Make the largest-magnitude entry positive, so mode signs agree across runs and ranks.
+
+    Where the largest positive and negative entries have the same magnitude (to 1e-6; a
+    mode antisymmetric about a plane of symmetry), the sign is set by ``weights`` (see
+    ``sign_weights``) instead, so that it does not depend on the solver's arbitrary one."""
     lo_idx, lo_val = vec.min()
     hi_idx, hi_val = vec.max()
-    if abs(lo_val) > abs(hi_val) * (1 + 1e-9):
+    if weights is not None and abs(abs(lo_val) - abs(hi_val)) <= 1e-6 * abs(hi_val):
+        if vec.dot(weights) < 0:
+            vec.scale(-1.0)
+    elif abs(lo_val) > abs(hi_val) * (1 + 1e-9):
         vec.scale(-1.0)
+
+
+def sign_weights(model: PanelModel) -> PETSc.Vec:
+    """A smooth field with no symmetry, cos(1.3 x1/L + 2.1 x2/L + 2.9 x3/L + 0.7 k + 0.3) on
+    component k, in the nodal layout: its product with a mode breaks ``fix_sign``'s ties
+    the same way whatever the dof numbering."""
+    from . import compat
+
+    x, _ = compat.owned_nodes(model.V)
+    arg = (x / model.panel.length) @ np.array([1.3, 2.1, 2.9])
+    values = np.cos(arg[:, None] + 0.7 * np.arange(3)[None, :] + 0.3).ravel()
+    w = model.M.createVecRight()
+    w.array[:] = values
+    return w
 
 
 class MonitorProbe:

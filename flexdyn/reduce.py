@@ -40,7 +40,7 @@ import numpy as np
 from .errors import NumericalError
 from .mesh import mesh_key
 from .modes import (Modes, MonitorProbe, PanelModel, build_panel_model, solve_failure_cause,
-                    solve_modes)
+                    solve_modes, solve_operators)
 from .motion import MotionScalars
 from .output import atomic_write, world
 from .scene import Panel
@@ -256,41 +256,59 @@ def unit_loads(model: PanelModel, load_cases: tuple) -> dict:
 
 
 class StaticSolver:
-    """K_e x = b on the full mesh (one MUMPS factorization), with the relative residual of
-    each solve in ``residuals`` (keyed by the name given)."""
+    """K_e x = b on the full mesh (one MUMPS factorization), with the backward error of
+    each solve in ``residuals`` (keyed by the name given). With the model's thickness
+    coordinates (``modes.solve_operators``) it solves K' c = T^T b and returns x = T c."""
 
     def __init__(self, model: PanelModel):
         from . import compat
 
         self.model, self.compat = model, compat
-        self.ksp = compat.linear_solver(model.K, model.V, model.solver, "stiffness")
+        self.K, _ = solve_operators(model)
+        self.ksp = compat.linear_solver(self.K, model.V, model.solver, "stiffness")
         self.cause = solve_failure_cause(model)
         self.residuals = {}
+        self.abs_K = None
 
     def solve(self, b: PETSc.Vec, name: str, what: str | None = None) -> PETSc.Vec:
         """x with K_e x = b (b's constrained entries are zeroed); ``what`` names the solve
         in a NumericalError (default ``name``)."""
         from petsc4py import PETSc
 
-        model, what = self.model, what or name
+        model, what, basis = self.model, what or name, self.model.basis
         self.compat.zero_constrained(b, model.bcs)
-        x = model.K.createVecRight()
+        rhs = basis.restrict(b) if basis is not None else b
+        x = self.K.createVecRight()
         try:
-            self.ksp.solve(b, x)
+            self.ksp.solve(rhs, x)
         except PETSc.Error as exc:
             raise NumericalError(model.panel.name, None, f"static solve for {what} failed in "
                                  f"PETSc (error {exc.ierr}): {self.cause}") from None
         if self.ksp.getConvergedReason() < 0 or not np.isfinite(x.norm()):
             raise NumericalError(model.panel.name, None,
                                  f"static solve for {what} failed (singular stiffness?)")
+        self.residuals[name] = self._backward_error(x, rhs)
+        return basis.to_nodal(x) if basis is not None else x
+
+    def _backward_error(self, x: PETSc.Vec, b: PETSc.Vec) -> float:
+        """||K x - b|| / (|| |K| |x| || + ||b||): round-off level when the solve succeeded
+        (the plain ||K x - b|| / ||b|| of a thin panel is the round-off of the product
+        K x, ~ eps (L/t)^3, whatever the solution's accuracy: see modes.solve_modes)."""
         r = b.duplicate()
-        model.K.mult(x, r)
+        self.K.mult(x, r)
         r.axpy(-1.0, b)
-        self.residuals[name] = r.norm() / max(b.norm(), 1e-300)
-        return x
+        if self.abs_K is None:
+            self.abs_K = self.compat.absolute_matrix(self.K)
+        mag = x.copy()
+        mag.abs()
+        scale = b.duplicate()
+        self.abs_K.mult(mag, scale)
+        return r.norm() / max(scale.norm() + b.norm(), 1e-300)
 
     def destroy(self) -> None:
         self.ksp.destroy()
+        if self.abs_K is not None:
+            self.abs_K.destroy()
 
 
 def load_case_geometric_stiffness(model: PanelModel, vecs: list, loads: dict) -> tuple:

@@ -130,20 +130,24 @@ def _thin_variant(tmp_path, thickness: float) -> Path:
     return path
 
 
-def test_very_thin_panel_modes_or_clear_refusal(tmp_path):
-    """thickness/length = 1e-4: either accurate modes, or a clean exit 3 naming the cause."""
+def test_very_thin_panel_modes_and_kg_spinup(tmp_path):
+    """thickness/length = 1e-4: Euler-Bernoulli frequencies (thickness coordinates,
+    flexdyn/thickness.py; tests/test_thin.py), kg stable through the spin-up, linear
+    reported."""
     path = scene_path("thin_panel")
     scene = load_scene(path)
     panel = scene.panels["strip"]
     assert panel.thickness / panel.length == pytest.approx(1e-4)
-    try:
-        red = reduced_operators(panel, 2, ())
-    except Exception as exc:                      # noqa: BLE001 - the message is the test
-        text = str(exc)
-        assert "panel strip" in text
-        assert "ill-conditioned" in text or "too thin" in text, text
-        return
-    np.testing.assert_allclose(np.sqrt(red.eigenvalues), euler_bernoulli(panel), rtol=0.02)
+    red = reduced_operators(panel, 4, ())
+    np.testing.assert_allclose(np.sqrt(red.eigenvalues), euler_bernoulli(panel, 4), rtol=5e-3)
+    status, s, h = run(path, tmp_path / "kg", "--model", "kg")
+    # the strip's bending stiffness is 1000 times the 1e-3 variant's: before the spin
+    # stiffens it, the spin-up's angular acceleration bends it by metres (static estimate
+    # 11 alpha rho A L^5 / (120 E I) ~ 3 m), far outside a model linearized in q, and said so
+    assert_bounded(status, s, h, limit=5 * panel.length)
+    assert any("outside its range" in w for w in s["warnings"])
+    status, s, _ = run(path, tmp_path / "linear", "--model", "linear")
+    assert_linear_reported_unstable(status, s, "strip")
 
 
 def test_thin_panel_at_the_resolvable_limit(tmp_path):
