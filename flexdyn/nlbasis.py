@@ -54,9 +54,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .modes import Modes, PanelModel, build_panel_model, fix_sign, solve_modes
+from .modes import (Modes, PanelModel, build_panel_model, fix_sign, project_stiffness,
+                    solve_modes)
 from .reduce import (SCALARS, StaticSolver, cache_directory, geometric_stiffness_of,
-                     load_operators, operator_key, project, read_cache, reduce_panel,
+                     load_operators, operator_key, read_cache, reduce_panel,
                      save_operators, unit_loads, write_cache)
 from .scene import Panel
 
@@ -283,7 +284,7 @@ def _ritz_rotation(model: PanelModel, enrich: list) -> list:
     """E W with W the eigenvectors of E^T K_e E (ascending): Ritz vectors of the enrichment."""
     if not enrich:
         return []
-    lam, W = np.linalg.eigh(project(model.K, enrich, model.comm))
+    lam, W = np.linalg.eigh(project_stiffness(model, enrich))
     local = np.column_stack([e.array for e in enrich]) @ W
     out = []
     for j in range(len(enrich)):
@@ -351,7 +352,7 @@ def build_basis(model: PanelModel, modes: Modes, load_cases: tuple,
     modes, candidates, residuals = enrichment_vectors(model, modes, load_cases, options)
     enrich, kept, dropped = orthonormalize(model, modes, candidates, options.drop_tolerance)
     vectors = list(modes.vectors) + enrich
-    K = project(model.K, vectors, comm)
+    K = project_stiffness(model, vectors)   # in thickness coordinates (very thin panels)
     K = 0.5 * (K + K.T)
     t1 = time.perf_counter()
     B, C = internal_force_tensors(model, vectors)

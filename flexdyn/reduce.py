@@ -46,7 +46,7 @@ from .output import atomic_write, world
 from .scene import Panel
 
 SCALARS, PAIRS = MotionScalars.NAMES, MotionScalars.PAIRS  # the motion's one order
-CACHE_VERSION = 5
+CACHE_VERSION = 6
 CACHE_ENV = "FLEXDYN_CACHE_DIR"
 
 
