@@ -462,6 +462,14 @@ def default_element(width: float, thickness: float) -> str:
     return "sri" if width >= schema.PLATE_WIDTH_RATIO * thickness else "solid"
 
 
+def default_grading(element: str, length: float, width: float) -> float:
+    """PLATE_GRADING for an ``sri`` plate (width >= PLATE_ASPECT length): the stress
+    singularities at the clamped edge's corners spoil uniform meshes; 1 (uniform) for a
+    strip or a bar, whose modes want the tip resolved as well as the root."""
+    plate = element == "sri" and width >= schema.PLATE_ASPECT * length
+    return schema.PLATE_GRADING if plate else 1.0
+
+
 def _mesh(values: dict[str, Any], panel: dict[str, Any], loc: Loc) -> MeshSpec:
     cells = values["nx"] * values["ny"] * values["layers"]
     if cells > schema.MAX_CELLS:
@@ -473,7 +481,7 @@ def _mesh(values: dict[str, Any], panel: dict[str, Any], loc: Loc) -> MeshSpec:
         raise loc.child("geometry_order").error(
             f"must not exceed the displacement order {order}, got {geometry}")
     element = values["element"] or default_element(panel["width"], panel["thickness"])
-    grading = values["grading"] or (schema.PLATE_GRADING if element == "sri" else 1.0)
+    grading = values["grading"] or default_grading(element, panel["length"], panel["width"])
     return MeshSpec(values["nx"], values["ny"], values["layers"], order, geometry, element,
                     grading)
 

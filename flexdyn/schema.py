@@ -20,7 +20,9 @@ SOLVER_METHODS = ("auto", "direct", "iterative")
 ELEMENTS = ("solid", "sri")
 # a panel at least this many times wider than thick is a plate or strip: ``sri`` by default
 PLATE_WIDTH_RATIO = 5.0
-# their default grading towards the clamp (README, "Elements of thin panels")
+# an sri panel at least this wide for its length is a plate: its default grading towards
+# the clamp (README, "Elements of thin panels")
+PLATE_ASPECT = 0.2
 PLATE_GRADING = 5.0
 
 NAME_PATTERN = r"[A-Za-z_][A-Za-z0-9_-]*"
@@ -186,7 +188,8 @@ MESH = Table("[panels.NAME].mesh", (
         default_doc=f"`sri` when width >= {PLATE_WIDTH_RATIO:g} thickness, else `solid`"),
     Key("grading", "float", "ratio of the longest to the shortest element along x1, "
         "lengths in geometric progression from the clamp (1: uniform)",
-        bounds=Range(1.0, 1e3), default_doc=f"{PLATE_GRADING:g} for `sri`, 1 for `solid`"),
+        bounds=Range(1.0, 1e3), default_doc=f"{PLATE_GRADING:g} for an `sri` plate (width >= {PLATE_ASPECT:g} length), "
+        "else 1"),
 ), doc="Structured hexahedral mesh of the panel.",
     rules=(f"nx*ny*layers <= {MAX_CELLS} cells",))
 
