@@ -49,14 +49,22 @@ def fv16_scene(n):
 
 
 def test_nafems_fv16_and_mesh_convergence(tmp_path, cache_env):
-    errors = []
+    """FV16's published targets (converged plate values lie ~0.5 % below them) within
+    1.5 % on 13 x 13, and refinement converging to a Kirchhoff plate (Ritz, written in
+    the tests; the 3D plate at t / L = 5e-3 equals it to ~(t/L)^2): within 0.5 % on
+    13 x 13, and every mode closer there than on 4 x 4."""
+    import kirchhoff_ritz
+
+    kirchhoff = kirchhoff_ritz.frequencies(10.0, 10.0, 0.05, 2e11, 0.3, 8000.0, 6) / (2 * np.pi)
+    errors, published = [], []
     for n in (4, 8, 13):
         path = write_scene(tmp_path, fv16_scene(n), f"fv16_{n}.toml")
         f = np.array(modes_json(path, cache_env, 6)["plate"]["frequencies_hz"])
-        errors.append(np.abs(f / FV16_HZ - 1))
-    assert np.all(errors[-1] < 0.015), errors[-1]
-    # refinement brings every mode closer to the published values (the coarse mesh overshoots)
-    assert np.all(errors[1] < errors[0]) and np.all(errors[2][:3] <= errors[1][:3] + 1e-4)
+        errors.append(np.abs(f / kirchhoff - 1))
+        published.append(np.abs(f / FV16_HZ - 1))
+    assert np.all(published[-1] < 0.015), published[-1]
+    assert np.all(errors[-1] < 5e-3), errors
+    assert np.all(errors[-1] < errors[0]), errors
 
 
 @pytest.mark.mpi
