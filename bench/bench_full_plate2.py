@@ -46,7 +46,9 @@ def worker(tree: str, nx: int, ny: int, t_end: float) -> dict:
     assert Path(flexdyn.__file__).resolve().is_relative_to(Path(tree).resolve()), flexdyn.__file__
     scene = load_scene(SCENE)
     panel = scene.panels["plate2"]
-    panel = dataclasses.replace(panel, mesh=dataclasses.replace(panel.mesh, nx=nx, ny=ny))
+    # Q2 pinned: the demo's default mesh may change between the two versions
+    panel = dataclasses.replace(panel, mesh=dataclasses.replace(panel.mesh, nx=nx, ny=ny,
+                                                                order=2))
     model = build_panel_model(panel)
     coeffs = GeneralizedAlpha.from_rho_inf(scene.rho_inf)
     stepper = PanelStepper(model, coeffs)
