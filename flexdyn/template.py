@@ -76,6 +76,8 @@ def _table_lines(table: Table, path: str, examples: dict) -> list[str]:
         value = values.get(key.name)
         if isinstance(value, tuple):  # commented out: an alternative to the example's choice
             lines.append(f"# {key.name} = {_toml(value[1])}    # {_key_comment(key)}")
+        elif value is None:           # no example value: the default stands, documented
+            lines.append(f"# {key.name} =    # {_key_comment(key)}")
         else:
             lines.append(f"{key.name} = {_toml(value)}    # {_key_comment(key)}")
     for key in subtables:

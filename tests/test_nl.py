@@ -186,7 +186,7 @@ def test_paper_plate2_nl_is_closer_to_full_than_kg(tmp_path):
     2 mm plate deflects by 26 thicknesses at the tip, where kg, without the membrane
     stiffening, is 10 % off full; nl is within 0.5 %, and shows the tip's axial motion."""
     scene = load_scene(PLATE2, overrides={"t_end": 20.0, "output_dt": 0.1,
-                                          "panels.plate2.mesh": {"nx": 6, "ny": 4}})
+                                          "panels.plate2.mesh": {"nx": 6, "ny": 4, "order": 2}})
     full, nl, kg = (run(scene, model, tmp_path / model, dt=0.025) for model in ("full", "nl", "kg"))
     for c in ("center.u3", "tip.u3"):
         ref = component(full, f"plate2.{c}")[1]

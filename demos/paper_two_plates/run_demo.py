@@ -61,13 +61,20 @@ MODELS = models.names()  # every registered model, in table order
 DT = 0.02               # s: every model's step (see run_model)
 MONITOR, DEFLECTION = "center", "u3"     # the paper plots the plates' centre deflection
 COARSE_T_END = 12.0     # s: the coarse version's horizon (every model)
+# The converged answer every model's peak is also judged against: plate 2's peak centre
+# u3 (m, in the first hump, t ~ 19 s) with the mesh refined to convergence, from the
+# sequences Q2 10 x 6 / 20 x 12 / 40 x 24 and Q3 8 x 4 / 16 x 8 / 10 x 6 / 20 x 12 of kg
+# (Richardson, both 2.112 cm) and full / kg on the finer meshes (0.9792-0.9795); README,
+# "Elements of thin panels"; `bench/bench_elements.py --dynamic` reruns them. kg's own
+# converged peak is 2.112 cm: its error against it is its discretization error.
+CONVERGED = {"plate2": {"full": 2.068e-2, "kg": 2.112e-2}}
 
 
 def coarse_scene(directory: Path) -> Path:
     """The same scene on a coarse mesh with few modes (for tests), merged by the loader
     (``scene.write_scene``) and written into ``directory``, where the runs name it."""
     coarse = {f"panels.{p}.{k}": v for p in ("plate1", "plate2")
-              for k, v in (("mesh.nx", 8), ("mesh.ny", 4), ("n_modes", 6))}
+              for k, v in (("mesh.nx", 8), ("mesh.ny", 4), ("mesh.order", 2), ("n_modes", 6))}
     return write_scene(HERE / "scene.toml", coarse, directory / "scene_coarse.toml")
 
 
@@ -95,11 +102,33 @@ def status(summary: dict) -> str:
     return "; ".join(bad) or "stable"
 
 
-def table(results: dict, entries: dict, panels: list[str]) -> str:
+def converged_cell(summary: dict, panel: str) -> str:
+    """A model's peak against the converged full model's (CONVERGED), signed."""
+    if not summary["panels"][panel]["stable"]:
+        return "-"
+    peak = abs(summary["peaks"][f"{panel}.{MONITOR}.{DEFLECTION}"]["value"])
+    return f"{100 * (peak / CONVERGED[panel]['full'] - 1):+.2f} %"
+
+
+def converged_note() -> str:
+    """What the converged column means, and how far this mesh's full is from it."""
+    lines = []
+    for panel, ref in CONVERGED.items():
+        lines.append(f"Converged answer ({panel}, peak {MONITOR} {DEFLECTION}): full "
+                     f"{ref['full']:.4g} m, kg {ref['kg']:.4g} m, extrapolated from refined "
+                     "meshes (README, \"Elements of thin panels\"). The model errors (vs full) "
+                     "are measured on this scene's mesh; the last column adds the mesh's "
+                     "own discretization error.")
+    return "\n".join(lines)
+
+
+def table(results: dict, entries: dict, panels: list[str], converged: dict) -> str:
     """The demo's table (markdown): per model its status, each plate's peak centre
-    deflection and its error against full, and the wall time."""
+    deflection and its error against full, its peak against the ``converged`` answer
+    (panels in it), and the wall time."""
     head = ["model", "status"] + [x for p in panels for x in (
         f"{p} peak {MONITOR} {DEFLECTION} (m)", f"{p} vs full")] + [
+        f"{p} peak vs converged full" for p in panels if p in converged] + [
         "wall time (s): offline + online"]
     lines = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
     for model, res in results.items():
@@ -111,7 +140,8 @@ def table(results: dict, entries: dict, panels: list[str]) -> str:
                   verdict_cell(entries[model]["monitors"].get(f"{p}.{MONITOR}"))
                   if model in entries else "-" for p in panels]
         w = s["wall_time_s"]
-        cells = [x for pair in zip(peaks, errors) for x in pair]
+        cells = [x for pair in zip(peaks, errors) for x in pair] + [
+            converged_cell(s, p) for p in panels if p in converged]
         lines.append("| " + " | ".join([model, status(s)] + cells + [
             f"{w['offline']:.3g} + {w['online']:.3g}"]) + " |")
     return "\n".join(lines) + "\n"
@@ -144,7 +174,7 @@ def report(scene, results: dict, out: Path) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description="the paper's two plates, every model")
     parser.add_argument("--coarse", action="store_true",
-                        help=f"8 x 4 elements, 6 modes, {COARSE_T_END:g} s (for tests)")
+                        help=f"8 x 4 quadratic elements, 6 modes, {COARSE_T_END:g} s (for tests)")
     parser.add_argument("--out", type=Path, default=Path("results") / "paper_two_plates")
     parser.add_argument("--t-end", type=float, default=None, help="end time (s)")
     args = parser.parse_args(argv)
@@ -165,7 +195,11 @@ def main(argv=None) -> int:
     except (FlexdynError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return getattr(exc, "exit_status", 2)
-    text = table(results, entries, list(scene.panels))
+    # the converged peak is the first hump's (t ~ 19 s): judged on runs that reach 25 s
+    converged = CONVERGED if not args.coarse and (t_end or scene.t_end) >= 25.0 else {}
+    text = table(results, entries, list(scene.panels), converged)
+    if converged:
+        text += "\n" + converged_note() + "\n"
     (args.out / "table.md").write_text(text)
     print("\n" + text)
     for model, res in results.items():
