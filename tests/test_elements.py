@@ -18,11 +18,13 @@ A, B, H, E, NU, RHO = 2.0, 1.2, 0.002, 7.0e10, 0.3, 2766.0
 
 
 def plate_model(**mesh):
-    """The finite-element model of plate 2 with its mesh keys replaced by ``mesh``."""
+    """The finite-element model of plate 2 on 10 x 6 elements (the plate's defaults for
+    the rest: ``sri``, graded 5) with the mesh keys ``mesh`` replacing them."""
     from flexdyn.modes import build_panel_model
     from flexdyn.scene import load_scene
 
-    scene = load_scene(PLATE2, {f"panels.plate2.mesh.{k}": v for k, v in mesh.items()})
+    keys = {"nx": 10, "ny": 6, **mesh}
+    scene = load_scene(PLATE2, {f"panels.plate2.mesh.{k}": v for k, v in keys.items()})
     return build_panel_model(scene.panels["plate2"], solver="direct")
 
 
@@ -60,7 +62,7 @@ def test_static_deflection_on_10x6_within_half_a_percent_of_kirchhoff(kirchhoff)
 def test_fully_integrated_uniform_mesh_locks(kirchhoff):
     """Today's element on the same mesh is too stiff by more than 1 % (the cause of the
     issue): the test above measures a real improvement, not a loose tolerance."""
-    u3 = static_u3(plate_model(element="solid", grading=1))
+    u3 = static_u3(plate_model(order=2, element="solid", grading=1))
     assert np.all(np.abs(u3) < 0.99 * np.abs(kirchhoff[0]))
 
 
