@@ -108,7 +108,9 @@ class ModifiedNewton:
         self.ksp = ksp or compat.lu_solver(self.J, problem.comm)
         self.method = compat.solver_method(self.ksp)
         self.du = self.J.createVecRight()
-        self.mixer = _Anderson(self.du, 0 if settings.full_newton else settings.anderson)
+        # Anderson's least squares assume exact increments: not with a Krylov solve's
+        self.mixer = _Anderson(self.du, 0 if settings.full_newton or self.method == "iterative"
+                               else settings.anderson)
         self.jac_u = problem.unknown().copy()
         self.jac_motion: np.ndarray | None = None
         self.jac_dt: float | None = None
