@@ -72,8 +72,10 @@ class BasisOptions:
     ----------
     modal_derivatives
         Number of modal derivatives theta_ij in the basis (``derivative_pairs``). 10
-        brings the paper's plate 2 within 0.5 % of the full model (6: 1.2 %, the membrane
-        of the 2 mm plate cannot relax); the spin-up beam needs 6 (bench/bench_nl.py).
+        brought the paper's plate 2 on 10 x 6 quadratic elements within 0.5 % of the full
+        model (6: 1.2 %, the membrane of the 2 mm plate cannot relax); on the paper demo's
+        8 x 4 cubic ``sri`` mesh, which locks far less, 10 leave it 1.0 % stiff and 20 bring
+        it to 0.2 % (the demo takes 20); the spin-up beam needs 6 (bench/bench_nl.py).
     drop_tolerance
         Relative M-norm left after orthogonalization below which a vector is dropped.
     """

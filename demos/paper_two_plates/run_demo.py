@@ -68,6 +68,9 @@ COARSE_T_END = 12.0     # s: the coarse version's horizon (every model)
 # "Elements of thin panels"; `bench/bench_elements.py --dynamic` reruns them. kg's own
 # converged peak is 2.112 cm: its error against it is its discretization error.
 CONVERGED = {"plate2": {"full": 2.068e-2, "kg": 2.112e-2}}
+# nl's modal derivatives: on the 8 x 4 cubic mesh the 2 mm plate's membrane needs 20 to
+# relax (peak over 0-25 s 1.0 % below full with the default 10, 0.19 % with 20)
+NL_MODAL_DERIVATIVES = 20
 
 
 def coarse_scene(directory: Path) -> Path:
@@ -90,8 +93,10 @@ def coarse_scene(directory: Path) -> Path:
 
 # %%
 def run_model(scene, model: str, out: Path, t_end: float | None):
-    """Run one model at the demo's step ``DT``; its ``RunResult``."""
-    opts = RunOptions(model=model, out=out / model, t_end=t_end, quiet=True, dt=DT)
+    """Run one model at the demo's step ``DT``; its ``RunResult``. ``nl`` takes
+    ``NL_MODAL_DERIVATIVES`` modal derivatives."""
+    opts = RunOptions(model=model, out=out / model, t_end=t_end, quiet=True, dt=DT,
+                      modal_derivatives=NL_MODAL_DERIVATIVES if model == "nl" else None)
     return models.run(scene, opts)
 
 
