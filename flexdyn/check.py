@@ -14,7 +14,7 @@ import numpy as np
 
 from dataclasses import replace
 
-from .mesh import element_aspect_ratio
+from .mesh import element_aspect_ratio, mesh_text
 from .motion import MotionScalars, active_scalars, panel_motion
 from .reduce import reduced_operators
 from .reduced import ReducedSystem, definiteness
@@ -99,15 +99,10 @@ def _panel_entry(scene, panel, red, cases, with_kg, without, t_end: float) -> di
         "critical_spin_linear_rad_s": critical_spin(red, axis) if axis is not None else None,
         "dt_resolving_modes": 2 * np.pi / w_max / 20,
         "element_aspect_ratio": element_aspect_ratio(panel),
-        "mesh": _mesh_text(panel.mesh),
+        "mesh": mesh_text(panel.mesh),
         "modal_residual_max": float(np.max(red.modal_residuals)),
         "static_residuals": red.static_residuals,
     }
-
-
-def _mesh_text(m) -> str:
-    return (f"{m.nx} x {m.ny} x {m.layers}, Q{m.order} {m.element}, geometry order "
-            f"{m.geometry_order}, grading {m.grading:g}")
 
 
 def _panel_warnings(panel, red, entry: dict, with_kg, without, dt: float | None) -> list:

@@ -18,6 +18,7 @@ from . import output
 from .driver import RunOptions
 from .errors import InputError
 from .loads import UNITS, column_quantity
+from .mesh import mesh_text
 from .scene import Scene
 from .scores import (AXIAL, kind, main_component_error,  # noqa: F401  (re-exported)
                      represents_kind, worst_component_error)
@@ -171,7 +172,8 @@ def make_report(scene: Scene, ref, entries: list[dict]) -> dict:
             "reference": {"model": ref.summary["model"], "wall_time_s": ref.summary["wall_time_s"],
                           "history": str(Path(ref.out.name) / "history.csv"),
                           "t_end": ref.summary["t_reached"],
-                          "stable": ref.summary["stable"], "reason": ref.summary["reason"]},
+                          "stable": ref.summary["stable"], "reason": ref.summary["reason"],
+                          "meshes": {name: mesh_text(p.mesh) for name, p in scene.panels.items()}},
             "monitors": list(dict.fromkeys(c.rsplit(".", 1)[0] for c in ref.columns
                                            if column_quantity(c) == "displacement")),
             "entries": entries}
@@ -299,6 +301,10 @@ def report_markdown(report: dict) -> str:
              f"Reference: full-order nonlinear model, t = 0..{ref['t_end']:.4g} s, "
              f"offline {w['offline']:.3g} s, online {w['online']:.3g} s."
              + ("" if ref.get("stable", True) else f" It failed: {ref.get('reason', '')}"), "",
+             "Every model on the same mesh: "
+             + "; ".join(f"{k} {v}" for k, v in ref.get("meshes", {}).items())
+             + ". These are model errors; how far the mesh is from converged: `flexdyn check` "
+             "(one refinement), `flexdyn converge`, `compare --meshes`.", "",
              "| model | modes | stable | offline (s) | online (s) | speed-up (online) | "
              + " | ".join(monitors) + " |",
              "|---|---|---|---|---|---|" + "---|" * len(monitors)]

@@ -143,6 +143,12 @@ def load_panel_mesh(panel: Panel, comm=None, directory: Path | None = None) -> P
                      order=panel.mesh.order, path=Path(path), key=mesh_key(panel))
 
 
+def mesh_text(m) -> str:
+    """A panel's mesh (``scene.MeshSpec``) in words, as reports name it."""
+    return (f"{m.nx} x {m.ny} x {m.layers} Q{m.order} {m.element}, geometry order "
+            f"{m.geometry_order}, grading {m.grading:g}")
+
+
 def element_lengths(panel: Panel) -> np.ndarray:
     """(nx,) element lengths along x1 of the box: a geometric progression from the clamp
     whose last over first is ``mesh.grading`` (``_build_box``)."""
