@@ -44,7 +44,7 @@ def worker(tree: str, nx: int, ny: int, t_end: float) -> dict:
     from flexdyn.stepper import PanelStepper
 
     assert Path(flexdyn.__file__).resolve().is_relative_to(Path(tree).resolve()), flexdyn.__file__
-    scene = load_scene(SCENE)
+    scene = load_scene(Path(tree) / SCENE.relative_to(ROOT))   # each version's own scene
     panel = scene.panels["plate2"]
     # Q2 pinned: the demo's default mesh may change between the two versions
     panel = dataclasses.replace(panel, mesh=dataclasses.replace(panel.mesh, nx=nx, ny=ny,

@@ -72,9 +72,20 @@ def build_panel_model(panel: Panel, comm=None, solver: str = "auto") -> PanelMod
     method = compat.choose_solver(V, solver)
     basis = thickness_basis(forms, bcs, K, M, panel.length) if method == "direct" else None
     t3 = time.perf_counter()
+    _check_finite(panel, K, M, basis)
     return PanelModel(panel, pmesh, V, forms, bcs, K, M,
                       timings={"mesh": t1 - t0, "assemble": t2 - t1, "thickness": t3 - t2},
                       solver=method, basis=basis)
+
+
+def _check_finite(panel: Panel, K, M, basis) -> None:
+    """An InputError (exit 2) when K_e or M (or their thickness-coordinate forms) overflow
+    double precision: a material or a size far outside physics, not a numerical failure."""
+    matrices = (K, M) + ((basis.K, basis.M) if basis is not None else ())
+    if not all(np.isfinite(A.norm()) for A in matrices):
+        raise InputError(f"panel {panel.name}: materials.{panel.material.name}",
+                         f"E = {panel.material.E:g} Pa and rho = {panel.material.rho:g} kg/m^3 "
+                         "with this panel's size overflow the stiffness or mass matrix")
 
 
 def solve_operators(model: PanelModel) -> tuple:

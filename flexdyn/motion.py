@@ -290,6 +290,22 @@ def frame_motion(scene: Scene, name: str, t: np.ndarray) -> FrameMotion:
     return motion
 
 
+def check_finite_motion(scene: Scene) -> None:
+    """An InputError (exit 2) naming the first frame whose motion (rates, accelerations and
+    the 12 motion scalars, whose products overflow first) is not finite at t = 0: nothing
+    can run. A motion that goes bad later is a run's numerical failure (exit 3, the output
+    up to it kept)."""
+    from .errors import InputError
+
+    for name in scene.frames:
+        with np.errstate(all="ignore"):
+            m = frame_motion(scene, name, np.zeros(1))
+            values = np.hstack([m.omega, m.alpha, m.acc_origin, m.scalars()])
+        if not np.isfinite(values).all():
+            raise InputError(f"{scene.path}: frames.{name}",
+                             "its motion is not finite at t = 0 (NaN, Inf or overflow)")
+
+
 def panel_motion(scene: Scene, panel: Panel, t: np.ndarray) -> FrameMotion:
     """Motion of a panel's own axes (a fixed child of its frame) at times t."""
     t = np.atleast_1d(np.asarray(t, dtype=float))

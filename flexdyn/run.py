@@ -169,7 +169,7 @@ def run_reduced(scene: Scene, opts: RunOptions) -> RunResult:
     summary = driver.summary_core(
         scene, opts.model, {r.name: r.state() for r in runs}, (t_offline, t_online),
         warnings=warnings, n_modes={p: r.n for p, r in reduced.items()}, dt=runs[0].dt,
-        t_end=t_end, t_reached=float(data[-1, 0]), rho_inf=setup.rho_inf,
+        t_end=t_end, t_reached=float(data[-1, 0]) if len(data) else 0.0, rho_inf=setup.rho_inf,
         load_cases={p: list(c) for p, c in cases.items()})
     summary.update({
         "rtol": setup.rtol, "time_steps": {r.name: r.stepping for r in runs},

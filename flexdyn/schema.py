@@ -70,6 +70,8 @@ class Range:
 
 
 POSITIVE = Range(0.0, lo_open=True)
+# a panel's dimensions, m (larger ones overflow the meshes' and solvers' arithmetic)
+SIZE = Range(0.0, 1e4, lo_open=True)
 AT_LEAST_ONE = Range(1.0)
 
 
@@ -134,10 +136,14 @@ ZERO_MATRIX = [ZEROS, ZEROS, ZEROS]
 NON_NEGATIVE = Range(0.0)
 
 MATERIAL = Table("[materials.NAME]", (
-    Key("E", "float", "Young's modulus, Pa (finite)", required=True, bounds=POSITIVE),
+    Key("E", "float", "Young's modulus, Pa (a rigid limit is reached far below the bound; "
+        "above it the stiffness overflows the solvers)", required=True,
+        bounds=Range(0.0, 1e18, lo_open=True)),
     Key("nu", "float", "Poisson's ratio", required=True,
         bounds=Range(-1.0, 0.5, lo_open=True, hi_open=True)),
-    Key("rho", "float", "density, kg/m^3", required=True, bounds=POSITIVE),
+    Key("rho", "float", "density, kg/m^3 (a concentrated mass belongs to a frame's rigid "
+        "body; above the bound the mass matrix overflows the solvers)", required=True,
+        bounds=Range(0.0, 1e12, lo_open=True)),
 ), doc="An isotropic St Venant-Kirchhoff material.")
 
 HINGE = Table("[frames.NAME].hinge", (
@@ -208,10 +214,10 @@ PANEL = Table("[panels.NAME]", (
     Key("rotation", "rotation", "panel-to-frame rotation (orthonormal, det +1)",
         default=IDENTITY),
     Key("length", "float", "length along x1, m; clamped face at x1 = 0", required=True,
-        bounds=POSITIVE),
-    Key("width", "float", "width along x2 (centred), m", required=True, bounds=POSITIVE),
+        bounds=SIZE),
+    Key("width", "float", "width along x2 (centred), m", required=True, bounds=SIZE),
     Key("thickness", "float", "thickness along x3 (centred), m", required=True,
-        bounds=POSITIVE),
+        bounds=SIZE),
     Key("material", "name", "the name of a material", required=True),
     Key("mesh", "table", "mesh resolution", default={}, table=MESH),
     Key("monitors", "points", "monitored points in panel coordinates, m",
