@@ -49,7 +49,7 @@ def check_scene(scene: Scene, n: int | None = None, use_cache: bool = True,
         with_kg = definiteness(ReducedSystem(red, scene, panel, True), t_end)
         without = definiteness(ReducedSystem(red, scene, panel, False), t_end)
         entry = _panel_entry(scene, panel, red, cases, with_kg, without, t_end)
-        entry["mesh_error"] = mesh_error_estimate(panel, red, use_cache, solver)
+        entry["mesh_error"] = mesh_error_estimate(scene, panel, red, cases, use_cache, solver)
         entry["nl"] = nl_view(panel, red.n, cases, modal_derivatives)
         entry["warnings"] = _panel_warnings(panel, red, entry, with_kg, without, dt)
         report["panels"][panel.name] = entry
@@ -68,16 +68,36 @@ def refined(panel):
     return replace(panel, mesh=replace(m, nx=2 * m.nx, ny=2 * m.ny))
 
 
-def mesh_error_estimate(panel, red, use_cache: bool = True, solver: str = "auto") -> dict:
-    """The lowest frequencies on the panel's mesh and on one refinement: their largest
-    relative change estimates the mesh's discretization error (FORMULATION.md section
-    11: with an observed order p >= 1 the coarse mesh's error is 1 to 2 times it)."""
+def spun_frequency(scene, panel, red) -> float | None:
+    """The lowest frequency (rad/s) of the stiffness with K_G at the run's peak spin, None
+    without spin: it carries the motion-induced stress, whose singularities at the clamp's
+    corners converge more slowly than the frequencies at rest."""
+    t = np.linspace(0.0, scene.t_end, 801)
+    omega = panel_motion(scene, panel, t).omega
+    i = int(np.argmax(np.linalg.norm(omega, axis=1)))
+    if not np.linalg.norm(omega[i]) > 0:
+        return None
+    K = ReducedSystem(red, scene, panel, True).stiffness(t[i:i + 1])[0]
+    low = float(np.linalg.eigvalsh(0.5 * (K + K.T))[0])
+    return float(np.sqrt(low)) if low > 0 else None
+
+
+def mesh_error_estimate(scene, panel, red, cases: tuple, use_cache: bool = True,
+                        solver: str = "auto") -> dict:
+    """The lowest frequencies, at rest and (with K_G) at the peak spin, on the panel's mesh
+    and on one refinement: their largest relative change estimates the mesh's
+    discretization error (FORMULATION.md section 11: with an observed order p >= 1 the
+    coarse mesh's error is 1 to 2 times it)."""
     k = min(MESH_ERROR_MODES, red.n)
-    fine = reduced_operators(refined(panel), k, (), use_cache=use_cache, solver=solver)
+    fine = reduced_operators(refined(panel), red.n, cases, use_cache=use_cache, solver=solver)
     f0, f1 = red.frequencies_hz[:k], fine.frequencies_hz[:k]
     change = np.abs(f0 - f1) / f1
+    spun = (spun_frequency(scene, panel, red), spun_frequency(scene, panel, fine))
+    spun_change = abs(spun[0] - spun[1]) / spun[1] if None not in spun else None
+    estimate = max([float(change.max())] + ([spun_change] if spun_change is not None else []))
     return {"refined_mesh": [2 * panel.mesh.nx, 2 * panel.mesh.ny], "modes": k,
-            "frequency_change": change.tolist(), "estimate": float(change.max())}
+            "frequency_change": change.tolist(), "spun_frequency_rad_s": list(spun),
+            "spun_frequency_change": spun_change, "estimate": estimate}
 
 
 def _panel_entry(scene, panel, red, cases, with_kg, without, t_end: float) -> dict:
@@ -179,7 +199,8 @@ def format_report(report: dict) -> str:
             f"  step resolving the retained modes      {e['dt_resolving_modes']:.3g} s",
             f"  element aspect ratio                   {e['element_aspect_ratio']:.3g} "
             f"({e['mesh']})",
-            f"  mesh error (frequencies, 1 refinement) {100 * e['mesh_error']['estimate']:.2g} % "
+            f"  mesh error (frequencies at rest and spun, 1 refinement) "
+            f"{100 * e['mesh_error']['estimate']:.2g} % "
             f"(against {e['mesh_error']['refined_mesh'][0]} x {e['mesh_error']['refined_mesh'][1]})",
             f"  residuals: modal {e['modal_residual_max']:.2g}, static "
             + (", ".join(f"{k} {v:.2g}" for k, v in e["static_residuals"].items()) or "-"),
