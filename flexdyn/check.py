@@ -49,7 +49,8 @@ def check_scene(scene: Scene, n: int | None = None, use_cache: bool = True,
         with_kg = definiteness(ReducedSystem(red, scene, panel, True), t_end)
         without = definiteness(ReducedSystem(red, scene, panel, False), t_end)
         entry = _panel_entry(scene, panel, red, cases, with_kg, without, t_end)
-        entry["mesh_error"] = mesh_error_estimate(scene, panel, red, cases, use_cache, solver)
+        entry["mesh_error"] = mesh_error_estimate(scene, panel, red, cases,
+                                                  entry["time_of_peak_spin"], use_cache, solver)
         entry["nl"] = nl_view(panel, red.n, cases, modal_derivatives)
         entry["warnings"] = _panel_warnings(panel, red, entry, with_kg, without, dt)
         report["panels"][panel.name] = entry
@@ -68,22 +69,19 @@ def refined(panel):
     return replace(panel, mesh=replace(m, nx=2 * m.nx, ny=2 * m.ny))
 
 
-def spun_frequency(scene, panel, red) -> float | None:
-    """The lowest frequency (rad/s) of the stiffness with K_G at the run's peak spin, None
-    without spin: it carries the motion-induced stress, whose singularities at the clamp's
-    corners converge more slowly than the frequencies at rest."""
-    t = np.linspace(0.0, scene.t_end, 801)
-    omega = panel_motion(scene, panel, t).omega
-    i = int(np.argmax(np.linalg.norm(omega, axis=1)))
-    if not np.linalg.norm(omega[i]) > 0:
+def spun_frequency(scene, panel, red, t_peak: float | None) -> float | None:
+    """The lowest frequency (rad/s) of the stiffness with K_G at the run's peak spin (time
+    ``t_peak``; None: no spin), which carries the motion-induced stress, whose
+    singularities at the clamp's corners converge more slowly than the frequencies at rest."""
+    if t_peak is None:
         return None
-    K = ReducedSystem(red, scene, panel, True).stiffness(t[i:i + 1])[0]
+    K = ReducedSystem(red, scene, panel, True).stiffness(np.array([t_peak]))[0]
     low = float(np.linalg.eigvalsh(0.5 * (K + K.T))[0])
     return float(np.sqrt(low)) if low > 0 else None
 
 
-def mesh_error_estimate(scene, panel, red, cases: tuple, use_cache: bool = True,
-                        solver: str = "auto") -> dict:
+def mesh_error_estimate(scene, panel, red, cases: tuple, t_peak: float | None,
+                        use_cache: bool = True, solver: str = "auto") -> dict:
     """The lowest frequencies, at rest and (with K_G) at the peak spin, on the panel's mesh
     and on one refinement: their largest relative change estimates the mesh's
     discretization error (FORMULATION.md section 11: with an observed order p >= 1 the
@@ -92,7 +90,7 @@ def mesh_error_estimate(scene, panel, red, cases: tuple, use_cache: bool = True,
     fine = reduced_operators(refined(panel), red.n, cases, use_cache=use_cache, solver=solver)
     f0, f1 = red.frequencies_hz[:k], fine.frequencies_hz[:k]
     change = np.abs(f0 - f1) / f1
-    spun = (spun_frequency(scene, panel, red), spun_frequency(scene, panel, fine))
+    spun = (spun_frequency(scene, panel, red, t_peak), spun_frequency(scene, panel, fine, t_peak))
     spun_change = abs(spun[0] - spun[1]) / spun[1] if None not in spun else None
     estimate = max([float(change.max())] + ([spun_change] if spun_change is not None else []))
     return {"refined_mesh": [2 * panel.mesh.nx, 2 * panel.mesh.ny], "modes": k,
@@ -115,6 +113,7 @@ def _panel_entry(scene, panel, red, cases, with_kg, without, t_end: float) -> di
         "min_eigenvalue_linear": without.min_eigenvalue,
         "time_of_min_linear": without.time_of_min,
         "max_spin_rad_s": spin_max,
+        "time_of_peak_spin": float(t[i]) if spin_max > 0 else None,
         "spin_axis": axis.tolist() if axis is not None else None,
         "critical_spin_linear_rad_s": critical_spin(red, axis) if axis is not None else None,
         "dt_resolving_modes": 2 * np.pi / w_max / 20,
@@ -142,10 +141,10 @@ def _panel_warnings(panel, red, entry: dict, with_kg, without, dt: float | None)
                         "shear locks (use element = \"sri\", or refine nx/ny)")
     error = entry["mesh_error"]
     if error["estimate"] > MESH_ERROR_WARNING:
-        warnings.append(f"panel {panel.name}: the lowest {error['modes']} frequencies change by "
-                        f"up to {100 * error['estimate']:.2g} % when nx, ny are doubled: the mesh "
-                        "is far from converged (refine it, raise mesh.order, or see "
-                        "flexdyn converge)")
+        warnings.append(f"panel {panel.name}: the lowest frequencies (at rest and spun with "
+                        f"K_G) change by up to {100 * error['estimate']:.2g} % when nx, ny are "
+                        "doubled: the mesh is far from converged (refine it, raise mesh.order, "
+                        "or see flexdyn converge)")
     if entry["modal_residual_max"] > 1e-4:
         warnings.append(f"panel {panel.name}: modal residual {entry['modal_residual_max']:.2g} "
                         "(ill-conditioned stiffness: very thin panel)")

@@ -476,8 +476,6 @@ def main(argv: list[str] | None = None) -> int:
             status = COMMANDS[args.command](args)
         else:
             scene = load_scene(args.scene)
-            from .motion import check_finite_motion
-            check_finite_motion(scene)
             status = COMMANDS[args.command](args, scene)
     except FlexdynError as exc:
         if isinstance(exc, InputError):

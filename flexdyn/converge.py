@@ -28,6 +28,7 @@ from .compare import AT_REST, represents
 from .convergence import RATIO, estimate, l2_norm
 from .driver import RunOptions
 from .errors import InputError
+from .mesh import mesh_text
 from .scene import Scene, load_scene
 
 QUANTITIES = (("peak", "peak of abs(u) over the run (m)"),
@@ -47,11 +48,18 @@ def parse_levels(text: str) -> int:
     return levels
 
 
+def mesh_overrides(sizes: dict) -> dict:
+    """Scene overrides that set panel NAME's ``mesh.nx`` and ``mesh.ny`` to ``sizes[NAME]``
+    = (nx, ny): the one way a mesh sequence is made (here and ``compare --meshes``)."""
+    return {f"panels.{name}.mesh.{key}": value for name, size in sizes.items()
+            for key, value in zip(("nx", "ny"), size)}
+
+
 def level_overrides(scene: Scene, level: int) -> dict:
     """The scene overrides of ``level``: every panel's nx and ny times 2^level."""
     factor = int(RATIO) ** level
-    return {f"panels.{name}.mesh.{key}": getattr(p.mesh, key) * factor
-            for name, p in scene.panels.items() for key in ("nx", "ny")}
+    return mesh_overrides({name: (p.mesh.nx * factor, p.mesh.ny * factor)
+                           for name, p in scene.panels.items()})
 
 
 def level_scenes(path: Path, levels: int) -> list[Scene]:
@@ -85,6 +93,7 @@ def level_entry(scene: Scene, level: int, res) -> dict:
     s = res.summary
     return {"level": level, "out": res.out.name,
             "mesh": {n: asdict(p.mesh) for n, p in scene.panels.items()},
+            "mesh_text": {n: mesh_text(p.mesh) for n, p in scene.panels.items()},
             "n_dofs": {n: (s.get("n_dofs") or {}).get(n) for n in scene.panels},
             "n_modes": s.get("n_modes", {}), "wall_time_s": s["wall_time_s"],
             "dt": s.get("dt"), "t_reached": s["t_reached"], "stable": s["stable"],
@@ -127,11 +136,11 @@ def converge(path: Path, model: str, levels: int, out: Path, t_end: float | None
     results, entries, failure = [], [], None
     with Stage("converge", levels, enabled=not quiet) as stage:
         for k, scene in enumerate(scenes):
-            stage.step(f"level {k}: {mesh_text(scene)}")
+            stage.step(f"level {k}: {scene_mesh_text(scene)}")
             res = registry.run(scene, replace(opts, out=out / f"level-{k}"))
             entries.append(level_entry(scene, k, res))
             if res.status != 0:
-                failure = f"level {k} ({mesh_text(scene)}): {res.summary['reason']}"
+                failure = f"level {k} ({scene_mesh_text(scene)}): {res.summary['reason']}"
                 break
             results.append(res)
             if k == 0:   # every level on level 0's step and output grid
@@ -159,15 +168,9 @@ def _grid_json(results: list) -> dict | None:
     return {"t_start": float(t[0]), "t_end": float(t[-1]), "points": int(len(t))}
 
 
-def mesh_text(scene: Scene) -> str:
-    """``beam 8x2x1 Q2``: every panel's cells and order."""
-    return ", ".join(f"{n} {p.mesh.nx}x{p.mesh.ny}x{p.mesh.layers} Q{p.mesh.order}"
-                     + _element_text(asdict(p.mesh)) for n, p in scene.panels.items())
-
-
-def _element_text(mesh: dict) -> str:
-    """`` sri``: the element kind, where the scene has one."""
-    return f" {mesh['element']}" if mesh.get("element") else ""
+def scene_mesh_text(scene: Scene) -> str:
+    """``beam 8 x 2 x 1 Q2 sri, ...``: every panel's mesh (``mesh.mesh_text``)."""
+    return ", ".join(f"{n} {mesh_text(p.mesh)}" for n, p in scene.panels.items())
 
 
 # --- the report -------------------------------------------------------------------------------
@@ -193,10 +196,8 @@ def _number(x: float | None, fmt: str = ".5g") -> str:
 
 
 def _level_cells(panel: str, level: dict) -> list[str]:
-    m = level["mesh"][panel]
     w = level["wall_time_s"]
-    return [str(level["level"]),
-            f"{m['nx']} x {m['ny']} x {m['layers']}, order {m['order']}{_element_text(m)}",
+    return [str(level["level"]), level["mesh_text"][panel],
             _number(level["n_dofs"].get(panel), "d") if level["n_dofs"].get(panel) else "-",
             f"{_number(w['offline'], '.3g')} + {_number(w['online'], '.3g')}"]
 

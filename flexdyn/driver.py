@@ -101,8 +101,11 @@ class Setup:
 
 def begin(scene: Scene, opts: RunOptions) -> Setup:
     """t_end, the step-count check, rho_inf, rtol and the (prepared) run directory."""
+    from .motion import check_finite_motion
+
     t_end = opts.t_end or scene.t_end
     check_step_count(scene, t_end, opts.dt or scene.dt, "--dt" if opts.dt else "dt")
+    check_finite_motion(scene)
     rho_inf = opts.rho_inf if opts.rho_inf is not None else scene.rho_inf
     out = output.prepare_output_dir(opts.out or default_out(scene, opts.model))
     return Setup(t_end, rho_inf, step_tolerance(scene, opts), out)

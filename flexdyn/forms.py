@@ -24,8 +24,6 @@ from .scene import Damping, Material
 from .schema import ELEMENTS  # the panel formulations (README, "Elements of thin panels")
 
 
-
-
 def quadrature_degree(order: int) -> int:
     """Quadrature degree for Q``order`` hexahedra: full integration of the mass and
     linear stiffness (Gauss with order + 1 points per direction). FFCx's automatic choice
@@ -289,6 +287,11 @@ class PanelForms:
         """``form`` plus the damping work at (u, u_t) (unchanged without damping)."""
         work = self.damping_work(u, u_t, quad=quad)
         return form if work is None else form + work
+
+    def small_strain(self, w):
+        """dE(0; w): the Green-Lagrange strain's variation at rest in the direction w (the
+        linear strain sym grad w, derived here rather than written again)."""
+        return at_rest(strain_variation(self.u0, self.du), self.u0, self.du, w)
 
     def clamp_load(self):
         """``clamp_load`` at the undeformed state u0 (a functional: the rigid-body loads)."""

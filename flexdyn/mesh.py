@@ -64,6 +64,12 @@ def mesh_path(panel: Panel, directory: Path | None = None) -> Path:
     return (directory or mesh_directory()) / name
 
 
+def grading_growth(m) -> float:
+    """The ratio of successive element lengths along x1 that makes the last over the first
+    ``m.grading`` (``scene.MeshSpec``)."""
+    return m.grading ** (1.0 / max(m.nx - 1, 1))
+
+
 def _build_box(panel: Panel) -> None:
     """Build the panel box in the current gmsh model (built-in kernel)."""
     import gmsh
@@ -76,7 +82,7 @@ def _build_box(panel: Panel) -> None:
     lines = [geo.addLine(p[i], p[(i + 1) % 4]) for i in range(4)]
     loop = geo.addCurveLoop(lines)
     surface = geo.addPlaneSurface([loop])
-    growth = m.grading ** (1.0 / max(m.nx - 1, 1))   # successive element lengths along x1
+    growth = grading_growth(m)
     for line, n, coef in zip(lines, (m.nx, m.ny, m.nx, m.ny), (growth, 1.0, 1 / growth, 1.0)):
         geo.mesh.setTransfiniteCurve(line, n + 1, "Progression", coef)
     geo.mesh.setTransfiniteSurface(surface)
@@ -153,8 +159,7 @@ def element_lengths(panel: Panel) -> np.ndarray:
     """(nx,) element lengths along x1 of the box: a geometric progression from the clamp
     whose last over first is ``mesh.grading`` (``_build_box``)."""
     m = panel.mesh
-    growth = m.grading ** (1.0 / max(m.nx - 1, 1))
-    h = growth ** np.arange(m.nx)
+    h = grading_growth(m) ** np.arange(m.nx)
     return panel.length * h / h.sum()
 
 

@@ -30,17 +30,15 @@ from pathlib import Path
 
 import numpy as np
 
+from . import models as registry
 from . import output
 from .compare import history_errors, monitor_verdicts, run_comparison, write_report
-from .converge import column_values, common_grid
+from .converge import column_values, common_grid, mesh_overrides
 from .convergence import estimate, not_asymptotic, richardson
 from .errors import InputError
 from .loads import column_quantity
 from .scene import Scene, load_scene
 from .sweep import main_error
-
-FULL = "full"
-
 
 def parse_meshes(text: str) -> list[tuple[int, int]]:
     """``10x6,20x12`` -> [(10, 6), (20, 12)]: at least two meshes, positive whole numbers,
@@ -82,9 +80,7 @@ def common_ratio(meshes: list[tuple[int, int]]) -> float | None:
 def mesh_scenes(scene: Scene, meshes: list[tuple[int, int]]) -> list[Scene]:
     """The scene on every mesh (every panel's nx and ny), all loaded and validated before
     anything runs."""
-    return [load_scene(scene.path, overrides={f"panels.{name}.mesh.{key}": value
-                                              for name in scene.panels
-                                              for key, value in zip(("nx", "ny"), mesh)})
+    return [load_scene(scene.path, overrides=mesh_overrides({name: mesh for name in scene.panels}))
             for mesh in meshes]
 
 
@@ -198,9 +194,10 @@ def mesh_entries(mesh, report: dict, ref, judge: Judge, lengths: dict,
     comparison, ``ref``: its ``full`` run)."""
     where = f"mesh-{label(mesh)}"
     own = history_errors(ref.columns, ref.history, judge.finest.columns, judge.finest.history)
+    reference = registry.reference().name
     full_errors = judge(ref.columns, ref.history,
-                        monitor_verdicts(own, FULL, lengths, ref.summary["panels"]))
-    entries = [_entry(FULL, None, report["reference"], label(mesh), None, full_errors,
+                        monitor_verdicts(own, reference, lengths, ref.summary["panels"]))
+    entries = [_entry(reference, None, report["reference"], label(mesh), None, full_errors,
                       full_errors, ref.summary["stable"],
                       f"{where}/{report['reference']['history']}")]
     for e in report["entries"]:

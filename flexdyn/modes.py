@@ -96,21 +96,26 @@ def solve_operators(model: PanelModel) -> tuple:
     return model.K, model.M
 
 
+def project(A: PETSc.Mat, vectors: list, comm: MPI.Comm) -> np.ndarray:
+    """Phi^T A Phi for distributed mode vectors."""
+    from mpi4py import MPI
+
+    phi = np.column_stack([v.array for v in vectors])
+    y = vectors[0].duplicate()
+    out = np.empty((len(vectors), len(vectors)))
+    for j, v in enumerate(vectors):
+        A.mult(v, y)
+        out[:, j] = phi.T @ y.array
+    return comm.allreduce(out, op=MPI.SUM)
+
+
 def project_stiffness(model: PanelModel, vectors: list) -> np.ndarray:
     """V^T K_e V for nodal vectors V, in thickness coordinates when the model has them
     (V^T K_e V with the assembled nodal K_e carries its round-off: for the first mode of
     a 1e-4 strip +7 %, of a 1e-5 strip x800)."""
-    from mpi4py import MPI
-
     if model.basis is None:
-        coords, K = vectors, model.K
-    else:
-        coords, K = [model.basis.coefficients(v) for v in vectors], model.basis.K
-    Kc = [K.createVecLeft() for _ in coords]
-    for c, y in zip(coords, Kc):
-        K.mult(c, y)
-    local = np.array([[c.array @ y.array for y in Kc] for c in coords]).reshape(len(coords), -1)
-    return model.comm.allreduce(local, op=MPI.SUM)
+        return project(model.K, vectors, model.comm)
+    return project(model.basis.K, [model.basis.coefficients(v) for v in vectors], model.comm)
 
 
 @dataclass
@@ -255,7 +260,6 @@ def _resolvable(model: PanelModel) -> str:
         return ("in thickness coordinates about 1e-5 on 20 elements per length: fewer, "
                 "longer elements resolve thinner panels")
     return "in nodal unknowns about 5e-4: use --solver direct for thickness coordinates"
-
 
 
 def fix_sign(vec: PETSc.Vec, weights: PETSc.Vec | None = None) -> None:

@@ -40,7 +40,7 @@ import numpy as np
 from .errors import NumericalError
 from .mesh import mesh_key
 from .modes import (Modes, MonitorProbe, PanelModel, build_panel_model, solve_failure_cause,
-                    solve_modes, solve_operators)
+                    project, solve_modes, solve_operators)
 from .motion import MotionScalars
 from .output import atomic_write, world
 from .scene import Panel
@@ -100,19 +100,6 @@ def operator_key(panel: Panel, n: int) -> str:
             "monitors": {k: list(map(float, v)) for k, v in sorted(panel.monitors.items())},
             "n": n, "version": CACHE_VERSION}
     return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:20]
-
-
-def project(A: PETSc.Mat, vectors: list, comm: MPI.Comm) -> np.ndarray:
-    """Phi^T A Phi for distributed mode vectors."""
-    from mpi4py import MPI
-
-    phi = np.column_stack([v.array for v in vectors])
-    y = vectors[0].duplicate()
-    out = np.empty((len(vectors), len(vectors)))
-    for j, v in enumerate(vectors):
-        A.mult(v, y)
-        out[:, j] = phi.T @ y.array
-    return comm.allreduce(out, op=MPI.SUM)
 
 
 def project_vector(b: PETSc.Vec, vectors: list, comm: MPI.Comm) -> np.ndarray:

@@ -67,7 +67,7 @@ def _draw_mesh_axis(ax, meshes: dict, styles: dict) -> None:
         marker, color = styles.get(model, ("x", "k"))
         x, y, names = zip(*pts)
         ax.plot(x, y, marker=marker, color=color, ms=4, lw=1,
-                label=f"{model} {config}" if model != "full" else "full (each mesh)")
+                label=f"{model} (each mesh)" if config == "reference" else f"{model} {config}")
         for xi, yi, name in zip(x, y, names):
             ax.annotate(name, (xi, yi), fontsize=6, xytext=(3, 3), color=color,
                         textcoords="offset points")
@@ -92,7 +92,8 @@ def plot_pareto(report: dict, path: Path, meshes: dict | None = None) -> Path:
 
     plt = _pyplot()
     entries = report["entries"]
-    models = [e["model"] for e in entries] + ["full"]
+    reference = report.get("reference", {}).get("model")
+    models = [e["model"] for e in entries] + ([reference] if reference else [])
     styles = _model_style(list(dict.fromkeys(models)))
     panels = 2 + (meshes is not None)
     fig, axes = plt.subplots(1, panels, figsize=(5 * panels, 4.4))

@@ -73,12 +73,10 @@ def stretch_free_strain(e):
 def stretch_free_stiffness(forms):
     """K_r: the elastic stiffness of ``forms.PanelForms`` with E33 taken out of both the
     strain and its variation (the stress, quadrature and element are the same)."""
-    import ufl
-
     from .forms import stress_work
 
     def strain(w):
-        return stretch_free_strain(ufl.sym(ufl.grad(w)))
+        return stretch_free_strain(forms.small_strain(w))
 
     return stress_work(strain(forms.du), strain(forms.v), forms.material, forms.quad)
 
