@@ -27,9 +27,15 @@ The internal force of St Venant-Kirchhoff is exactly cubic in u, so on V
     V^T f_int(V q) = K q + B(q, q) + C(q, q, q),
     B_ijk = 1/2 V_i . d2f[V_j, V_k],   C_ijkl = 1/6 V_i . d3f[V_j, V_k, V_l],
 
-with d2f, d3f the UFL derivatives of ``forms.internal_work`` at u = 0 (never a hand-derived
-formula). B and C are fully symmetric (they are derivatives of the strain energy); the
-assembled values are symmetrized to enforce it to round-off.
+with d2f, d3f the UFL derivatives of ``forms.internal_work`` at u = 0. They are computed
+from the same strain energy, 1/2 A(E, E) with A the SVK stress work of ``forms.stress_work``
+(its quadrature rules included), by quadrature of the basis' strains: with G_i = grad V_i at
+the quadrature points, E(V q) = sum_i q_i L_i + 1/2 sum_jk q_j q_k H_jk, L_i = sym G_i,
+H_jk = sym(G_j^T G_k), so B and C are sums of A(L_i, H_jk) and A(H_ij, H_kl)
+(``internal_force_tensors``): one dense matrix product over the pairs j <= k instead of one
+finite-element assembly per pair and triple (tests/test_nl_tensors.py checks them against
+those assemblies). B and C are fully symmetric (they are derivatives of the strain energy);
+the computed values are symmetrized to enforce it to round-off.
 
 ``prestress`` (12, m, m) is kg's K_G^c on V (``reduce``: the geometric stiffness of the
 static solution of each unit load case c). nl needs no K_G for its stiffness, but its
@@ -131,8 +137,8 @@ class NonlinearBasis:
 
 
 class _Directions:
-    """Functions a, b, c and the vector forms d2f[a, b], d3f[a, b, c] of the internal work
-    of (W) at u = 0 (``forms.internal_work`` and ``ufl.derivative``, nothing else)."""
+    """Functions a, b and the vector form d2f[a, b] of the internal work of (W) at u = 0
+    (``forms.internal_work`` and ``ufl.derivative``, nothing else)."""
 
     def __init__(self, model: PanelModel):
         import ufl
@@ -141,24 +147,21 @@ class _Directions:
 
         f = model.forms
         self.model = model
-        self.dirs = [compat.function(model.V) for _ in range(3)]
+        self.dirs = [compat.function(model.V) for _ in range(2)]
         work = forms.internal_work(f.material, f.u0, f.v, f.quad)
         second = ufl.derivative(ufl.derivative(work, f.u0, self.dirs[0]), f.u0, self.dirs[1])
-        third = ufl.derivative(second, f.u0, self.dirs[2])
         self.second = compat.compile_form(second)
-        self.third = compat.compile_form(third)
-        self.b = compat.create_vector(self.third)
+        self.b = compat.create_vector(self.second)
 
     def set(self, slot: int, values: np.ndarray) -> None:
         """Direction ``slot`` to the (ghosted) dof values ``values``."""
         self.dirs[slot].x.array[:] = values
 
-    def assemble(self, order: int) -> np.ndarray:
-        """Owned entries of d2f[a, b] (order 2) or d3f[a, b, c] (order 3)."""
+    def assemble(self) -> np.ndarray:
+        """Owned entries of d2f[a, b]."""
         from . import compat
 
-        form = self.second if order == 2 else self.third
-        compat.assemble_vector(form, self.model.bcs, b=self.b)
+        compat.assemble_vector(self.second, self.model.bcs, b=self.b)
         return self.b.array
 
 
@@ -240,7 +243,7 @@ def enrichment_vectors(model: PanelModel, modes: Modes, load_cases: tuple,
             dirs.set(0, values[i])
             dirs.set(1, values[j])
             rhs = model.K.createVecRight()
-            rhs.array[:] = -dirs.assemble(2)
+            rhs.array[:] = -dirs.assemble()
             name = f"theta_{i + 1}_{j + 1}"
             candidates.append((name, solver.solve(rhs, name)))
     finally:
@@ -299,6 +302,125 @@ def _ritz_rotation(model: PanelModel, enrich: list) -> list:
 
 # --- tensors --------------------------------------------------------------------------------
 
+# Bytes of the per-chunk work arrays of ``internal_force_tensors`` (the pair products of the
+# displacement gradients: 3 arrays of 9 doubles per pair and point).
+TENSOR_CHUNK_BYTES = 2 ** 28
+
+
+def strain_metric(material, components: tuple) -> np.ndarray:
+    """The SVK stress work A(X, Y) = lambda tr X tr Y + 2 mu X : Y restricted to the strain
+    ``components`` ((a, b) pairs, a <= b, off-diagonal ones counted twice), as a matrix D
+    with A(X, Y) = x^T D y on the components' values x, y. Trace terms only join the
+    diagonal components present (the transverse shear has none)."""
+    from .forms import lame
+
+    lmbda, mu = lame(material)
+    diagonal = np.array([a == b for a, b in components], float)
+    return lmbda * np.outer(diagonal, diagonal) + 2 * mu * np.diag(2.0 - diagonal)
+
+
+def _strain_rules(quad) -> list:
+    """(quadrature degree, strain components) of each measure of ``forms.stress_work``: every
+    entry but E13, E23 on ``dx``, those two on ``shear`` (the same rule for ``solid``)."""
+    full, shear = (q.metadata()["quadrature_degree"] for q in (quad.dx, quad.shear))
+    if quad.shear is quad.dx:
+        return [(full, ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)))]
+    return [(full, ((0, 0), (1, 1), (2, 2), (0, 1))), (shear, ((0, 2), (1, 2)))]
+
+
+class _StrainSamples:
+    """Displacement gradients G = grad u of dof vectors at one quadrature rule's points of
+    the cells, and the rule's weights times |det J| (``dolfinx.fem.Expression`` at
+    ``basix.make_quadrature`` points: FFCx's rule for ``quadrature_degree`` on hexahedra)."""
+
+    def __init__(self, V, degree: int):
+        import basix
+        import ufl
+        from dolfinx import fem
+
+        from . import compat
+
+        points, self.weights = basix.make_quadrature(basix.CellType.hexahedron, degree)
+        self.u = compat.function(V)
+        self.grad = fem.Expression(ufl.grad(self.u), points)
+        self.det = fem.Expression(abs(ufl.JacobianDeterminant(V.mesh)), points)
+
+    @property
+    def size(self) -> int:
+        return len(self.weights)
+
+    def gradients(self, values: list, cells: np.ndarray) -> np.ndarray:
+        """(m, points, 3, 3): G[c, a] = d u_c / d X_a of each ghosted dof vector, points
+        ordered cell by cell."""
+        out = np.empty((len(values), len(cells) * self.size, 3, 3))
+        for i, x in enumerate(values):
+            self.u.x.array[:] = x
+            out[i] = self.grad.eval(cells).reshape(-1, 3, 3)
+        return out
+
+    def scale(self, cells: np.ndarray) -> np.ndarray:
+        """(points,): the rule's weight times |det J| at each point."""
+        return (self.det.eval(cells) * self.weights).ravel()
+
+
+def strain_features(G: np.ndarray, pairs: tuple, components: tuple, R: np.ndarray,
+                    scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows whose dot products are the stress work of the strains at the points: the linear
+    strains L_i = sym G_i (m rows) and the quadratic ones H_jk = sym(G_j^T G_k) of the
+    ``pairs`` (j, k) (len(pairs[0]) rows), each as its ``components`` times R (D = R^T R) and
+    sqrt(scale) at every point, so that L_i . H_jk = sum_p scale_p A(L_i, H_jk)."""
+    a, b = np.array(components).T
+    j, k = pairs
+    GtG = np.einsum("xpca,xpcb->xpab", G[j], G[k])
+    weight = np.sqrt(scale)[:, None]
+
+    def rows(T):
+        sym = 0.5 * (T[:, :, a, b] + T[:, :, b, a])             # (rows, points, comps)
+        return ((sym @ R.T) * weight).reshape(len(T), -1)
+
+    return rows(G), rows(GtG)
+
+
+def _cell_chunks(mesh, samples: list, n_pairs: int, budget: float) -> list:
+    """The owned cells of this process in chunks whose work arrays fit ``budget`` bytes."""
+    owned = mesh.topology.index_map(mesh.topology.dim).size_local
+    per_cell = 3 * 9 * 8 * n_pairs * max(s.size for s in samples)
+    step = max(1, int(budget // per_cell))
+    return [np.arange(s, min(s + step, owned), dtype=np.int32) for s in range(0, owned, step)]
+
+
+def strain_products(model: PanelModel, vectors: list,
+                    budget: float = TENSOR_CHUNK_BYTES) -> tuple[np.ndarray, np.ndarray, tuple]:
+    """P (m, pairs) = A(L_i, H_jk) and Q (pairs, pairs) = A(H_ij, H_kl), integrated with the
+    element's rules (``forms.stress_work``) over the panel, for the pairs j <= k (returned,
+    as ``np.triu_indices``). One BLAS product per chunk of owned cells, summed over ranks."""
+    from mpi4py import MPI
+
+    f = model.forms
+    values = [_ghosted(model, v) for v in vectors]
+    pairs = np.triu_indices(len(vectors))
+    rules = [(_StrainSamples(model.V, degree), comps,
+              np.linalg.cholesky(strain_metric(f.material, comps)).T)
+             for degree, comps in _strain_rules(f.quad)]
+    P = np.zeros((len(vectors), len(pairs[0])))
+    Q = np.zeros((len(pairs[0]), len(pairs[0])))
+    for cells in _cell_chunks(model.V.mesh, [r[0] for r in rules], len(pairs[0]), budget):
+        parts = [strain_features(s.gradients(values, cells), pairs, comps, R, s.scale(cells))
+                 for s, comps, R in rules]
+        L, H = (np.hstack(p) for p in zip(*parts))
+        P += L @ H.T
+        Q += H @ H.T                                   # symmetric: BLAS syrk
+    return model.comm.allreduce(P, op=MPI.SUM), model.comm.allreduce(Q, op=MPI.SUM), pairs
+
+
+def _pair_tensor(X: np.ndarray, pairs: tuple, m: int) -> np.ndarray:
+    """X (..., pairs) -> (..., m, m), symmetric in the last two indices."""
+    j, k = pairs
+    out = np.empty(X.shape[:-1] + (m, m))
+    out[..., j, k] = X
+    out[..., k, j] = X
+    return out
+
 
 def _symmetrize(T: np.ndarray) -> np.ndarray:
     """Average over all index permutations (B and C are derivatives of the energy)."""
@@ -307,39 +429,19 @@ def _symmetrize(T: np.ndarray) -> np.ndarray:
 
 
 def internal_force_tensors(model: PanelModel, vectors: list) -> tuple[np.ndarray, np.ndarray]:
-    """B (m, m, m) and C (m, m, m, m) of V^T f_int(V q) from d2f and d3f (module docstring):
-    one vector assembly per unordered pair (B) and triple (C) of basis vectors."""
-    from mpi4py import MPI
+    """B (m, m, m) and C (m, m, m, m) of V^T f_int(V q) (module docstring) from the strain
+    energy of E(V q) = sum_i q_i L_i + 1/2 sum_jk q_j q_k H_jk:
 
+        B_ijk  = 1/2 [A(L_i, H_jk) + A(L_j, H_ik) + A(L_k, H_ij)],
+        C_ijkl = 1/6 [A(H_ij, H_kl) + A(H_ik, H_jl) + A(H_il, H_jk)]
+
+    (``strain_products``), symmetrized to round-off."""
     m = len(vectors)
-    dirs = _Directions(model)
-    values = [_ghosted(model, v) for v in vectors]
-    phi = np.column_stack([v.array for v in vectors])
-    pairs = list(itertools.combinations_with_replacement(range(m), 2))
-    triples = list(itertools.combinations_with_replacement(range(m), 3))
-    b_local = np.empty((len(pairs), m))
-    c_local = np.empty((len(triples), m))
-    for row, (j, k) in enumerate(pairs):
-        dirs.set(0, values[j])
-        dirs.set(1, values[k])
-        b_local[row] = 0.5 * (phi.T @ dirs.assemble(2))
-    current = (-1, -1)
-    for row, (j, k, l) in enumerate(triples):
-        if (j, k) != current:
-            dirs.set(0, values[j])
-            dirs.set(1, values[k])
-            current = (j, k)
-        dirs.set(2, values[l])
-        c_local[row] = (phi.T @ dirs.assemble(3)) / 6.0
-    comm = model.comm
-    b_all, c_all = comm.allreduce(b_local, op=MPI.SUM), comm.allreduce(c_local, op=MPI.SUM)
-    B = np.zeros((m, m, m))
-    for row, (j, k) in enumerate(pairs):
-        B[:, j, k] = B[:, k, j] = b_all[row]
-    C = np.zeros((m, m, m, m))
-    for row, idx in enumerate(triples):
-        for p in set(itertools.permutations(idx)):
-            C[(slice(None),) + p] = c_all[row]
+    P, Q, pairs = strain_products(model, vectors)
+    P3 = _pair_tensor(P, pairs, m)                                   # A(L_i, H_jk)
+    Q4 = _pair_tensor(np.moveaxis(_pair_tensor(Q, pairs, m), 0, -1), pairs, m)
+    B = 0.5 * (P3 + np.einsum("jik->ijk", P3) + np.einsum("kij->ijk", P3))
+    C = (Q4 + np.einsum("ikjl->ijkl", Q4) + np.einsum("iljk->ijkl", Q4)) / 6.0
     return _symmetrize(B), _symmetrize(C)
 
 
