@@ -20,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from flexdyn.integrate import evaluate_stacks, integrate, prepare
+from flexdyn.integrate import evaluate_stacks, integrate
+from flexdyn.timestep.linear import prepare
 from flexdyn.motion import active_scalars
 from flexdyn.reduce import reduced_operators
 from flexdyn.reduced import ReducedSystem, monitor_matrix

@@ -20,7 +20,7 @@ import numpy as np
 from flexdyn.fullproblem import motion_at as _motion_at
 from flexdyn.newton import NewtonSettings
 from flexdyn.stepper import PanelStepper
-from flexdyn.integrate import GeneralizedAlpha
+from flexdyn.timestep.alpha import GeneralizedAlpha
 from flexdyn.modes import build_panel_model
 from flexdyn.scene import load_scene
 

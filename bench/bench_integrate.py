@@ -66,16 +66,14 @@ def main(n: int = 20, steps: int = 80_000) -> None:
     t = time.perf_counter()
     system.evaluate(np.linspace(0, t_end, steps))
     t_eval = time.perf_counter() - t
-    for prefetch in (False, True):
-        best = np.inf
-        for _ in range(3):
-            t = time.perf_counter()
-            traj = integrate(system, t_end, dt, rho_inf=0.9, output_every=10,
-                             prefetch=prefetch)
-            best = min(best, time.perf_counter() - t)
-        print(f"n = {n}, {steps} steps, prefetch={prefetch}: {best:.3f} s "
-              f"({best / steps * 1e6:.2f} us/step; evaluate alone {t_eval:.3f} s), "
-              f"completed={traj.completed}, max|q| = {np.abs(traj.d).max():.3g}")
+    best = np.inf
+    for _ in range(3):
+        t = time.perf_counter()
+        traj = integrate(system, t_end, dt, rho_inf=0.9, output_every=10)
+        best = min(best, time.perf_counter() - t)
+    print(f"n = {n}, {steps} steps: {best:.3f} s "
+          f"({best / steps * 1e6:.2f} us/step; evaluate alone {t_eval:.3f} s), "
+          f"completed={traj.completed}, max|q| = {np.abs(traj.d).max():.3g}")
     ref = integrate(system, t_end, dt / 4, rho_inf=0.9, output_every=40)
     scale = np.abs(ref.d).max()
     for rtol in (1e-3, 1e-4, 1e-5):

@@ -61,7 +61,7 @@ def assembly(mesh: str, names: list[str], reps: int, inner: int) -> None:
 
     from flexdyn import compat
     from flexdyn.fullproblem import GeneralizedAlphaProblem, motion_at
-    from flexdyn.integrate import GeneralizedAlpha
+    from flexdyn.timestep.alpha import GeneralizedAlpha
     from flexdyn.modes import build_panel_model
 
     scene, panel = _panel(mesh)
@@ -129,7 +129,7 @@ def step_worker(mesh: str, name: str, t_end: float) -> dict:
 
     from flexdyn import compat
     from flexdyn.fullproblem import motion_at
-    from flexdyn.integrate import GeneralizedAlpha
+    from flexdyn.timestep.alpha import GeneralizedAlpha
     from flexdyn.modes import MonitorProbe, build_panel_model
     from flexdyn.stepper import PanelStepper
 

@@ -20,7 +20,8 @@ sys.path.insert(0, str(ROOT))
 def reduced_case(label, scene_path, n, dt, output_dt, repeats=3):
     """Best-of time of the integration and of the loads of every panel of a scene."""
     from flexdyn import loads
-    from flexdyn.integrate import integrate, prepare
+    from flexdyn.integrate import integrate
+    from flexdyn.timestep.linear import prepare
     from flexdyn.reduced import ReducedSystem, response_bound
     from flexdyn.run import RunOptions, offline_reduced, output_every
     from flexdyn.scene import load_scene

@@ -72,7 +72,7 @@ def run_case(nx: int, ny: int, method: str, steps: int, dt: float = 1e-3) -> dic
 
     from flexdyn import compat
     from flexdyn.fullproblem import motion_at
-    from flexdyn.integrate import GeneralizedAlpha
+    from flexdyn.timestep.alpha import GeneralizedAlpha
     from flexdyn.modes import build_panel_model
     from flexdyn.scene import load_scene
     from flexdyn.stepper import PanelStepper

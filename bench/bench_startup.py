@@ -3,7 +3,7 @@
 Prints, each the median of REPEAT fresh processes after one run that fills the caches:
 - loading the spin-up beam's cached kg operators (``import flexdyn.reduce`` +
   ``reduced_operators``), and which of the finite-element stack it imported;
-- the compiled step loops' load (``integrate.prepare``, numba's on-disk cache);
+- the compiled step loops' load (``timestep.linear.prepare``, numba's on-disk cache);
 - the whole process ``flexdyn run demos/spinup_beam/scene.toml --model kg --no-plots``.
 Run: python bench/bench_startup.py
 """
@@ -34,10 +34,10 @@ print(time.perf_counter() - t0, ",".join(m for m in %r if m in sys.modules) or "
 
 PREPARE = """
 import time
-import flexdyn.integrate as integrate
+import flexdyn.timestep.linear as linear
 t0 = time.perf_counter()
-integrate.prepare()
-print(time.perf_counter() - t0, integrate._COMPILED)
+linear.prepare()
+print(time.perf_counter() - t0, linear.compiled())
 """
 
 
@@ -67,7 +67,7 @@ def main():
         prep = [subprocess.run([sys.executable, "-c", PREPARE], env=env, cwd=root, check=True,
                                capture_output=True, text=True).stdout.split()
                 for _ in range(REPEAT)]
-        print(f"integrate.prepare() in a fresh process: "
+        print(f"timestep.linear.prepare() in a fresh process: "
               f"{statistics.median(float(x[0]) for x in prep):.3f} s (compiled: {prep[0][1]})")
         whole = [timed(run, env, root) for _ in range(REPEAT)]
         print(f"whole process, cached kg run of the spin-up beam: "

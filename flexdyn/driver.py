@@ -83,7 +83,7 @@ def check_step_count(scene: Scene, t_end: float, dt: float | None, key: str) -> 
 
 def output_every(dt: float, t_end: float, output_dt: float | None) -> int:
     """Steps between outputs: the requested interval, else about 2000 rows per run."""
-    from .integrate import step_count  # (integrate loads numba: only for a run)
+    from .timestep.grid import step_count
 
     interval = output_dt if output_dt else max(dt, t_end / 2000)
     return max(1, int(round(min(interval / dt, step_count(t_end, dt)))))

@@ -37,7 +37,8 @@ from .checkpoint import (CHECKPOINT, CHECKPOINT_SECONDS, CHECKPOINT_STEPS, Inter
                          load_checkpoint_state, resume_options, trim_xdmf, write_checkpoint)
 from .errors import NumericalError
 from .fullproblem import motion_at, newmark_update
-from .integrate import GeneralizedAlpha, default_dt, step_count
+from .timestep.alpha import GeneralizedAlpha
+from .timestep.grid import default_dt, step_count
 from .modes import MonitorProbe, PanelModel, build_panel_model, solve_modes
 from .newton import NewtonSettings, NewtonStats
 from . import driver
@@ -51,7 +52,7 @@ __all__ = ["AdaptivePanelStepper", "ErrorControl", "NewtonSettings", "NewtonStat
 
 
 def default_full_dt(models: list[PanelModel], t_end: float, mode: int = 6) -> float:
-    """``integrate.default_dt`` of the highest ``mode``-th mode frequency of the panels (a
+    """``timestep.grid.default_dt`` of the highest ``mode``-th mode frequency of the panels (a
     twentieth of its period, at most t_end / 200)."""
     w_max = max((float(np.sqrt(max(solve_modes(model, mode).eigenvalues[-1], 0.0)))
                  for model in models), default=0.0)

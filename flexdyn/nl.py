@@ -44,8 +44,11 @@ import numpy as np
 from . import driver, loads, output
 from .driver import RunOptions, RunResult, check_step_count, n_modes, output_every
 from .errors import NumericalError
-from .integrate import (GeneralizedAlpha, interpolate_row_into, interpolate_rows, numba_jit,
-                        solve_dense_inplace, step_count)
+from .timestep.alpha import GeneralizedAlpha, solve_dense_inplace
+from .timestep.grid import step_count
+from .timestep.hermite import hermite_into
+from .timestep.jit import JIT, fast_kernel, kernel
+from .timestep.table import interpolate_row_into, interpolate_rows
 from .motion import MotionScalars, active_scalars, panel_motion
 from .nlbasis import BasisOptions, NonlinearBasis, nonlinear_operators
 from .reduced import RUNAWAY
@@ -95,21 +98,7 @@ DEFINITENESS = 1e-9  # eigenvalues below -1e-9 lambda_1 count as a loss of defin
 
 # --- compiled loop ------------------------------------------------------------------------
 
-_JIT = numba_jit()   # one switch (FLEXDYN_NO_NUMBA) for every compiled loop of flexdyn
-_kernel = _JIT if _JIT is not None else (lambda f: f)
-
-
-def _fast_jit():
-    """The jit of the dot product alone: fast-math lets LLVM vectorize its sum (5-10x here).
-    Only this arithmetic kernel has it; the NaN checks of the Newton loop are outside."""
-    if _JIT is None:
-        return lambda f: f
-    import numba
-
-    return numba.njit(cache=True, nogil=True, fastmath=True)
-
-
-@_fast_jit()
+@fast_kernel
 def _dot(a, b):  # pragma: no cover - compiled by numba
     acc = 0.0
     for i in range(a.shape[0]):
@@ -117,7 +106,7 @@ def _dot(a, b):  # pragma: no cover - compiled by numba
     return acc
 
 
-@_kernel
+@kernel
 def _linear_operators(mo, K, G, S, W, Qc, D, Cg, Kl, Q):  # pragma: no cover - compiled by numba
     """G(t) + D(t), K + K_alpha + K_omega and Q(t) from the motion (a_O, alpha, omega) ``mo``.
 
@@ -152,7 +141,7 @@ def _linear_operators(mo, K, G, S, W, Qc, D, Cg, Kl, Q):  # pragma: no cover - c
             Kl[i, j] = kij
 
 
-@_kernel
+@kernel
 def _internal_force(Bp, Cp, pi, pj, d, w, Bd, Td, f, Kt):  # pragma: no cover - numba
     """f = B(d, d) + C(d, d, d) and Kt = 2 B(d, .) + 3 C(d, d, .) for fully symmetric B, C
     packed over index pairs i <= j (``pack``): C(d, d, .)_ij = Cp[(ij), :] @ w with
@@ -182,7 +171,7 @@ def pack(B: np.ndarray, C: np.ndarray) -> tuple:
     return Bp, Cp, pi.astype(np.int64), pj.astype(np.int64)
 
 
-@_kernel
+@kernel
 def _positive_definite(A, L):  # pragma: no cover - compiled by numba
     """Whether the symmetric part of A is positive definite (Cholesky into L)."""
     n = A.shape[0]
@@ -200,7 +189,7 @@ def _positive_definite(A, L):  # pragma: no cover - compiled by numba
     return True
 
 
-@_kernel
+@kernel
 def _newton(d, v, a, h, coef, Kl, Cg, Q, packed, rtol, atol, max_it, d1, v1, a1, dm, vm, work,
             f, Kt, J, r, dx, kv):  # pragma: no cover - compiled by numba
     """One generalized-alpha step d, v, a -> d1, v1, a1 by Newton on d1; returns the
@@ -259,23 +248,6 @@ def _newton(d, v, a, h, coef, Kl, Cg, Q, packed, rtol, atol, max_it, d1, v1, a1,
     return -1
 
 
-@_kernel
-def _hermite(t, h, d, v, a, d1, v1, a1, t_out, out, out_v, out_a):  # pragma: no cover
-    """Cubic Hermite interpolant of the step (t, d, v) -> (t + h, d1, v1) at t_out, its
-    derivative (the velocity) and the acceleration interpolated linearly (a -> a1)."""
-    s = (t_out - t) / h
-    h00 = 2 * s ** 3 - 3 * s ** 2 + 1
-    h10 = s ** 3 - 2 * s ** 2 + s
-    h01 = -2 * s ** 3 + 3 * s ** 2
-    h11 = s ** 3 - s ** 2
-    g00, g10 = (6 * s ** 2 - 6 * s) / h, 3 * s ** 2 - 4 * s + 1
-    g01, g11 = (-6 * s ** 2 + 6 * s) / h, 3 * s ** 2 - 2 * s
-    for i in range(d.shape[0]):
-        out[i] = h00 * d[i] + h10 * h * v[i] + h01 * d1[i] + h11 * h * v1[i]
-        out_v[i] = g00 * d[i] + g10 * v[i] + g01 * d1[i] + g11 * v1[i]
-        out_a[i] = (1.0 - s) * a[i] + s * a1[i]
-
-
 # settings of the compiled loop, in one float array (``NonlinearPanel.integrate``)
 CFG = ("t_end", "dt", "adaptive", "tolerance", "floor", "dt_min", "dt_max", "rtol", "atol",
        "max_iterations", "max_cuts", "bound", "shift", "stop_indefinite", "kv", "window")
@@ -284,7 +256,7 @@ _T_END, _DT, _ADAPTIVE, _TOL, _FLOOR, _DT_MIN, _DT_MAX, _RTOL, _ATOL, _MAX_IT, _
 N_STATS = 15
 
 
-@_kernel
+@kernel
 def _operators_at(grid, gh, ops, t, work):  # pragma: no cover - compiled by numba
     """G, K + K_alpha + K_omega and Q at time t into ``work``; False if the motion there is
     not finite."""
@@ -297,7 +269,7 @@ def _operators_at(grid, gh, ops, t, work):  # pragma: no cover - compiled by num
     return True
 
 
-@_kernel
+@kernel
 def _attempt(grid, gh, ops, packed, coef, cfg, t, h, state, work):  # pragma: no cover
     """Try the step t -> t + h from ``state`` = (d, v, a, d1, v1, a1, dm): the motion at the
     intermediate time, the linear operators there, Newton. Returns the iterations used,
@@ -310,7 +282,7 @@ def _attempt(grid, gh, ops, packed, coef, cfg, t, h, state, work):  # pragma: no
                    int(cfg[_MAX_IT]), d1, v1, a1, dm, vm, cw, f, Kt, J, r, dx, cfg[_KV])
 
 
-@_kernel
+@kernel
 def _error_ratio(a, a1, h, beta, tolerance):  # pragma: no cover - compiled by numba
     """|e| / tolerance for the local error e = (beta - 1/6) h^2 (a1 - a) (Zienkiewicz & Xie)."""
     e = 0.0
@@ -319,7 +291,7 @@ def _error_ratio(a, a1, h, beta, tolerance):  # pragma: no cover - compiled by n
     return abs(beta - 1.0 / 6.0) * h * h * math.sqrt(e) / tolerance
 
 
-@_kernel
+@kernel
 def _indefinite(work, shift):  # pragma: no cover - compiled by numba
     """Whether K + K_alpha + K_omega + Kt (the last Newton iterate's) + shift I is not
     positive definite."""
@@ -332,7 +304,7 @@ def _indefinite(work, shift):  # pragma: no cover - compiled by numba
     return not _positive_definite(J, L)
 
 
-@_kernel
+@kernel
 def _buckled(cfg, coef, stats, indef, dm, t, h, work, average, spell):  # pragma: no cover
     """After the accepted step t -> t + h: book an indefinite stiffness (the first one's
     and the current spell's start, time and state; the time spent so), fold the step's
@@ -357,7 +329,7 @@ def _buckled(cfg, coef, stats, indef, dm, t, h, work, average, spell):  # pragma
     return stats[12] >= 0.0 and not _positive_definite(average, work[9]), now
 
 
-@_kernel
+@kernel
 def _workspace(m, pairs, motion_columns):  # pragma: no cover - compiled by numba
     state = (np.zeros(m), np.zeros(m), np.zeros(m), np.zeros(m), np.zeros(m), np.zeros(m),
              np.zeros(m))
@@ -368,7 +340,7 @@ def _workspace(m, pairs, motion_columns):  # pragma: no cover - compiled by numb
     return state, work
 
 
-@_kernel
+@kernel
 def _run(grid, gh, ops, packed, coef, cfg, out_t, D_out, V_out, A_out, stats,  # pragma: no cover
          indef):
     """The whole run of one panel from rest (module docstring; ``cfg`` in ``CFG`` order).
@@ -416,8 +388,8 @@ def _run(grid, gh, ops, packed, coef, cfg, out_t, D_out, V_out, A_out, stats,  #
             continue
         cuts_row = 0
         while k_out < out_t.shape[0] and out_t[k_out] <= t + h_try * (1.0 + 1e-12):
-            _hermite(t, h_try, d, v, a, d1, v1, a1, out_t[k_out], D_out[k_out], V_out[k_out],
-                     A_out[k_out])
+            hermite_into((out_t[k_out] - t) / h_try, h_try, d, v, a, d1, v1, a1, D_out[k_out],
+                         V_out[k_out], A_out[k_out])
             k_out += 1
         buckled, spell = _buckled(cfg, coef, stats, indef, dm, t, h_try, work, average, spell)
         if buckled and cfg[_STOP] > 0:
@@ -449,7 +421,7 @@ _COMPILED = False
 def prepare() -> None:
     """Compile (once per machine; numba caches it) and load the loop outside timed stages."""
     global _COMPILED
-    if _COMPILED or _JIT is None:
+    if _COMPILED or JIT is None:
         return
     m = 2
     ops = (np.eye(m), np.zeros((3, m, m)), np.zeros((3, m, m)), np.zeros((6, m, m)),

@@ -10,8 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import integrate
 from .integrate import Stacks
+from .timestep.grid import default_dt as grid_default_dt
 from .motion import MotionScalars, panel_motion
 from .reduce import ReducedPanel
 from .scene import Panel, Scene
@@ -155,10 +155,10 @@ def definiteness(system: ReducedSystem, t_end: float, samples: int = 801) -> Def
 
 
 def default_dt(reduced: list[ReducedPanel], t_end: float) -> float:
-    """``integrate.default_dt`` of the highest retained mode of all panels (a twentieth of
+    """``timestep.grid.default_dt`` of the highest retained mode of all panels (a twentieth of
     its period, at most t_end / 200)."""
     w_max = max(float(np.sqrt(max(r.eigenvalues.max(), 0.0))) for r in reduced)
-    return integrate.default_dt(w_max, t_end)
+    return grid_default_dt(w_max, t_end)
 
 
 RUNAWAY = 100.0  # response bound, in panel lengths

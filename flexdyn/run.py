@@ -19,7 +19,8 @@ from . import driver, loads, output
 from .driver import RunOptions, RunResult, check_step_count, n_modes, output_every
 from .errors import NumericalError
 from .fields import write_modal
-from .integrate import integrate, prepare as prepare_integrator
+from .integrate import integrate
+from .timestep.linear import prepare as prepare_integrator
 from .motion import active_scalars
 from .reduce import reduced_operators
 from .reduced import (ReducedSystem, default_dt, definiteness, monitor_matrix,

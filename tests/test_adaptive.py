@@ -7,7 +7,9 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from flexdyn.integrate import (Stacks, State, coefficient_table, evaluate_stacks, integrate)
+from flexdyn.integrate import Stacks, evaluate_stacks, integrate
+from flexdyn.timestep.grid import State
+from flexdyn.timestep.table import coefficient_table
 
 
 class Stacked:
@@ -256,7 +258,7 @@ def test_coefficient_table_accuracy():
                                 np.zeros((len(t), 0)), np.zeros((len(t), 0))))
     table = coefficient_table(system, 0.0, 30.0, 1e-9)
     assert table.error <= 1e-9 and len(table.values) > 1025
-    from flexdyn.integrate import interpolate_rows
+    from flexdyn.timestep.table import interpolate_rows
     t = np.linspace(0.0, 30.0, 7777)
     values = interpolate_rows(table.values, table.t0, table.h, t)
     exact = system.coefficients(t)[0]

@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from flexdyn.integrate import GeneralizedAlpha, State, integrate
+from flexdyn.integrate import integrate
+from flexdyn.timestep.alpha import GeneralizedAlpha
+from flexdyn.timestep.grid import State
 
 
 class ConstantSystem:
@@ -234,95 +236,3 @@ def test_gyroscopic_frequencies(rho_inf):
         errors.append(np.abs(tr.d[:, 0] + 1j * tr.d[:, 1] - z).max())
     assert errors[-1] < 2e-3
     assert 1.8 < observed_order(errors, dts) < 2.2
-
-
-class Duffing:
-    """q'' + c q' + k q + k3 q^3 = f cos(W t): a state-dependent force for Newton steps."""
-
-    n = 1
-    mass = np.eye(1)
-
-    def __init__(self, c=0.1, k=1.0, k3=2.0, f=0.8, W=1.3):
-        self.c, self.k, self.k3, self.f, self.W = c, k, k3, f, W
-
-    def residual(self, t, d, v):
-        return self.c * v + self.k * d + self.k3 * d ** 3 - self.f * np.cos(self.W * t)
-
-    def tangent(self, t, d, v):
-        return np.diag(self.k + 3 * self.k3 * d ** 2), np.diag([self.c])
-
-    def rhs(self, t, y):
-        return [y[1], -self.residual(t, y[:1], y[1:])[0]]
-
-
-class AsNonlinear:
-    """A LinearSystem seen through the NonlinearSystem protocol: F = C v + K d - Q."""
-
-    def __init__(self, linear):
-        self.linear, self.n, self.mass = linear, linear.n, linear.mass
-
-    def residual(self, t, d, v):
-        C, K, Q = self.linear.evaluate(np.array([t]))
-        return C[0] @ v + K[0] @ d - Q[0]
-
-    def tangent(self, t, d, v):
-        C, K, _ = self.linear.evaluate(np.array([t]))
-        return K[0], C[0]
-
-
-@pytest.mark.parametrize("rho_inf", [1.0, 0.6])
-def test_duffing_newton_second_order(rho_inf):
-    """The Newton path against solve_ivp (DOP853, rtol 1e-12): second order, hardening
-    response well into the nonlinear range (k3 q^3 comparable to k q)."""
-    system = Duffing()
-    q0, v0, T = 0.5, 0.0, 10.0
-    ref = solve_ivp(system.rhs, (0.0, T), [q0, v0], method="DOP853", rtol=1e-12, atol=1e-14,
-                    dense_output=True)
-    dts = np.array([0.02, 0.01, 0.005])
-    errors = []
-    for dt in dts:
-        tr = integrate(system, T, dt, rho_inf=rho_inf, q0=[q0], v0=[v0], chunk=256)
-        assert tr.completed
-        y = ref.sol(tr.t).T
-        errors.append(max(np.abs(tr.d[:, 0] - y[:, 0]).max(), np.abs(tr.v[:, 0] - y[:, 1]).max()))
-    assert np.abs(ref.sol(ref.t)[0]).max() > 0.5          # k3 q^2 / k >= 0.5: nonlinear
-    assert 1.8 < observed_order(errors, dts) < 2.2
-    assert errors[-1] < 5e-4
-    # the consistent initial acceleration from the residual
-    assert tr.a[0, 0] == pytest.approx(-system.residual(0.0, np.array([q0]), np.array([v0]))[0])
-
-
-def test_nonlinear_path_equals_linear_path():
-    """A linear system stepped by Newton's method (one iteration) gives the linear result,
-    with the same output rows, chunking, resume and bound handling."""
-    linear = TimeVaryingSystem()
-    kw = dict(rho_inf=0.8, q0=[0.1, 0.2], chunk=64, output_every=5)
-    a = integrate(linear, 2.0, 0.004, **kw)
-    b = integrate(AsNonlinear(linear), 2.0, 0.004, **kw)
-    np.testing.assert_array_equal(a.step, b.step)
-    np.testing.assert_allclose(b.d, a.d, rtol=1e-10, atol=1e-12)
-    np.testing.assert_allclose(b.a, a.a, rtol=1e-10, atol=1e-12)
-    first = integrate(AsNonlinear(linear), 1.0, 0.004, **kw)
-    rest = integrate(AsNonlinear(linear), 2.0, 0.004, start=first.final, rho_inf=0.8, chunk=64,
-                     output_every=5)
-    assert rest.final.step == a.final.step
-    np.testing.assert_allclose(rest.d[-1], a.d[-1], rtol=1e-10)
-    runaway = integrate(AsNonlinear(ConstantSystem(1.0, 0.0, -1.0)), 10.0, 0.01, q0=[1.0],
-                        bound=10.0, chunk=32)
-    assert not runaway.completed and "exceeded bound 10" in runaway.reason
-    assert abs(runaway.t[-1] - np.arccosh(10.0)) < 2e-2
-
-
-def test_newton_failure_stops_with_reason():
-    """A tangent that turns NaN after t = 0.5 s stops Newton's method: the run ends with the
-    time and the cause, keeping the rows before."""
-
-    class Broken(Duffing):
-        def tangent(self, t, d, v):
-            K, C = super().tangent(t, d, v)
-            return (K * np.nan if t > 0.5 else K), C
-
-    tr = integrate(Broken(), 2.0, 0.01, q0=[0.2])
-    assert not tr.completed and tr.reason.startswith("Newton iterations did not converge")
-    assert 0.49 < tr.t[-1] < 0.51 and np.isfinite(tr.d).all()
-    assert tr.t_failed == pytest.approx(tr.t[-1] + tr.dt)

@@ -25,7 +25,7 @@ from conftest import beam_scene, write_scene  # noqa: E402
 
 from flexdyn import compat  # noqa: E402
 from flexdyn.fullproblem import motion_at  # noqa: E402
-from flexdyn.integrate import GeneralizedAlpha  # noqa: E402
+from flexdyn.timestep.alpha import GeneralizedAlpha  # noqa: E402
 from flexdyn.modes import build_panel_model, solve_modes  # noqa: E402
 from flexdyn.scene import load_scene  # noqa: E402
 from flexdyn.stepper import PanelStepper  # noqa: E402
