@@ -302,8 +302,7 @@ def _ritz_rotation(model: PanelModel, enrich: list) -> list:
 
 # --- tensors --------------------------------------------------------------------------------
 
-# Bytes of the per-chunk work arrays of ``internal_force_tensors`` (the pair products of the
-# displacement gradients: 3 arrays of 9 doubles per pair and point).
+# Bytes of the per-chunk work arrays of ``strain_products`` (``_cell_chunks``).
 TENSOR_CHUNK_BYTES = 2 ** 28
 
 
@@ -370,21 +369,30 @@ def strain_features(G: np.ndarray, pairs: tuple, components: tuple, R: np.ndarra
     ``pairs`` (j, k) (len(pairs[0]) rows), each as its ``components`` times R (D = R^T R) and
     sqrt(scale) at every point, so that L_i . H_jk = sum_p scale_p A(L_i, H_jk)."""
     a, b = np.array(components).T
-    j, k = pairs
-    GtG = np.einsum("xpca,xpcb->xpab", G[j], G[k])
     weight = np.sqrt(scale)[:, None]
 
     def rows(T):
         sym = 0.5 * (T[:, :, a, b] + T[:, :, b, a])             # (rows, points, comps)
         return ((sym @ R.T) * weight).reshape(len(T), -1)
 
-    return rows(G), rows(GtG)
+    return rows(G), rows(_gradient_products(G, pairs))
 
 
-def _cell_chunks(mesh, samples: list, n_pairs: int, budget: float) -> list:
-    """The owned cells of this process in chunks whose work arrays fit ``budget`` bytes."""
+def _gradient_products(G: np.ndarray, pairs: tuple) -> np.ndarray:
+    """(pairs, points, 3, 3): G_j^T G_k of the ``pairs`` (j, k) of G (m, points, 3, 3), from
+    one batched product per point of all m^2 (faster than a product per pair)."""
+    m, n = G.shape[:2]
+    Gp = G.transpose(1, 2, 0, 3).reshape(n, 3, 3 * m)          # [point, c, (i, a)]
+    GtG = np.matmul(Gp.transpose(0, 2, 1), Gp).reshape(n, m, 3, m, 3)
+    return GtG[:, pairs[0], :, pairs[1], :]
+
+
+def _cell_chunks(mesh, samples: list, m: int, budget: float) -> list:
+    """The owned cells of this process in chunks whose work arrays (``strain_features``: the
+    m^2 products G_j^T G_k and the pairs' strains, 9 doubles each per point) fit ``budget``
+    bytes."""
     owned = mesh.topology.index_map(mesh.topology.dim).size_local
-    per_cell = 3 * 9 * 8 * n_pairs * max(s.size for s in samples)
+    per_cell = 9 * 8 * 2 * m * m * max(s.size for s in samples)
     step = max(1, int(budget // per_cell))
     return [np.arange(s, min(s + step, owned), dtype=np.int32) for s in range(0, owned, step)]
 
@@ -404,7 +412,7 @@ def strain_products(model: PanelModel, vectors: list,
              for degree, comps in _strain_rules(f.quad)]
     P = np.zeros((len(vectors), len(pairs[0])))
     Q = np.zeros((len(pairs[0]), len(pairs[0])))
-    for cells in _cell_chunks(model.V.mesh, [r[0] for r in rules], len(pairs[0]), budget):
+    for cells in _cell_chunks(model.V.mesh, [r[0] for r in rules], len(vectors), budget):
         parts = [strain_features(s.gradients(values, cells), pairs, comps, R, s.scale(cells))
                  for s, comps, R in rules]
         L, H = (np.hstack(p) for p in zip(*parts))
