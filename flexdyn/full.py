@@ -36,7 +36,7 @@ from . import compat, loads, output
 from .checkpoint import (CHECKPOINT, CHECKPOINT_SECONDS, CHECKPOINT_STEPS, InterruptFlag,
                          load_checkpoint_state, resume_options, trim_xdmf, write_checkpoint)
 from .errors import NumericalError
-from .fullproblem import motion_at, newmark_update
+from .fullproblem import motion_at
 from .timestep.alpha import GeneralizedAlpha
 from .timestep.grid import default_dt, step_count
 from .modes import MonitorProbe, PanelModel, build_panel_model, solve_modes
@@ -44,11 +44,7 @@ from .newton import NewtonSettings, NewtonStats
 from . import driver
 from .driver import RunOptions, RunResult, check_step_count, output_every
 from .scene import Scene
-from .stepper import AdaptivePanelStepper, ErrorControl, PanelStepper
-
-__all__ = ["AdaptivePanelStepper", "ErrorControl", "NewtonSettings", "NewtonStats",
-           "PanelStepper", "default_full_dt",
-           "newmark_update", "run_full"]
+from .stepper import AdaptivePanelStepper, LevelControl, PanelStepper
 
 
 def default_full_dt(models: list[PanelModel], t_end: float, mode: int = 6) -> float:
@@ -113,7 +109,7 @@ class FullRun:
     t_offline: float
     meta: dict | None = None
     prior: dict = field(default_factory=dict)
-    control: ErrorControl | None = None   # error-controlled: dt is the output interval
+    control: LevelControl | None = None   # error-controlled: dt is the output interval
     dt0: float = 0.0                      # the nominal (fixed) or first (rtol) step
 
     @property
@@ -148,12 +144,12 @@ def _setup(scene: Scene, opts: RunOptions, meta: dict | None, comm: MPI.Comm) ->
 
 
 def _adaptive_grid(rtol: float, t_end: float, dt: float, n_steps: int, every: int):
-    """(output interval, output count, 1, ErrorControl) of an error-controlled run: the
+    """(output interval, output count, 1, LevelControl) of an error-controlled run: the
     fixed run's output times, steps up to t_end / 50 (at least the output interval)."""
     n_out = max(1, int(round(n_steps / every)))
     h_out = t_end / n_out
     max_level = max(0, math.floor(math.log2(t_end / 50 / h_out) + 1e-9))
-    return h_out, n_out, 1, ErrorControl(rtol, h_out, n_out, max_level)
+    return h_out, n_out, 1, LevelControl(rtol, h_out, n_out, max_level)
 
 
 def _release_operators(models: dict) -> None:
@@ -165,7 +161,7 @@ def _release_operators(models: dict) -> None:
             setattr(m, name, None)
 
 
-def _steppers(models: dict, coeffs: GeneralizedAlpha, control: ErrorControl | None,
+def _steppers(models: dict, coeffs: GeneralizedAlpha, control: LevelControl | None,
               dt: float) -> dict:
     if control is None:
         return {name: PanelStepper(m, coeffs) for name, m in models.items()}

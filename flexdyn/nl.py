@@ -24,10 +24,9 @@ gives both the force and the tangent K + 2 B(d, .) + 3 C(d, d, .).
 
 Time integration: generalized-alpha (Chung & Hulbert 1993) with the balance at
 t_{n+1-alpha_f} exactly as the full model (``full.PanelStepper``), full Newton on the small
-dense system, all in one numba-compiled loop. The step is controlled by the local error
-estimate e = (beta - 1/6) dt^2 (a_{n+1} - a_n) (Zienkiewicz & Xie 1991; FORMULATION.md
-section 9) against ``tolerance`` times the largest response so far, unless a fixed dt is
-given; outputs are cubic Hermite interpolants at the output times. A step whose Newton
+dense system, all in one numba-compiled loop. The step is controlled by the one error
+control of every model (``timestep.control``; FORMULATION.md section 9), unless a fixed dt
+is given; outputs are cubic Hermite interpolants at the output times. A step whose Newton
 iteration fails is cut (to a quarter, or halved on a fixed grid). The motion is sampled
 once on a fine uniform grid (exact values, ``motion.panel_motion``) and interpolated by
 4-point Lagrange in the loop, so no Python runs per step.
@@ -45,6 +44,8 @@ from . import driver, loads, output
 from .driver import RunOptions, RunResult, check_step_count, n_modes, output_every
 from .errors import NumericalError
 from .timestep.alpha import GeneralizedAlpha, solve_dense_inplace
+from .timestep.control import (GROWTH, default_atol, error_ratio, local_error, next_factor,
+                               retry_factor, tolerance)
 from .timestep.grid import step_count
 from .timestep.hermite import hermite_into
 from .timestep.jit import JIT, fast_kernel, kernel
@@ -62,7 +63,8 @@ class StepControl:
     Attributes
     ----------
     tolerance
-        Local error per step relative to the largest response so far (adaptive steps).
+        rtol of adaptive steps: the one error control of ``timestep.control`` (a global
+        error of about rtol relative to the response; atol its ``default_atol``).
     newton_rtol
         Newton converges when |dq| <= newton_rtol |q| (+ a tiny absolute floor).
     max_iterations
@@ -84,7 +86,7 @@ class StepControl:
         than a factor e. 0 judges every step's stiffness.
     """
 
-    tolerance: float = 1e-5
+    tolerance: float = 1e-3
     newton_rtol: float = 1e-9
     max_iterations: int = 25
     max_cuts: int = 12
@@ -250,9 +252,10 @@ def _newton(d, v, a, h, coef, Kl, Cg, Q, packed, rtol, atol, max_it, d1, v1, a1,
 
 # settings of the compiled loop, in one float array (``NonlinearPanel.integrate``)
 CFG = ("t_end", "dt", "adaptive", "tolerance", "floor", "dt_min", "dt_max", "rtol", "atol",
-       "max_iterations", "max_cuts", "bound", "shift", "stop_indefinite", "kv", "window")
+       "max_iterations", "max_cuts", "bound", "shift", "stop_indefinite", "kv", "window",
+       "norm_coordinates")
 _T_END, _DT, _ADAPTIVE, _TOL, _FLOOR, _DT_MIN, _DT_MAX, _RTOL, _ATOL, _MAX_IT, _MAX_CUTS, \
-    _BOUND, _SHIFT, _STOP, _KV, _WINDOW = range(len(CFG))
+    _BOUND, _SHIFT, _STOP, _KV, _WINDOW, _NORM = range(len(CFG))
 N_STATS = 15
 
 
@@ -283,12 +286,19 @@ def _attempt(grid, gh, ops, packed, coef, cfg, t, h, state, work):  # pragma: no
 
 
 @kernel
-def _error_ratio(a, a1, h, beta, tolerance):  # pragma: no cover - compiled by numba
-    """|e| / tolerance for the local error e = (beta - 1/6) h^2 (a1 - a) (Zienkiewicz & Xie)."""
-    e = 0.0
-    for i in range(a.shape[0]):
-        e += (a1[i] - a[i]) ** 2
-    return abs(beta - 1.0 / 6.0) * h * h * math.sqrt(e) / tolerance
+def _step_error(a, a1, d1, h, beta, cfg, peak, t_end):  # pragma: no cover - compiled by numba
+    """The ratio of the step's local error to its tolerance (``timestep.control``: the 2-norm
+    of the coordinates of the panel's lowest modes, the basis's first cfg[_NORM], which is
+    the mass norm of the response's part in those modes, as in ``kg`` and ``full``; ``peak``
+    the largest response so far). The enrichment coordinates, stiff membrane directions
+    slaved to the bending, are left out: the estimate of a coordinate the step does not
+    resolve grows as (omega h)^2 times its amplitude, far beyond its real error."""
+    da, dd = 0.0, 0.0
+    for i in range(int(cfg[_NORM])):
+        da += (a1[i] - a[i]) ** 2
+        dd += d1[i] * d1[i]
+    tol = tolerance(cfg[_TOL], cfg[_FLOOR], max(peak, math.sqrt(dd)), h, t_end)
+    return error_ratio(local_error(h, beta, math.sqrt(da)), tol)
 
 
 @kernel
@@ -362,7 +372,8 @@ def _run(grid, gh, ops, packed, coef, cfg, out_t, D_out, V_out, A_out, stats,  #
     average, spell = ops[0].copy(), False       # the stiffness's moving average, from K
     status = 0 if _operators_at(grid, gh, ops, 0.0, work) else 2
     a[:] = work[4]                              # q = q' = 0: M a0 = Q(0), M = I
-    t, h, k_out, grid_k, cuts_row, scale = 0.0, dt, 0, 0, 0, cfg[_FLOOR]
+    t, h, k_out, grid_k, cuts_row, peak = 0.0, dt, 0, 0, 0, 0.0
+    grow, r_prev = GROWTH, 1.0
     while k_out < out_t.shape[0] and out_t[k_out] <= 0.0:
         D_out[k_out, :], V_out[k_out, :], A_out[k_out, :] = d, v, a
         k_out += 1
@@ -381,10 +392,10 @@ def _run(grid, gh, ops, packed, coef, cfg, out_t, D_out, V_out, A_out, stats,  #
                 status = 1
             continue
         stats[5] += it
-        err = _error_ratio(a, a1, h_try, coef[2], cfg[_TOL] * scale) if adaptive else 0.0
-        if err > 1.0:
+        ratio = _step_error(a, a1, d1, h_try, coef[2], cfg, peak, t_end) if adaptive else 0.0
+        if ratio > 1.0 and h_try > cfg[_DT_MIN] * (1.0 + 1e-9):
             stats[3] += 1
-            h = h_try * max(0.2, 0.9 * err ** (-1.0 / 3.0))
+            h, grow = max(cfg[_DT_MIN], h_try * retry_factor(ratio)), 1.0
             continue
         cuts_row = 0
         while k_out < out_t.shape[0] and out_t[k_out] <= t + h_try * (1.0 + 1e-12):
@@ -400,12 +411,12 @@ def _run(grid, gh, ops, packed, coef, cfg, out_t, D_out, V_out, A_out, stats,  #
         t += h_try
         stats[2] += 1
         stats[7], stats[8] = min(stats[7], h_try), max(stats[8], h_try)
-        scale = max(scale, np.sqrt(np.sum(d * d)))
+        peak = max(peak, np.sqrt(np.sum(d * d)))
         if status == 0 and np.abs(d).max() > cfg[_BOUND]:
             status = 3
         elif adaptive:
-            h = min(h_try * (min(2.0, max(0.2, 0.9 * err ** (-1.0 / 3.0))) if err > 0 else 2.0),
-                    cfg[_DT_MAX])
+            h = min(h_try * next_factor(ratio, r_prev, grow), cfg[_DT_MAX])
+            r_prev, grow = max(ratio, 1e-10), GROWTH
         elif abs(t - target) <= 1e-9 * dt:
             t, grid_k, h = target, grid_k + 1, dt
     if status == 4:     # buckled from the start of this loss of definiteness: later rows go
@@ -427,7 +438,7 @@ def prepare() -> None:
     ops = (np.eye(m), np.zeros((3, m, m)), np.zeros((3, m, m)), np.zeros((6, m, m)),
            np.zeros((12, m)), np.zeros((13, m, m)))
     cfg = np.array([1.0, 0.5, 1.0, 1e-3, 1e-9, 1e-9, 1.0, 1e-10, 0.0, 5, 3, 1e9, 0.0, 1.0, 0.0,
-                    1.0])
+                    1.0, m])
     _run(np.zeros((8, 9)), 1.0, ops, pack(np.zeros((m, m, m)), np.zeros((m, m, m, m))),
          np.array([0.0, 0.5, 0.25, 0.5]), cfg, np.array([0.0, 1.0]), np.zeros((2, m)),
          np.zeros((2, m)), np.zeros((2, m)), np.zeros(N_STATS), np.zeros((2, m)))
@@ -525,7 +536,8 @@ class NonlinearPanel:
         D, V, A = (np.full((len(out_t), self.basis.m), np.nan) for _ in range(3))
         stats, indef = np.zeros(N_STATS), np.zeros((2, self.basis.m))
         cfg = {"t_end": t_end, "dt": step, "adaptive": dt is None, "tolerance": control.tolerance,
-               "floor": 1e-8 * self.q_scale,
+               "floor": default_atol(control.tolerance, self.panel.length,
+                                     float(self.basis.mode_peak.max())),
                "dt_min": dt * 2.0 ** -control.max_cuts * 0.99 if dt else 1e-10 * dt_max,
                "dt_max": dt_max, "rtol": control.newton_rtol, "atol": 1e-13 * self.q_scale,
                "max_iterations": control.max_iterations, "max_cuts": control.max_cuts,
@@ -533,7 +545,7 @@ class NonlinearPanel:
                "shift": DEFINITENESS * float(self.basis.eigenvalues.min()),
                "stop_indefinite": control.stop_on_indefinite,
                "kv": self.panel.damping.beta,
-               "window": self._window(control)}
+               "window": self._window(control), "norm_coordinates": self.basis.n_modes}
         _run(grid, gh, self.ops, self.packed,
              np.array([coef.alpha_m, coef.alpha_f, coef.beta, coef.gamma]),
              np.array([float(cfg[k]) for k in CFG]), np.asarray(out_t, float), D, V, A, stats,

@@ -20,6 +20,7 @@ from .driver import RunOptions, RunResult, check_step_count, n_modes, output_eve
 from .errors import NumericalError
 from .fields import write_modal
 from .integrate import integrate
+from .timestep.control import default_atol
 from .timestep.linear import prepare as prepare_integrator
 from .motion import active_scalars
 from .reduce import reduced_operators
@@ -101,8 +102,9 @@ def integrate_panel(scene: Scene, panel, red, opts: RunOptions, t_end: float, dt
     check = definiteness(system, t_end)
     message = check.message(red.eigenvalues)
     warnings = [message] if message else []
+    atol = default_atol(rtol, panel.length, red.mode_peak.max()) if rtol else None
     traj = integrate(system, t_end, dt, rho_inf=rho_inf, output_every=every,
-                     bound=response_bound(red, panel), rtol=rtol)
+                     bound=response_bound(red, panel), rtol=rtol, atol=atol)
     block = traj.d @ monitor_matrix(red, panel).T
     keep = traj.step % every == 0                # rows on the output grid, the last step
     keep[-1] = traj.completed or (keep[-1] and traj.stop != "bound")  # when reached,

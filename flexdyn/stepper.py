@@ -4,11 +4,11 @@
 - :class:`PanelStepper`: fixed steps; a step whose Newton iteration fails is redone as two
   half steps (recursively), so a fixed time grid, and with it the output times, never
   change (FORMULATION.md section 3).
-- :class:`AdaptivePanelStepper`: error-controlled steps (FORMULATION.md section 9). The
-  local error of a generalized-alpha step is estimated by the predictor-corrector
-  difference of Zienkiewicz & Xie (1991), e = dt^2 (beta - 1/6) (a_{n+1} - a_n), and kept
-  below a tolerance per unit step, ||e||_inf <= (atol + rtol max_k ||u_k||_inf) dt / span,
-  so that the local errors of a run add up to about the tolerance; a step above it is
+- :class:`AdaptivePanelStepper`: error-controlled steps (FORMULATION.md section 9), the
+  one error control of every model (:mod:`flexdyn.timestep.control`): the Zienkiewicz-Xie
+  estimate in the mass norm of the field's part in the panel's lowest modes,
+  ||Phi^T M e||_2 (the norm of ``kg``'s coordinates), against (atol + rtol peak) dt / span,
+  and its controller, rounded to the discrete steps below; a step above it is
   redone smaller. Since e = (1 - 1/(6 beta)) (u_{n+1} - u_pred), Newton's error in u_{n+1}
   enters e whatever dt: the tolerance is never taken below four times that error (the
   last Newton increment), so that the control does not chase Newton's noise. Steps are
@@ -32,10 +32,12 @@ from petsc4py import PETSc
 from . import compat
 from .errors import NumericalError
 from .fullproblem import GeneralizedAlphaProblem, motion_at
-from .integrate import GeneralizedAlpha
+from .timestep.alpha import GeneralizedAlpha
 from .modes import PanelModel
 from .newton import ModifiedNewton, NewtonFailure, NewtonSettings, NewtonStats
 from .scene import Scene
+from .timestep.control import (GROWTH, default_atol, error_ratio, local_error, next_factor,
+                               retry_factor, tolerance)
 
 
 class PanelStepper:
@@ -129,12 +131,12 @@ class PanelStepper:
 
 
 @dataclass(frozen=True)
-class ErrorControl:
-    """Tolerances and the discrete steps of an error-controlled run.
+class LevelControl:
+    """Tolerances and the discrete steps of an error-controlled full run.
 
     Steps are h 2^level, level in [-sub_levels, max_level], with h the output interval and
     n_out intervals in the run; times are counted in ticks of h 2^-sub_levels (exact).
-    ``atol`` (m) defaults to rtol times 1e-3 of the panel's length.
+    ``atol`` (in the norm's units) defaults to ``timestep.control.default_atol``.
     """
 
     rtol: float
@@ -143,8 +145,10 @@ class ErrorControl:
     max_level: int = 0
     sub_levels: int = 20
     atol: float | None = None
-    grow_below: float = 0.09  # error ratio r (~ dt^3) under which the step doubles
-    safety: float = 0.9
+
+    @property
+    def span(self) -> float:
+        return self.h_out * self.n_out
 
     @property
     def unit(self) -> float:
@@ -168,10 +172,11 @@ class ErrorControl:
 
 class AdaptivePanelStepper(PanelStepper):
     """Error-controlled steps of one panel (module docstring). The controller's state is
-    ``tick`` (the state's time), ``level`` (the next step's), ``no_grow`` and ``d_max``
-    (max ||u||_inf so far), which a checkpoint records (:meth:`control_state`)."""
+    ``tick`` (the state's time), ``level`` (the next step's), ``no_grow``, ``d_max`` (the
+    peak response so far) and ``r_prev`` (the last accepted step's error ratio), which a
+    checkpoint records (:meth:`control_state`)."""
 
-    def __init__(self, model: PanelModel, coeffs: GeneralizedAlpha, control: ErrorControl,
+    def __init__(self, model: PanelModel, coeffs: GeneralizedAlpha, control: LevelControl,
                  dt0: float, settings: NewtonSettings | None = None,
                  quadrature_degree: int | None = None, modes=None):
         # Newton's error in u (~ its tolerance) enters e undamped: keep it well below
@@ -180,21 +185,23 @@ class AdaptivePanelStepper(PanelStepper):
             max(compat.global_size(model.V), 1))))
         super().__init__(model, coeffs, settings, quadrature_degree)
         self.control = control
-        self.atol = control.atol if control.atol is not None else (
-            control.rtol * 1e-3 * self.panel.length)
+        self._norm = _ModalNorm(model, modes) if modes is not None else None
+        peak = self._norm.mode_peak if self._norm is not None else 1.0   # inf-norm: metres
+        self.atol = control.atol if control.atol is not None else default_atol(
+            control.rtol, self.panel.length, peak)
         self.tick, self.level = 0, control.level_for(dt0)
-        self.no_grow, self.d_max = False, 0.0
+        self.no_grow, self.d_max, self.r_prev = False, 0.0, 1.0
         self.previous = None   # (tick, u, v) before the last accepted step
         self._motions = (0, 0, np.empty((0, 9)))  # (first tick, level, rows) ahead
-        self._norm = _ModalNorm(model, modes) if modes is not None else None
 
     def control_state(self) -> dict:
         return {"tick": self.tick, "level": self.level, "no_grow": self.no_grow,
-                "d_max": self.d_max}
+                "d_max": self.d_max, "r_prev": self.r_prev}
 
     def load_control_state(self, state: dict) -> None:
         self.tick, self.level = int(state["tick"]), int(state["level"])
         self.no_grow, self.d_max = bool(state["no_grow"]), float(state["d_max"])
+        self.r_prev = float(state.get("r_prev", 1.0))
         self.previous = None
 
     def advance_to(self, target: int, scene: Scene) -> None:
@@ -225,16 +232,16 @@ class AdaptivePanelStepper(PanelStepper):
         r, u_max = self._error_ratio(state, dt)
         if r > 1.0 and level > -c.sub_levels:
             self.stats.rejected_steps += 1
-            drop = 1 if not math.isfinite(r) else max(1, math.ceil(
-                math.log2(r ** (1 / 3) / c.safety)))
+            drop = 1 if not math.isfinite(r) else max(1, math.ceil(-math.log2(retry_factor(r))))
             self.level, self.no_grow = max(-c.sub_levels, level - drop), True
             return
         if not math.isfinite(r):
             raise NumericalError(self.panel.name, t, f"non-finite state at dt = {dt:.3g} s")
         self._accept(state, dt, c.ticks(level), u_max)
-        if level == self.level and not self.no_grow and r <= c.grow_below:
-            self.level = min(self.level + 1, c.max_level)
-        self.no_grow = False
+        grow = level == self.level and not self.no_grow
+        if grow and next_factor(r, self.r_prev, GROWTH) >= GROWTH:   # the controller's step
+            self.level = min(self.level + 1, c.max_level)             # doubles it
+        self.r_prev, self.no_grow = max(r, 1e-10), False
 
     def _motion(self, scene: Scene, level: int, block: int = 64) -> np.ndarray:
         """The motion at t + (1 - af) dt of the step from the current tick at ``level``;
@@ -250,24 +257,27 @@ class AdaptivePanelStepper(PanelStepper):
             k = 0
         return rows[k]
 
-    def _error_ratio(self, state, dt: float) -> tuple[float, float]:
-        """||e||_inf / tolerance of a trial step (Zienkiewicz & Xie; module docstring) and
-        the trial's ||u||_inf (all ranks agree)."""
-        u1, _, a1 = state
-        diff = a1 - self.a.x.array
-        local = np.array([np.abs(diff).max(initial=0.0) if self._norm is None else 0.0,
-                          np.abs(u1).max(initial=0.0)])
+    def _sizes(self, diff: np.ndarray, u1: np.ndarray) -> tuple[float, float]:
+        """The norms of the acceleration change and of the trial's displacement: the modal
+        mass norm (module docstring), or ||.||_inf without modes (all ranks agree)."""
+        if self._norm is not None:
+            return self._norm(diff), self._norm(u1)
+        local = np.array([np.abs(diff).max(initial=0.0), np.abs(u1).max(initial=0.0)])
         if self.comm.size > 1:
             self.comm.Allreduce(MPI.IN_PLACE, local, op=MPI.MAX)
-        da, u_max = float(local[0]), float(local[1])
-        if self._norm is not None:
-            da = self._norm(diff)
+        return float(local[0]), float(local[1])
+
+    def _error_ratio(self, state, dt: float) -> tuple[float, float]:
+        """The error ratio of a trial step (``timestep.control``; module docstring) and the
+        trial's response size."""
+        u1, _, a1 = state
+        da, u_size = self._sizes(a1 - self.a.x.array, u1)
         c = self.control
-        err = dt * dt * abs(self.coeffs.beta - 1.0 / 6.0) * da
+        err = local_error(dt, self.coeffs.beta, da)
         noise = 4.0 * abs(1 - 1 / (6 * self.coeffs.beta)) * self.newton.last_increment
-        tol = max((self.atol + c.rtol * max(self.d_max, u_max)) / c.n_out, noise)
-        r = err / tol if tol > 0 else (0.0 if err == 0 else math.inf)
-        return (r if math.isfinite(r) else math.inf), u_max
+        tol = max(tolerance(c.rtol, self.atol, max(self.d_max, u_size), dt, c.span), noise)
+        r = error_ratio(err, tol)
+        return (r if math.isfinite(r) else math.inf), u_size
 
     def _accept(self, state, dt: float, ticks: int, u_max: float) -> None:
         self.previous = (self.tick, self.u.x.array.copy(), self.v.x.array.copy())
@@ -311,15 +321,16 @@ class AdaptivePanelStepper(PanelStepper):
 
 
 class _ModalNorm:
-    """||P e||_inf bounded by sum_i |phi_i^T M e| ||phi_i||_inf: the part of a field in the
-    panel's lowest modes (mass-normalized phi_i), which carry the response. The local error
-    estimate of a mode the step does not resolve (omega dt >> 1) grows like (omega dt)^2
-    times its amplitude, far beyond its real error, which the amplitude bounds; lightly
-    damped high modes excited from rest would otherwise hold the step at their period."""
+    """||Phi^T M e||_2: the mass norm of a field's part in the panel's lowest modes
+    (mass-normalized phi_i), which carry the response, and the norm of ``kg``'s
+    coordinates. The local error estimate of a mode the step does not resolve (omega dt >>
+    1) grows like (omega dt)^2 times its amplitude, far beyond its real error, which the
+    amplitude bounds; lightly damped high modes excited from rest would otherwise hold the
+    step at their period."""
 
     def __init__(self, model: PanelModel, modes):
         self.comm = model.comm
-        self.peaks = np.array([v.norm(PETSc.NormType.NORM_INFINITY) for v in modes.vectors])
+        self.mode_peak = max(v.norm(PETSc.NormType.NORM_INFINITY) for v in modes.vectors)
         Mphi = model.M.createVecLeft()
         rows = []
         for v in modes.vectors:            # M phi_i once (M symmetric: phi_i^T M e = (M phi_i)^T e)
@@ -332,5 +343,5 @@ class _ModalNorm:
         proj = self.Mphi @ field[:self.owned]
         if self.comm.size > 1:
             self.comm.Allreduce(MPI.IN_PLACE, proj, op=MPI.SUM)
-        return float(np.abs(proj) @ self.peaks)
+        return float(np.linalg.norm(proj))
 

@@ -93,12 +93,14 @@ def test_global_error_falls_with_the_tolerance(tmp_path, env):
 
 
 def test_kicked_bar_needs_far_fewer_steps_than_fixed_at_the_same_error(tmp_path, env):
-    """The step grows once the start's vibrations have died out: at rtol = 1e-3 the run
-    is more accurate than a fixed-step run with twice as many steps (trials included)."""
+    """The step grows once the start's vibrations have died out: at rtol = 1e-2 the run
+    is more accurate than a fixed-step run with twice as many steps (trials included).
+    (The reference at dt = 2.5e-4 is itself ~1e-4 from converged, which is why the
+    comparison is made where both errors are well above that: 4e-4 against 1.7e-3.)"""
     (tmp_path / "bar.toml").write_text(KICKED_BAR)
     scene = load_scene(tmp_path / "bar.toml")
     ref = run(scene, tmp_path / "ref", dt=2.5e-4)
-    adaptive = run(scene, tmp_path / "adaptive", dt=0.002, rtol=1e-3)
+    adaptive = run(scene, tmp_path / "adaptive", dt=0.002, rtol=1e-2)
     n = trials(adaptive)
     fixed = run(scene, tmp_path / "fixed", dt=0.01 / -(-2 * n // 200))  # >= 2n steps
     e_adaptive, e_fixed = (error(r, ref, "bar.tip.u2") for r in (adaptive, fixed))

@@ -8,7 +8,9 @@
 - Tolerance rule: ``||e|| <= (atol + rtol * peak) * h / span`` with ``peak`` the largest
   response so far and span the run's length: an error per unit step, so that the local
   errors of a whole run add up to about rtol times the peak response. ``rtol`` means the
-  same in every model: a global error of about rtol relative to the response.
+  same in every model: a global error of about rtol relative to the response (at most:
+  errors that damping removes do not add up). ``atol`` defaults to
+  :func:`default_atol` in every model.
 - Controller: the ratio r = ||e|| / tolerance (~ h^2) accepts a step at r <= 1; the next
   step is h safety r_k^-0.35 r_{k-1}^0.2 (PI control, Gustafsson 1991) within
   [0.2 h, 2 h]; a rejected step is redone at h max(0.2, safety r^-1/2).
@@ -28,6 +30,16 @@ SHRINK = 0.2       # largest shrink
 SAFETY = 0.9
 K_NOW, K_BEFORE = 0.35, 0.2   # PI exponents of r_k and r_{k-1} (Gustafsson 1991)
 ORDER = 2.0        # r ~ h^ORDER: local error ~ h^3 against a tolerance ~ h
+
+
+ATOL_LENGTHS = 1e-3   # default atol: rtol times this fraction of the panel's length
+
+
+def default_atol(rtol: float, length: float, mode_peak: float) -> float:
+    """The default absolute tolerance of every model, in the norm's units (mass-normalized
+    coordinates): rtol times the coordinate of a mode whose largest displacement is 1e-3 of
+    the panel's length (``mode_peak``: the largest |phi_i| of the mass-normalized modes)."""
+    return rtol * ATOL_LENGTHS * length / max(mode_peak, 1e-300)
 
 
 @kernel
