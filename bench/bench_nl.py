@@ -102,7 +102,7 @@ def main() -> None:
         tmp = Path(tmp)
         os.environ.setdefault("FLEXDYN_MESH_DIR", str(tmp / "meshes"))
         os.environ["FLEXDYN_CACHE_DIR"] = str(tmp / "operators")
-        from flexdyn.nl import prepare
+        from flexdyn.timestep.cubic import prepare
         prepare()                                   # numba compile, outside every timing
         offline()
         for omega in (6, 10):

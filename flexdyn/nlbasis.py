@@ -41,7 +41,7 @@ the computed values are symmetrized to enforce it to round-off.
 static solution of each unit load case c). nl needs no K_G for its stiffness, but its
 Kelvin-Voigt damping does: beta K_t(q) q_dot counts the geometric stiffness of the stress
 with the material part, and sum_c s_c(t) K_G^c is that of the quasi-static stress of the
-motion, the centrifugal tension (``nl._linear_operators`` subtracts it). The inertia of (W) is exactly
+motion, the centrifugal tension (``timestep.cubic._linear_operators`` subtracts it). The inertia of (W) is exactly
 linear in u: its operators are section 4's, projected onto V by ``reduce.reduce_panel``.
 
 Everything is cached as ``.npz`` next to the ``kg`` operators (``PANEL-nl-KEY.npz``), keyed
