@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 DEBS := python3-dolfinx-real python3-petsc4py-real python3-slepc4py-real python3-gmsh \
         python3-meshio python3-scipy python3-matplotlib python3-pytest python3-hypothesis \
-        python3-venv openmpi-bin xvfb libgl1 libxrender1 \
+        python3-venv openmpi-bin xvfb libgl1 libxrender1 libopenblas0-serial \
         libegl1 libegl-mesa0 libgl1-mesa-dri python3-pil
 PYTEST_ARGS ?=
 

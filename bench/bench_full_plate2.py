@@ -9,8 +9,13 @@ so that the ratios are measured in one run on a shared machine.
 "before" is a git worktree of the earlier commit, made with
 ``git worktree add /tmp/before COMMIT`` (the shared working tree is never touched).
 
+``--before-blas`` runs "before" on other BLAS/LAPACK libraries (directories put first on
+LD_LIBRARY_PATH), e.g. the reference ones an earlier environment had:
+``--before-blas /usr/lib/x86_64-linux-gnu/blas:/usr/lib/x86_64-linux-gnu/lapack`` (since
+the Makefile installs libopenblas0-serial, the system's default).
+
 Run: ``python3 bench/bench_full_plate2.py --before /tmp/before [--t-end 10]
-[--meshes 10x6,16x8,20x12]``.
+[--meshes 10x6,16x8,20x12] [--before-blas DIRS]``.
 """
 
 from __future__ import annotations
@@ -72,10 +77,12 @@ def worker(tree: str, nx: int, ny: int, t_end: float) -> dict:
             "peak_u3": float(u3[i]), "t_peak": float(times[i + 1]), "u3": u3.tolist()}
 
 
-def run(tree: Path, nx: int, ny: int, t_end: float) -> dict:
+def run(tree: Path, nx: int, ny: int, t_end: float, blas: str = "") -> dict:
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    if blas:
+        env["LD_LIBRARY_PATH"] = ":".join(filter(None, (blas, env.get("LD_LIBRARY_PATH"))))
     out = subprocess.run([sys.executable, __file__, "--worker", str(tree), str(nx), str(ny),
-                          str(t_end)], check=True, capture_output=True, text=True,
-                         env={**os.environ, "OMP_NUM_THREADS": "1"})
+                          str(t_end)], check=True, capture_output=True, text=True, env=env)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -88,13 +95,16 @@ def main() -> None:
     ap.add_argument("--before", type=Path, required=True, help="worktree of the earlier commit")
     ap.add_argument("--t-end", type=float, default=10.0)
     ap.add_argument("--meshes", default="10x6,16x8,20x12")
+    ap.add_argument("--before-blas", default="", help="BLAS/LAPACK directories for before")
     args = ap.parse_args()
-    print(f"plate 2, 0-{args.t_end:g} s, dt = {DT}; before = {args.before}, after = {ROOT}")
+    print(f"plate 2, 0-{args.t_end:g} s, dt = {DT}; before = {args.before}, after = {ROOT}"
+          + (f"; before's BLAS from {args.before_blas}" if args.before_blas else ""))
     print(f"{'mesh':<7} {'dofs':>6} {'version':<7} {'ms/step':>8} {'it/step':>8} "
           f"{'fact/step':>9} {'peak u3 (m)':>14} {'t_peak':>7}")
     for mesh in args.meshes.split(","):
         nx, ny = (int(v) for v in mesh.split("x"))
-        r = {"before": run(args.before, nx, ny, args.t_end), "after": run(ROOT, nx, ny, args.t_end)}
+        r = {"before": run(args.before, nx, ny, args.t_end, args.before_blas),
+             "after": run(ROOT, nx, ny, args.t_end)}
         for name, x in r.items():
             print(f"{mesh:<7} {x['dofs']:>6} {name:<7} {x['ms_per_step']:8.1f} "
                   f"{x['iterations_per_step']:8.2f} {x['factorizations_per_step']:9.3f} "
