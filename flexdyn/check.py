@@ -35,7 +35,7 @@ def critical_spin(red, axis: np.ndarray) -> float | None:
 
 
 def check_scene(scene: Scene, n: int | None = None, use_cache: bool = True,
-                dt: float | None = None, modal_derivatives: int | None = None,
+                dt: float | None = None, model_options: dict | None = None,
                 solver: str = "auto") -> dict:
     """Per panel: the stiffness's definiteness with and without K_G over the run, the step
     that resolves the modes, mesh and solver quality, and the nl model's basis
@@ -51,7 +51,7 @@ def check_scene(scene: Scene, n: int | None = None, use_cache: bool = True,
         entry = _panel_entry(scene, panel, red, cases, with_kg, without, t_end)
         entry["mesh_error"] = mesh_error_estimate(scene, panel, red, cases,
                                                   entry["time_of_peak_spin"], use_cache, solver)
-        entry["nl"] = nl_view(panel, red.n, cases, modal_derivatives)
+        entry["nl"] = nl_view(panel, red.n, cases, model_options or {})
         entry["warnings"] = _panel_warnings(panel, red, entry, with_kg, without, dt)
         report["panels"][panel.name] = entry
         report["warnings"] += entry["warnings"]
@@ -151,17 +151,18 @@ def _panel_warnings(panel, red, entry: dict, with_kg, without, dt: float | None)
     return warnings
 
 
-def nl_view(panel, n: int, cases: tuple, modal_derivatives: int | None = None) -> dict:
+def nl_view(panel, n: int, cases: tuple, model_options: dict) -> dict:
     """The nl model's basis for this panel: n modes, the static corrections of the active
     load cases, the modal derivatives (``--modal-derivatives``); its size after the
     near-dependent vectors are dropped when the basis is cached already (else an upper
     bound: building it is the nl model's offline stage)."""
-    from dataclasses import asdict, replace
+    from dataclasses import asdict
 
-    from .nlbasis import BasisOptions, basis_key, basis_path, load_basis
+    from .driver import RunOptions
+    from .nl import basis_options
+    from .nlbasis import basis_key, basis_path, load_basis
 
-    options = BasisOptions() if modal_derivatives is None else replace(
-        BasisOptions(), modal_derivatives=modal_derivatives)
+    options = basis_options(RunOptions(model="nl", model_options=model_options))
     view = {"vibration_modes": n, "static_corrections": len(cases),
             "modal_derivatives": options.modal_derivatives, "options": asdict(options),
             "size_at_most": n + len(cases) + options.modal_derivatives, "cached": False}

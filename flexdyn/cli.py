@@ -106,9 +106,7 @@ def _run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rtol", type=_positive("--rtol"), default=None,
                    help="error-controlled steps at this relative tolerance (models "
                         + ", ".join(models.names("adaptive")) + "; scene key rtol)")
-    p.add_argument("--modal-derivatives", type=_derivatives, default=None, metavar="K",
-                   help="nl: modal derivatives in the basis (default "
-                        "nlbasis.BasisOptions.modal_derivatives, 10)")
+    _model_options(p)
     p.add_argument("--t-end", type=_positive("--t-end"), default=None, help="end time (s)")
     p.add_argument("--output-dt", type=_positive("--output-dt"), default=None,
                    help="interval between history rows (s)")
@@ -134,14 +132,20 @@ def _solver_argument(p: argparse.ArgumentParser) -> None:
                         "under -flexdyn_newton_, _stiffness_, _modes_, _mass_ override")
 
 
-def _derivatives(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, not {text!r}")
-    if not 0 <= value <= 200:
-        raise argparse.ArgumentTypeError("the number of modal derivatives must be in 0..200")
-    return value
+def _model_options(p: argparse.ArgumentParser) -> None:
+    """The options the registered models declare (``models.ModelOption``)."""
+    from . import models
+
+    for o in models.all_options():
+        p.add_argument(o.flag, dest=o.name, type=o.parse, default=None, metavar=o.metavar,
+                       help=o.help)
+
+
+def model_options(args) -> dict:
+    """``RunOptions.model_options`` from the parsed arguments."""
+    from . import models
+
+    return {o.name: getattr(args, o.name, None) for o in models.all_options()}
 
 
 def _other_commands(command) -> None:
@@ -194,8 +198,7 @@ def _compare_and_check(command) -> None:
     p = command("check", "stability and accuracy report before a run (linear, kg, and the "
                 "nl model's basis)")
     p.add_argument("--n", type=_count, default=None, help="modes per panel")
-    p.add_argument("--modal-derivatives", type=_derivatives, default=None, metavar="K",
-                   help="the nl basis to report on (default the nl model's)")
+    _model_options(p)
     p.add_argument("--dt", type=_positive("--dt"), default=None, help="the step you plan to use (s)")
     p.add_argument("--no-cache", action="store_true")
     _solver_argument(p)
@@ -290,7 +293,7 @@ def cmd_check(args, scene) -> int:
     from .check import check_scene, format_report
 
     report = check_scene(scene, n=args.n, use_cache=not args.no_cache, dt=args.dt or scene.dt,
-                         modal_derivatives=args.modal_derivatives, solver=args.solver)
+                         model_options=model_options(args), solver=args.solver)
     say(json.dumps(report, indent=2) if args.json else format_report(report))
     return 0
 
@@ -401,7 +404,7 @@ def cmd_run(args, scene) -> int:
                       use_cache=not args.no_cache, rho_inf=args.rho_inf,
                       output_dt=args.output_dt, quiet=args.quiet or args.json,
                       plots=not args.no_plots, fields=args.fields, rtol=args.rtol,
-                      modal_derivatives=args.modal_derivatives, solver=args.solver)
+                      model_options=model_options(args), solver=args.solver)
     result = models.run(scene, opts, resume=args.resume)
     s = result.summary
     if args.json:

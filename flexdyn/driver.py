@@ -1,11 +1,14 @@
 """One run driver for every model: options, result, set-up, the run directory's files.
 
-Every model (:mod:`flexdyn.models`) runs through the same skeleton: :func:`begin` (t_end,
-the step-count check, rho_inf, the run directory), the model's own offline and online
-stages, then :func:`finish` (``history.csv``, the summary core of :func:`summary_core` plus
-the model's extra fields, ``summary.json``, ``plots/``). One status policy: a run whose
-panels did not all reach t_end ends with status 3 and keeps every row it wrote
-(:func:`failed_result` for a model that raised a NumericalError).
+The driver owns the sequence of a run (:func:`run_model`): :func:`begin` (t_end, the
+step-count check, rho_inf, the run directory), the model's ``offline`` stage (an
+:class:`Offline`), its ``online`` stage (one :class:`PanelTrajectory` per panel, the one
+trajectory type), then ``history.csv`` (:func:`history_rows`), the model's coordinates and
+fields, the summary core of :func:`summary_core` plus the model's own fields, and
+:func:`finish` (``summary.json``, ``plots/``). One status policy: a run whose panels did
+not all reach t_end ends with status 3 and keeps every row it wrote (:func:`failed_result`
+for a model that raised a NumericalError). A model that streams its rows as it goes (the
+full model: checkpoints, resume) runs its own ``run`` on the same pieces.
 """
 
 from __future__ import annotations
@@ -26,8 +29,8 @@ class RunOptions:
     """Options of one run (command line ``flexdyn run``; None: the scene's value).
 
     ``rtol`` asks for error-controlled steps (FORMULATION.md section 9) in every model that
-    has them; ``modal_derivatives`` is the nl model's basis option (``nlbasis.BasisOptions``);
-    ``solver`` the method of the finite-element linear solves (Newton steps of the full model,
+    has them; ``model_options`` holds the options a model declares with its registration
+    (e.g. nl's ``modal_derivatives``); ``solver`` the method of the finite-element linear solves (Newton steps of the full model,
     modal and static solves of the offline stages; ``schema.SOLVER_METHODS``).
     """
 
@@ -44,8 +47,12 @@ class RunOptions:
     fields: bool = False
     resume: bool = False
     rtol: float | None = None
-    modal_derivatives: int | None = None
     solver: str = "auto"    # linear solves: auto, direct or iterative (compat.linear_solver)
+    model_options: dict = field(default_factory=dict)   # the models' own (models.ModelOption)
+
+    def option(self, name: str):
+        """A model's own option (``models.ModelOption``), None when not given."""
+        return self.model_options.get(name)
 
 
 @dataclass
@@ -177,3 +184,90 @@ def failed_result(scene: Scene, opts: RunOptions, exc: NumericalError) -> RunRes
     out.mkdir(parents=True, exist_ok=True)
     output.write_json_atomic(out / "summary.json", summary)
     return RunResult(summary, out, 3, list(columns), data)
+
+
+# --- the sequence of a run ----------------------------------------------------------------
+
+
+@dataclass
+class Offline:
+    """What a model's offline stage gives the driver: its per-panel operators (the model's
+    own type), the load cases each panel's stiffness was built for, the coordinates per
+    panel, the stage's wall time and warnings."""
+
+    panels: dict
+    cases: dict
+    n_modes: dict
+    wall: float = 0.0
+    warnings: list = field(default_factory=list)
+
+
+@dataclass
+class PanelTrajectory:
+    """One panel's online result on the run's output grid (the rows it reached): the one
+    trajectory type of every model."""
+
+    name: str
+    steps: np.ndarray       # output row indices, comparable across the run's panels
+    t: np.ndarray           # output times (s)
+    q: np.ndarray           # (rows, m) the model's coordinates (its field basis)
+    monitors: np.ndarray    # (rows, 3 * monitors) monitor displacements, panel axes (m)
+    clamp: np.ndarray       # (rows, 6) clamp force and moment on the frame
+    stable: bool
+    reason: str
+    warnings: list
+    dt: float               # the step (mean step of an error-controlled run)
+    stepping: dict = field(default_factory=dict)   # steps, rejected_steps, smallest, largest
+    details: dict = field(default_factory=dict)    # the model's own per-panel statistics
+    stopped_at: float | None = None   # where a failed run stopped, if not at its last row
+
+    @property
+    def t_reached(self) -> float:
+        if self.stopped_at is not None:
+            return float(self.stopped_at)
+        return float(self.t[-1]) if len(self.t) else 0.0
+
+    def state(self) -> dict:
+        """``summary.json``'s per-panel entry."""
+        return {"stable": self.stable, "reason": self.reason, "t_reached": self.t_reached}
+
+
+def history_rows(scene: Scene, runs: list) -> np.ndarray:
+    """``history.csv``'s rows: every output row some panel reached, matched by row index
+    (``loads.history_table``; a panel that stopped leaves its later cells empty)."""
+    from . import loads
+
+    steps, index = np.unique(np.concatenate([r.steps for r in runs]), return_index=True)
+    times = np.concatenate([r.t for r in runs])[index]
+    return loads.history_table(scene, times, [(np.searchsorted(steps, r.steps), r.monitors,
+                                               r.clamp) for r in runs])
+
+
+def run_model(model, scene: Scene, opts: RunOptions) -> RunResult:
+    """The sequence of a run of ``model`` (``models.Model``; module docstring)."""
+    import time
+
+    from . import loads
+
+    setup = begin(scene, opts)
+    t0 = time.perf_counter()
+    offline = model.offline(scene, opts, setup)
+    t1 = time.perf_counter()
+    runs = model.online(scene, opts, setup, offline)
+    wall = (offline.wall or t1 - t0, time.perf_counter() - t1)
+    data = history_rows(scene, list(runs.values()))
+    columns = output.monitor_columns(scene.panels.values()) + loads.load_columns(scene)
+    write_history(setup.out, columns, data)
+    t_stop = float(data[-1, 0]) if len(data) else 0.0
+    warnings = offline.warnings + [w for r in runs.values() for w in r.warnings]
+    warnings += model.write_coordinates(scene, opts, setup.out, offline, runs, t_stop)
+    summary = summary_core(
+        scene, opts.model, {n: r.state() for n, r in runs.items()}, wall, warnings=warnings,
+        n_modes=offline.n_modes, dt=next(iter(runs.values())).dt, t_end=setup.t_end,
+        t_reached=t_stop, rho_inf=setup.rho_inf,
+        load_cases={p: list(c) for p, c in offline.cases.items()})
+    summary.update({"rtol": setup.rtol,
+                    "time_steps": {n: r.stepping for n, r in runs.items()},
+                    **loads.summary_peaks(scene, columns, data)})
+    summary.update(model.summary(scene, opts, setup, offline, runs))
+    return finish(scene, opts, setup.out, summary, columns, data)

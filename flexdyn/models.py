@@ -1,20 +1,34 @@
 """The models, one object each behind one protocol, and their registry.
 
 A model is a :class:`Model`: its name and description (the command line's help), its
-run (offline + online + the run directory, through :mod:`flexdyn.driver`), the extra keys its ``summary.json`` adds to the driver's core, and its capabilities. The
-command line (``run --model``, ``compare --models``), ``compare``, ``check``, the plots,
-the demos and the tests read :data:`REGISTRY`. A new model is one module with its
-``run_X(scene, opts) -> RunResult`` plus one :func:`register` call below.
+capabilities, the options it declares (:class:`ModelOption`: the command line and
+``RunOptions.model_options`` take them from here), and its stages, which the driver runs in
+its one sequence (:func:`flexdyn.driver.run_model`):
 
-The entries import their module only when they run (the full model's DOLFINx stack is not
+- ``offline(scene, opts, setup) -> driver.Offline``: its operators per panel;
+- ``online(scene, opts, setup, offline) -> {panel: driver.PanelTrajectory}``;
+- ``write_coordinates(scene, opts, out, offline, trajectories, t_stop) -> warnings``: its
+  coordinates and field basis (``modal_PANEL.npz``: ``flexdyn render`` rebuilds u from it)
+  and, with ``--fields``, the fields;
+- ``summary(scene, opts, setup, offline, trajectories) -> dict``: its own summary fields.
+
+A model that streams its rows while it runs (the full model: checkpoints, ``--resume``)
+gives ``own_run`` instead. The command line (``run --model``, ``compare --models``),
+``compare``, ``check``, the plots, the demos and the tests read :data:`REGISTRY`. A new
+model is one module and one :func:`register` call.
+
+The stages import their module only when they run (the full model's DOLFINx stack is not
 loaded to run a reduced model).
 """
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass
+from functools import partial
 from typing import Callable
 
+from . import driver
 from .driver import RunOptions, RunResult, failed_result
 from .errors import InputError, NumericalError
 from .scene import Scene
@@ -48,14 +62,53 @@ class Capabilities:
 
 
 @dataclass(frozen=True)
+class ModelOption:
+    """An option a model declares: ``flag`` on the command line (``run``, ``compare``,
+    ``check``), ``name`` in ``RunOptions.model_options``; ``parse`` turns the text into the
+    value (an ``argparse`` type)."""
+
+    name: str
+    flag: str
+    parse: Callable
+    metavar: str
+    help: str
+
+
+@dataclass(frozen=True)
 class Model:
     """One model behind the common protocol (module docstring)."""
 
     name: str
     description: str
-    run: Callable[[Scene, RunOptions], RunResult]
     capabilities: Capabilities
+    offline: Callable | None = None
+    online: Callable | None = None
+    write_coordinates: Callable | None = None
+    summary: Callable | None = None
     summary_fields: tuple = ()           # keys added to driver.SUMMARY_KEYS
+    options: tuple = ()                  # ModelOption
+    own_run: Callable | None = None      # (scene, opts, resume) -> RunResult
+
+    def run(self, scene: Scene, opts: RunOptions, resume=None) -> RunResult:
+        if self.own_run is not None:
+            return self.own_run(scene, opts, resume)
+        return driver.run_model(self, scene, opts)
+
+
+def lazy(module: str, name: str, **bound) -> Callable:
+    """``module.name`` (a flexdyn module), imported when first called, with ``bound``
+    keyword arguments."""
+    def call(*args, **kwargs):
+        fn = getattr(importlib.import_module(f"flexdyn.{module}"), name)
+        return fn(*args, **bound, **kwargs)
+    return call
+
+
+def stages(module: str, **bound) -> dict:
+    """The four protocol stages of a model written as functions of one module."""
+    return {stage: lazy(module, stage, **bound) if stage in ("offline", "online") else
+            lazy(module, stage) for stage in ("offline", "online", "write_coordinates",
+                                              "summary")}
 
 
 REGISTRY: dict[str, Model] = {}
@@ -101,45 +154,52 @@ def run(scene: Scene, opts: RunOptions, resume=None) -> RunResult:
         raise InputError("--resume", f"the {model.name} model cannot resume a run "
                          f"(models that can: {', '.join(names('resume'))})")
     try:
-        if resume is not None:
-            return model.run(scene, opts, resume=resume)
-        return model.run(scene, opts)
+        return model.run(scene, opts, resume)
     except NumericalError as exc:
         return failed_result(scene, opts, exc)
 
 
 # --- the registered models -------------------------------------------------------------------
 
-def _run_reduced(scene: Scene, opts: RunOptions) -> RunResult:
-    from .run import run_reduced
 
-    return run_reduced(scene, opts)
-
-
-def _run_nl(scene: Scene, opts: RunOptions) -> RunResult:
-    from .nl import run_nl_options
-
-    return run_nl_options(scene, opts)
+def all_options() -> tuple:
+    """Every registered model's declared options (once each: the command line's flags)."""
+    seen = {}
+    for m in REGISTRY.values():
+        for o in m.options:
+            seen.setdefault(o.name, o)
+    return tuple(seen.values())
 
 
-def _run_full(scene: Scene, opts: RunOptions, resume=None) -> RunResult:
-    from .full import run_full
+def _derivatives(text: str) -> int:
+    """``--modal-derivatives``: a whole number in 0..200 (an argparse type)."""
+    import argparse
 
-    return run_full(scene, opts, resume=resume)
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, not {text!r}")
+    if not 0 <= value <= 200:
+        raise argparse.ArgumentTypeError("the number of modal derivatives must be in 0..200")
+    return value
 
 
-REDUCED_FIELDS = ("rtol", "time_steps", "frequencies_hz", "operators_from_cache", "peaks",
-                  "load_peaks")
+MODAL_FIELDS = ("rtol", "time_steps", "frequencies_hz", "operators_from_cache", "peaks",
+                "load_peaks")
 
-register(Model("linear", "modal model without the geometric stiffness K_G", _run_reduced,
-               Capabilities(), REDUCED_FIELDS))
+register(Model("linear", "modal model without the geometric stiffness K_G", Capabilities(),
+               **stages("run", with_kg=False), summary_fields=MODAL_FIELDS))
 register(Model("kg", "modal model with the motion-induced geometric stiffness K_G (default)",
-               _run_reduced, Capabilities(), REDUCED_FIELDS))
+               Capabilities(), **stages("run", with_kg=True), summary_fields=MODAL_FIELDS))
 register(Model("nl", "nonlinear reduced model: modes, static corrections and modal "
-               "derivatives, cubic St Venant-Kirchhoff force", _run_nl,
-               Capabilities(axial_shortening=True, campbell=False),
-               REDUCED_FIELDS + ("basis", "basis_options", "integration")))
-register(Model("full", "full-order nonlinear finite elements (the reference)", _run_full,
+               "derivatives, cubic St Venant-Kirchhoff force",
+               Capabilities(axial_shortening=True, campbell=False), **stages("nl"),
+               summary_fields=MODAL_FIELDS + ("basis", "basis_options", "integration"),
+               options=(ModelOption("modal_derivatives", "--modal-derivatives", _derivatives,
+                                    "K", "nl: modal derivatives in the basis (default "
+                                    "nlbasis.BasisOptions.modal_derivatives, 10)"),)))
+register(Model("full", "full-order nonlinear finite elements (the reference)",
                Capabilities(axial_shortening=True, resume=True, reference=True, campbell=False),
-               ("rtol", "time_steps", "n_dofs", "peaks", "load_peaks", "newton", "linear_solver",
-                "mpi_processes", "resumed", "field_every")))
+               summary_fields=("rtol", "time_steps", "n_dofs", "peaks", "load_peaks", "newton",
+                               "linear_solver", "mpi_processes", "resumed", "field_every"),
+               own_run=lazy("full", "run_full")))

@@ -30,13 +30,13 @@ so no Python runs per step.
 
 from __future__ import annotations
 
-import time
 from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from . import driver, loads, output
-from .driver import RunOptions, RunResult, check_step_count, n_modes, output_every
+from . import loads, output
+from .driver import (Offline, PanelTrajectory, RunOptions, Setup, n_modes,
+                     output_every)
 from .errors import NumericalError
 from .motion import MotionScalars, active_scalars, panel_motion
 from .nlbasis import BasisOptions, NonlinearBasis, nonlinear_operators
@@ -92,7 +92,7 @@ DEFINITENESS = 1e-9  # eigenvalues below -1e-9 lambda_1 count as a loss of defin
 
 
 @dataclass
-class PanelTrajectory:
+class LoopResult:
     """Output of one panel's nl run: q at the output times, and how the run went."""
 
     t: np.ndarray                # (rows,)
@@ -170,7 +170,7 @@ class NonlinearPanel:
         return 0.5 * (Keff + Keff.T)
 
     def integrate(self, t_end: float, out_t: np.ndarray, dt: float | None, rho_inf: float,
-                  control: StepControl = StepControl()) -> PanelTrajectory:
+                  control: StepControl = StepControl()) -> LoopResult:
         """Run from rest at t = 0 to t_end: fixed steps ``dt``, or adaptive when None."""
         prepare()
         coef = GeneralizedAlpha.from_rho_inf(rho_inf)
@@ -198,7 +198,7 @@ class NonlinearPanel:
              indef)
         return self._trajectory(out_t, (D, V, A), stats, indef, grid, gh, dt, control)
 
-    def _trajectory(self, out_t, DVA, stats, indef, grid, gh, dt, control) -> PanelTrajectory:
+    def _trajectory(self, out_t, DVA, stats, indef, grid, gh, dt, control) -> LoopResult:
         status, t_last = int(stats[0]), float(stats[1])
         rows = int(stats[9])
         info = {"adaptive": dt is None, "tolerance": control.tolerance if dt is None else None,
@@ -220,7 +220,7 @@ class NonlinearPanel:
             error = NumericalError(self.panel.name, t_last,
                                    self._cause(status, t_last, grid, gh, control, definiteness))
         D, V, A = (X[:rows] for X in DVA)
-        return PanelTrajectory(np.asarray(out_t[:rows], float), D, status == 0, t_last,
+        return LoopResult(np.asarray(out_t[:rows], float), D, status == 0, t_last,
                                error, warnings, info, V, A)
 
     def _definiteness(self, t: float, t_mid: float, q: np.ndarray,
@@ -276,23 +276,22 @@ class NonlinearPanel:
 # --- a run of the scene ----------------------------------------------------------------------
 
 
-def offline_nl(scene: Scene, opts: RunOptions, t_end: float,
-               options: BasisOptions) -> tuple[dict, dict, float]:
+def offline(scene: Scene, opts: RunOptions, setup: Setup) -> Offline:
     """The nl operators of every panel, with the static corrections its motion needs."""
     from .progress import Stage
 
-    t0 = time.perf_counter()
+    options = basis_options(opts)
     bases, cases = {}, {}
     with Stage("offline", len(scene.panels), enabled=not opts.quiet) as stage:
         for panel in scene.panels.values():
             stage.step(f"panel {panel.name}: mesh, modes, enrichment, tensors")
             with np.errstate(all="ignore"):     # a non-finite motion is reported online
-                cases[panel.name] = active_scalars(scene, panel, t_end)
+                cases[panel.name] = active_scalars(scene, panel, setup.t_end)
             bases[panel.name] = nonlinear_operators(panel, n_modes(panel, opts), cases[panel.name],
                                                     options, use_cache=opts.use_cache,
                                                     solver=opts.solver)
     prepare()
-    return bases, cases, time.perf_counter() - t0
+    return Offline(bases, cases, {p: b.n_modes for p, b in bases.items()})
 
 
 def output_times(t_end: float, dt: float | None, output_dt: float | None) -> np.ndarray:
@@ -311,79 +310,53 @@ def output_times(t_end: float, dt: float | None, output_dt: float | None) -> np.
 
 def basis_options(opts: RunOptions) -> BasisOptions:
     """The basis options of a run (``--modal-derivatives``; default ``BasisOptions``)."""
-    if opts.modal_derivatives is None:
-        return BasisOptions()
-    return replace(BasisOptions(), modal_derivatives=opts.modal_derivatives)
+    k = opts.option("modal_derivatives")
+    return BasisOptions() if k is None else replace(BasisOptions(), modal_derivatives=k)
 
 
-def run_nl_options(scene: Scene, opts: RunOptions) -> RunResult:
-    """:func:`run_nl` with the basis options taken from ``opts`` (``--modal-derivatives``)."""
-    return run_nl(scene, opts, basis_options(opts))
+def _fixed_dt(scene: Scene, opts: RunOptions, setup: Setup) -> float | None:
+    """The fixed step, or None for adaptive steps: adaptive unless a dt is given without
+    ``--rtol`` (or the scene's ``rtol``)."""
+    return None if setup.rtol is not None else (opts.dt or scene.dt)
 
 
-def run_nl(scene: Scene, opts: RunOptions, basis_options: BasisOptions = BasisOptions(),
-           control: StepControl = StepControl()) -> RunResult:
-    """Offline and online stages of the nl model; writes the run directory like the other
-    models (:mod:`flexdyn.driver`) and ``modal_PANEL.npz`` (``flexdyn render``). A failed
-    panel (Newton, runaway, non-finite motion) gives ``stable: false``, its NumericalError
-    text as the reason, and status 3; the rows every panel reached are kept. Adaptive
-    steps unless a dt is given without ``--rtol``, at the tolerance of ``--rtol`` or the
-    scene's ``rtol`` (else ``control``'s)."""
-    setup = driver.begin(scene, replace(opts, model="nl"))
-    if setup.rtol is not None:
-        control = replace(control, tolerance=setup.rtol)
-    t_end = setup.t_end
-    dt = None if setup.rtol is not None else (opts.dt or scene.dt)
-    bases, cases, t_offline = offline_nl(scene, opts, t_end, basis_options)
-    times = output_times(t_end, dt, opts.output_dt or scene.output_dt)
-
-    t1 = time.perf_counter()
-    trajectories, blocks, clamp = {}, [], {}
-    for panel in scene.panels.values():
-        system = NonlinearPanel(bases[panel.name], scene, panel)
-        traj = system.integrate(t_end, times, dt, setup.rho_inf, control)
-        trajectories[panel.name] = traj
-        blocks.append(traj.q @ system.monitor_matrix().T)
-        clamp[panel.name] = panel_clamp_loads(scene, panel, bases[panel.name], traj)
-    t_online = time.perf_counter() - t1
-
-    data = history_rows(scene, times, blocks, clamp)
-    columns = output.monitor_columns(scene.panels.values()) + loads.load_columns(scene)
-    driver.write_history(setup.out, columns, data)
-    summary = _summary(scene, opts, bases, cases, trajectories, blocks, data, columns,
-                       setup.rho_inf, t_end, dt, (t_offline, t_online), basis_options)
-    summary["warnings"] += _write_coordinates(scene, opts, setup.out, bases, trajectories,
-                                              basis_options, float(data[-1, 0]))
-    return driver.finish(scene, replace(opts, model="nl"), setup.out, summary, columns, data)
+def online(scene: Scene, opts: RunOptions, setup: Setup, off: Offline) -> dict:
+    """Every panel's trajectory, at fixed steps or at the tolerance of ``--rtol`` or the
+    scene's ``rtol`` (else ``StepControl``'s); a failed panel (Newton, runaway, non-finite
+    motion) keeps the rows it reached, its NumericalError text the reason."""
+    control = StepControl() if setup.rtol is None else StepControl(tolerance=setup.rtol)
+    dt = _fixed_dt(scene, opts, setup)
+    times = output_times(setup.t_end, dt, opts.output_dt or scene.output_dt)
+    return {panel.name: _panel_run(scene, panel, off.panels[panel.name], setup, times, dt,
+                                   control) for panel in scene.panels.values()}
 
 
-def panel_clamp_loads(scene: Scene, panel: Panel, basis, traj: PanelTrajectory) -> np.ndarray:
-    """Clamp loads (rows, 6) of one panel at its output rows (FORMULATION.md section 7):
-    the inertia of (W) is linear in u, so on the basis they are the section-4 load operators
-    applied to q, q_dot, q_ddot (``loads.clamp_loads``)."""
-    m = panel_motion(scene, panel, traj.t) if len(traj.t) else None
-    if m is None:
-        return np.zeros((0, 6))
-    return loads.clamp_loads(basis, panel, m.omega, m.scalars(), traj.q, traj.v, traj.a)
+def _panel_run(scene, panel, basis, setup: Setup, times, dt, control) -> PanelTrajectory:
+    system = NonlinearPanel(basis, scene, panel)
+    tr = system.integrate(setup.t_end, times, dt, setup.rho_inf, control)
+    block = tr.q @ system.monitor_matrix().T
+    warnings = list(tr.warnings)
+    if block.size and np.isfinite(block).all():
+        warnings += range_warning(panel, float(np.abs(block).max()))
+    s = tr.stats
+    mean = tr.t_reached / s["steps"] if s["steps"] else setup.t_end
+    stepping = {"steps": s["steps"], "rejected_steps": s["rejected"],
+                "smallest_step": s["dt_min"], "largest_step": s["dt_max"]}
+    return PanelTrajectory(panel.name, np.arange(len(tr.t)), tr.t, tr.q, block,
+                           panel_clamp_loads(scene, panel, basis, tr), tr.error is None,
+                           str(tr.error or ""), warnings, dt or mean, stepping, details=s,
+                           stopped_at=tr.t_reached)
 
 
-def history_rows(scene: Scene, times: np.ndarray, blocks: list, clamp: dict) -> np.ndarray:
-    """``history.csv``'s rows up to the last output time any panel reached; each panel has
-    the leading rows it reached (:func:`loads.history_table`)."""
-    t = times[:max(len(b) for b in blocks)]
-    return loads.history_table(scene, t, [(np.arange(len(b)), b, clamp[p])
-                                          for p, b in zip(scene.panels, blocks)])
-
-
-def _write_coordinates(scene: Scene, opts: RunOptions, out, bases: dict, trajectories: dict,
-                       options: BasisOptions, t_stop: float) -> list:
+def write_coordinates(scene: Scene, opts: RunOptions, out, off: Offline, runs: dict,
+                      t_stop: float) -> list:
     """``modal_PANEL.npz`` (q and how to rebuild V: ``flexdyn render``) and, with
     ``--fields``, ``fields_PANEL.xdmf`` (u = V q); the fields' warnings."""
     from .fields import modal_path, panel_field, read_modal, write_modal
 
-    warnings = []
-    for name, tr in trajectories.items():
-        b = bases[name]
+    warnings, options = [], basis_options(opts)
+    for name, tr in runs.items():
+        b = off.panels[name]
         write_modal(out, b, tr.t, tr.q, eigenvalues=np.diag(b.stiffness).copy(),
                     basis={"n_modes": b.n_modes, "load_cases": list(b.load_cases),
                            "options": asdict(options)})
@@ -393,6 +366,30 @@ def _write_coordinates(scene: Scene, opts: RunOptions, out, bases: dict, traject
             modal = MPI.COMM_WORLD.bcast(modal, root=0)
             warnings.append(panel_field(scene, name, modal, out, t_stop))
     return [w for w in warnings if w]
+
+
+def summary(scene: Scene, opts: RunOptions, setup: Setup, off: Offline, runs: dict) -> dict:
+    """nl's own ``summary.json`` fields: its basis per panel and the loop's statistics."""
+    integration = {p: r.details for p, r in runs.items()}
+    dt = _fixed_dt(scene, opts, setup)
+    return {
+        "rtol": None if dt else next((s["tolerance"] for s in integration.values()), None),
+        "frequencies_hz": {p: b.frequencies_hz.tolist() for p, b in off.panels.items()},
+        "operators_from_cache": {p: b.from_cache for p, b in off.panels.items()},
+        "basis": {p: b.report for p, b in off.panels.items()},
+        "basis_options": asdict(basis_options(opts)),
+        "integration": integration,
+    }
+
+
+def panel_clamp_loads(scene: Scene, panel: Panel, basis, traj: LoopResult) -> np.ndarray:
+    """Clamp loads (rows, 6) of one panel at its output rows (FORMULATION.md section 7):
+    the inertia of (W) is linear in u, so on the basis they are the section-4 load operators
+    applied to q, q_dot, q_ddot (``loads.clamp_loads``)."""
+    m = panel_motion(scene, panel, traj.t) if len(traj.t) else None
+    if m is None:
+        return np.zeros((0, 6))
+    return loads.clamp_loads(basis, panel, m.omega, m.scalars(), traj.q, traj.v, traj.a)
 
 
 RANGE = 0.3  # deflection / length beyond which the cubic model on its basis is stretched
@@ -408,41 +405,3 @@ def range_warning(panel: Panel, peak: float) -> list:
     return [f"panel {panel.name}: peak monitored displacement {peak:.3g} m is "
             f"{100 * peak / panel.length:.0f} % of its length; the nl basis, built about the "
             "undeformed panel, is stretched there (compare with --model full)"]
-
-
-def _summary(scene, opts, bases, cases, trajectories, blocks, data, columns, rho_inf, t_end, dt,
-             wall, basis_options) -> dict:
-    """summary.json of an nl run: run_reduced's fields plus per-panel basis and stepping."""
-    reasons = [str(tr.error) for tr in trajectories.values() if tr.error is not None]
-    warnings = [w for tr in trajectories.values() for w in tr.warnings]
-    for panel, block in zip(scene.panels.values(), blocks):
-        if block.size and np.isfinite(block).all():
-            warnings += range_warning(panel, float(np.abs(block).max()))
-    steps = sum(tr.stats["steps"] for tr in trajectories.values())
-    panels = {p: {"stable": tr.error is None, "reason": str(tr.error or ""),
-                  "t_reached": tr.t_reached} for p, tr in trajectories.items()}
-    summary = driver.summary_core(
-        scene, "nl", panels, wall, warnings=warnings,
-        n_modes={p: b.n_modes for p, b in bases.items()},
-        dt=dt if dt else float(data[-1, 0]) * len(trajectories) / max(steps, 1),
-        t_end=t_end, t_reached=float(data[-1, 0]), rho_inf=rho_inf,
-        load_cases={p: list(c) for p, c in cases.items()})
-    summary.update({
-        "rtol": None if dt else control_tolerance(trajectories),
-        "time_steps": {p: {"steps": tr.stats["steps"], "rejected_steps": tr.stats["rejected"],
-                         "smallest_step": tr.stats["dt_min"], "largest_step": tr.stats["dt_max"]}
-                     for p, tr in trajectories.items()},
-        "frequencies_hz": {p: b.frequencies_hz.tolist() for p, b in bases.items()},
-        "operators_from_cache": {p: b.from_cache for p, b in bases.items()},
-        **loads.summary_peaks(scene, columns, data),  # peaks, load_peaks, peak_drive_torque
-        "basis": {p: b.report for p, b in bases.items()},
-        "basis_options": asdict(basis_options),
-        "integration": {p: tr.stats for p, tr in trajectories.items()},
-    })
-    summary["reason"] = "; ".join(reasons)
-    return summary
-
-
-def control_tolerance(trajectories: dict) -> float | None:
-    """The tolerance the adaptive steps ran at (the same for every panel)."""
-    return next((tr.stats["tolerance"] for tr in trajectories.values()), None)

@@ -11,7 +11,7 @@ import pytest
 
 from flexdyn import checkpoint
 from flexdyn.full import run_full
-from flexdyn.run import RunOptions
+from flexdyn.driver import RunOptions
 from flexdyn.scene import load_scene
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -103,8 +103,8 @@ def test_a_model_that_raises_ends_with_status_3_and_keeps_its_rows(tiny, tmp_pat
         driver.write_history(setup.out, ["beam.tip.u1", "beam.tip.u2", "beam.tip.u3"], data)
         raise NumericalError("beam", 0.5, "Newton did not converge")
 
-    models.register(models.Model("raising", "raises after two rows", run,
-                                 models.Capabilities()))
+    models.register(models.Model("raising", "raises after two rows", models.Capabilities(),
+                                 own_run=lambda scene, opts, resume: run(scene, opts)))
     try:
         res = models.run(tiny, RunOptions(model="raising", out=tmp_path / "r", quiet=True))
     finally:

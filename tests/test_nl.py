@@ -200,11 +200,11 @@ def test_paper_plate2_nl_is_closer_to_full_than_kg(tmp_path):
 RUN_NL = """
 import sys
 from pathlib import Path
-from flexdyn.nl import run_nl
+from flexdyn import models
 from flexdyn.driver import RunOptions
 from flexdyn.scene import load_scene
-run_nl(load_scene(sys.argv[1]), RunOptions(model="nl", out=Path(sys.argv[2]), quiet=True,
-                                           plots=False, use_cache=False))
+models.run(load_scene(sys.argv[1]), RunOptions(model="nl", out=Path(sys.argv[2]), quiet=True,
+                                               plots=False, use_cache=False))
 """
 
 

@@ -175,7 +175,7 @@ def _run_result(scene, red, panel, tr, wall, out):
     """A RunResult of an integrated panel (its tip history), as run_reduced makes it."""
     from flexdyn.output import monitor_columns
     from flexdyn.reduced import monitor_matrix
-    from flexdyn.run import RunResult
+    from flexdyn.driver import RunResult
 
     summary = {"model": "kg", "n_modes": {panel.name: red.n}, "stable": tr.completed,
                "reason": tr.reason, "wall_time_s": {"offline": 0.0, "online": wall},

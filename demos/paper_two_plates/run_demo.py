@@ -96,7 +96,7 @@ def run_model(scene, model: str, out: Path, t_end: float | None):
     """Run one model at the demo's step ``DT``; its ``RunResult``. ``nl`` takes
     ``NL_MODAL_DERIVATIVES`` modal derivatives."""
     opts = RunOptions(model=model, out=out / model, t_end=t_end, quiet=True, dt=DT,
-                      modal_derivatives=NL_MODAL_DERIVATIVES if model == "nl" else None)
+                      model_options={"modal_derivatives": NL_MODAL_DERIVATIVES})
     return models.run(scene, opts)
 
 
