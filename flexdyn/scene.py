@@ -7,6 +7,7 @@ Every problem is an :class:`~flexdyn.errors.InputError` whose ``where`` is
 from __future__ import annotations
 
 import difflib
+import functools
 import json
 import math
 import re
@@ -96,20 +97,52 @@ class Damping:
 
 @dataclass(frozen=True, eq=False)
 class MeshSpec:
-    """Structured hexahedral mesh: elements along x1, x2, x3 and the polynomial order."""
+    """A panel's mesh: a box's elements along x1, x2 (``nx``, ``ny``; None for a drawn
+    panel), a drawn panel's target ``size`` (None for a box or a .msh file), the layers
+    through x3 and the polynomial orders."""
 
-    nx: int
-    ny: int
+    nx: int | None
+    ny: int | None
     layers: int
     order: int
     geometry_order: int = 2
     element: str = "solid"
     grading: float = 1.0
+    size: float | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class Geometry:
+    """A panel drawn in gmsh (``geometry = "FILE"``, :func:`flexdyn.mesh.inspect_geometry`).
+
+    ``path`` is resolved, ``digest`` the sha256 of its content (the mesh cache key),
+    ``clamp`` and ``body`` the physical groups named in the scene, ``kind`` "surface"
+    (extruded by flexdyn) or "solid", ``where`` the panel's place in the scene file
+    (``"FILE: panels.NAME"``) for errors found when it is meshed. ``far_point`` is the body
+    point farthest from the clamp (at distance ``Panel.length``), ``lower``/``upper`` the
+    bounding box of the body."""
+
+    path: Path
+    digest: str
+    clamp: tuple[str, ...]
+    body: str | None
+    kind: str
+    premeshed: bool
+    where: str
+    far_point: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
 class Panel:
-    """A panel clamped at x1 = 0 to ``frame``; ``origin``/``rotation`` place it in the frame."""
+    """A panel clamped to ``frame``; ``origin``/``rotation`` place it in the frame.
+
+    A box (``geometry`` None) is 0 <= x1 <= length, |x2| <= width/2, |x3| <= thickness/2,
+    clamped at x1 = 0. A drawn panel has the drawing's coordinates; its ``length`` is its
+    length scale, the largest distance of a body point from the clamp (every rule that
+    uses a panel's length uses it), ``width`` its extent in x2 and ``thickness`` the
+    extrusion of a surface drawing or a solid's extent in x3."""
 
     name: str
     frame: str
@@ -123,6 +156,7 @@ class Panel:
     monitors: dict[str, np.ndarray]
     n_modes: int
     damping: Damping = Damping()
+    geometry: Geometry | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -334,10 +368,18 @@ def _points(value: Any, key: Key, loc: Loc) -> dict[str, np.ndarray]:
             for name, point in value.items()}
 
 
+def _names(value: Any, key: Key, loc: Loc) -> tuple[str, ...]:
+    """A string or an array of strings (physical group names), as a tuple."""
+    items = [value] if isinstance(value, str) else value
+    if not isinstance(items, list) or not all(isinstance(v, str) for v in items):
+        raise loc.error(f"expected a string or an array of strings, {_got(value)}")
+    return tuple(items)
+
+
 _CONVERTERS: dict[str, Callable[[Any, Key, Loc], Any]] = {
     "string": _string, "name": _name, "float": _float, "int": _int, "vec3": _vec3,
     "axis": _axis, "rotation": _rotation, "inertia": _inertia, "expr": _expr, "expr3": _expr3,
-    "points": _points,
+    "points": _points, "names": _names,
 }
 
 
@@ -470,20 +512,34 @@ def default_grading(element: str, length: float, width: float) -> float:
     return schema.PLATE_GRADING if plate else 1.0
 
 
-def _mesh(values: dict[str, Any], panel: dict[str, Any], loc: Loc) -> MeshSpec:
-    cells = values["nx"] * values["ny"] * values["layers"]
-    if cells > schema.MAX_CELLS:
-        raise loc.error(f"mesh too large: nx*ny*layers = {cells} cells "
-                        f"(limit {schema.MAX_CELLS})")
+def _orders(values: dict[str, Any], loc: Loc) -> tuple[int, int]:
     order = values["order"]
     geometry = values["geometry_order"] or min(order, 2)
     if geometry > order:
         raise loc.child("geometry_order").error(
             f"must not exceed the displacement order {order}, got {geometry}")
+    return order, geometry
+
+
+def _only_with(values: dict[str, Any], names: tuple, loc: Loc, reason: str) -> None:
+    for name in names:
+        if values[name] is not None:
+            raise loc.child(name).error(f"not allowed {reason}")
+
+
+def _mesh(values: dict[str, Any], panel: dict[str, Any], loc: Loc) -> MeshSpec:
+    """A box's mesh (``nx``, ``ny`` default ``schema.BOX_NX``, ``BOX_NY``)."""
+    _only_with(values, ("size",), loc, "for a box (`size` is for a panel with `geometry`)")
+    nx = values["nx"] or schema.BOX_NX
+    ny = values["ny"] or schema.BOX_NY
+    cells = nx * ny * values["layers"]
+    if cells > schema.MAX_CELLS:
+        raise loc.error(f"mesh too large: nx*ny*layers = {cells} cells "
+                        f"(limit {schema.MAX_CELLS})")
+    order, geometry = _orders(values, loc)
     element = values["element"] or default_element(panel["width"], panel["thickness"])
     grading = values["grading"] or default_grading(element, panel["length"], panel["width"])
-    return MeshSpec(values["nx"], values["ny"], values["layers"], order, geometry, element,
-                    grading)
+    return MeshSpec(nx, ny, values["layers"], order, geometry, element, grading)
 
 
 def _monitors(values: dict[str, Any], loc: Loc) -> dict[str, np.ndarray]:
@@ -502,14 +558,87 @@ def _monitors(values: dict[str, Any], loc: Loc) -> dict[str, np.ndarray]:
 
 
 def _panel(name: str, values: dict[str, Any], materials: dict[str, Material],
-           frames: dict[str, Frame], loc: Loc) -> Panel:
+           frames: dict[str, Frame], loc: Loc, base: Path) -> Panel:
     _reference(values["frame"], frames, "frame", loc.child("frame"))
     _reference(values["material"], materials, "material", loc.child("material"))
+    if values["geometry"] is not None:
+        return _drawn_panel(name, values, materials, loc, base)
+    _only_with(values, ("clamp", "body"), loc, "without `geometry` (a box is clamped at "
+               "x1 = 0)")
+    for key in ("length", "width", "thickness"):
+        if values[key] is None:
+            raise loc.child(key).error(f"missing required key '{key}' (or draw the panel: "
+                                       "`geometry`)")
     return Panel(name, values["frame"], values["origin"], values["rotation"],
                  values["length"], values["width"], values["thickness"],
                  materials[values["material"]], _mesh(values["mesh"], values, loc.child("mesh")),
                  _monitors(values, loc.child("monitors")), values["n_modes"],
                  Damping(**values["damping"]))
+
+
+def _child(loc: Loc, dotted: str) -> Loc:
+    for part in dotted.split("."):
+        loc = loc.child(part)
+    return loc
+
+
+@functools.lru_cache(maxsize=64)
+def _inspect(path: str, digest: str, clamp: tuple, body: str | None,
+             thickness: float | None, size: float | None, points: tuple, layers: int):
+    """``mesh.inspect_geometry`` once per drawing and keys (scenes are loaded again and
+    again by sweeps); ``digest`` keys a changed file."""
+    from flexdyn import mesh
+
+    return mesh.inspect_geometry(Path(path), clamp, body, thickness, size,
+                                 {k: np.array(p) for k, p in points}, layers)
+
+
+def _drawn_panel(name: str, values: dict[str, Any], materials: dict[str, Material],
+                 loc: Loc, base: Path) -> Panel:
+    """A panel drawn in gmsh: its keys checked against the drawing (``mesh.inspect_geometry``,
+    the errors naming the key at fault), its length scale and default monitor from it."""
+    from flexdyn.mesh import GeometryError, file_digest
+
+    _only_with(values, ("length", "width"), loc, "with `geometry` (the drawing gives the "
+               "panel's shape; its length scale is its largest distance from the clamp)")
+    mesh_values, mesh_loc = values["mesh"], loc.child("mesh")
+    _only_with(mesh_values, ("nx", "ny", "grading"), mesh_loc,
+               "with `geometry` (give `size`, the target element size)")
+    if values["clamp"] is None:
+        raise loc.child("clamp").error("missing required key 'clamp' (the physical group(s) "
+                                       "of the drawing held by the frame)")
+    path = (base / values["geometry"]).resolve()
+    points = values["monitors"] or {}
+    try:
+        digest = file_digest(path) if path.is_file() else ""
+        info = _inspect(str(path), digest, values["clamp"], values["body"],
+                        values["thickness"], mesh_values["size"],
+                        tuple((k, tuple(map(float, p))) for k, p in points.items()),
+                        mesh_values["layers"])
+    except GeometryError as err:
+        raise _child(loc, err.key).error(err.reason) from None
+    except OSError as err:
+        raise loc.child("geometry").error(f"cannot read {path}: {err.strerror or err}") \
+            from None
+    lower, upper = np.array(info.lower), np.array(info.upper)
+    extent = upper - lower
+    width = float(extent[1])
+    thickness = values["thickness"] if info.kind == "surface" else float(extent[2])
+    order, geometry_order = _orders(mesh_values, mesh_loc)
+    size = mesh_values["size"]
+    if size is None and not info.premeshed:
+        size = schema.DRAWN_SIZE_FRACTION * float(max(extent[0], extent[1]))
+    element = mesh_values["element"] or (default_element(min(extent[0], extent[1]), thickness)
+                                         if info.kind == "surface" else "solid")
+    spec = MeshSpec(None, None, mesh_values["layers"], order, geometry_order, element, 1.0,
+                    size)
+    drawing = Geometry(path, digest, values["clamp"], values["body"], info.kind,
+                       info.premeshed, str(loc), _frozen(np.array(info.far_point)),
+                       _frozen(lower), _frozen(upper))
+    monitors = values["monitors"] or {"tip": _frozen(np.array(info.far_point))}
+    return Panel(name, values["frame"], values["origin"], values["rotation"], info.length,
+                 width, thickness, materials[values["material"]], spec, monitors,
+                 values["n_modes"], Damping(**values["damping"]), drawing)
 
 
 # --- reading --------------------------------------------------------------------------
@@ -656,8 +785,9 @@ def load_scene(path: str | Path, overrides: dict | None = None) -> Scene:
         raise loc.child("panels").error("at least one panel is required")
     materials = {name: Material(name, **values) for name, values in top["materials"].items()}
     frames = _frames(top["frames"], loc.child("frames"))
-    panels = {name: _panel(name, values, materials, frames, loc.child("panels").child(name))
-              for name, values in top["panels"].items()}
+    base = Path(path).resolve().parent
+    panels = {name: _panel(name, values, materials, frames, loc.child("panels").child(name),
+                           base) for name, values in top["panels"].items()}
     return Scene(top["name"], Path(path), top["t_end"], top["dt"], top["output_dt"],
                  top["rho_inf"], top["description"], materials, frames, panels,
                  top["gravity"], top["rtol"])

@@ -42,6 +42,7 @@ KIND_DOC = {
     "expr": "expression",
     "expr3": "3 expressions",
     "points": "table of NAME = [x1, x2, x3]",
+    "names": "string or array of strings",
     "table": "inline table",
     "tables": "tables [..NAME]",
 }
@@ -179,11 +180,21 @@ FRAME = Table("[frames.NAME]", (
     "satisfy the triangle inequality",
 ))
 
+# a box panel's mesh when nx, ny are not given
+BOX_NX, BOX_NY = 8, 4
+# a drawn panel's element size when not given: this fraction of its largest in-plane extent
+DRAWN_SIZE_FRACTION = 0.1
+
 MESH = Table("[panels.NAME].mesh", (
-    Key("nx", "int", "elements along the length x1", default=8, bounds=AT_LEAST_ONE),
-    Key("ny", "int", "elements across the width x2", default=4, bounds=AT_LEAST_ONE),
-    Key("layers", "int", "element layers through the thickness x3", default=1,
-        bounds=AT_LEAST_ONE),
+    Key("nx", "int", "elements along the length x1 (boxes only)", bounds=AT_LEAST_ONE,
+        default_doc=str(BOX_NX)),
+    Key("ny", "int", "elements across the width x2 (boxes only)", bounds=AT_LEAST_ONE,
+        default_doc=str(BOX_NY)),
+    Key("size", "float", "target element size of a drawn panel (`geometry`), m; not with a "
+        ".msh file, which is meshed as given", bounds=SIZE,
+        default_doc=f"{DRAWN_SIZE_FRACTION:g} x the drawing's largest extent in x1, x2"),
+    Key("layers", "int", "element layers through the thickness x3 (boxes and surface "
+        "geometries)", default=1, bounds=AT_LEAST_ONE),
     Key("order", "int", "polynomial degree of the displacement", default=2,
         choices=(1, 2, 3, 4)),
     Key("geometry_order", "int", "polynomial degree of the hexahedra's geometry",
@@ -191,13 +202,16 @@ MESH = Table("[panels.NAME].mesh", (
     Key("element", "string", "formulation: `solid` (full Gauss integration) or `sri` "
         "(transverse shear E13, E23 on one Gauss point fewer per direction; README, "
         "\"Elements of thin panels\")", choices=ELEMENTS,
-        default_doc=f"`sri` when width >= {PLATE_WIDTH_RATIO:g} thickness, else `solid`"),
+        default_doc=f"`sri` when width >= {PLATE_WIDTH_RATIO:g} thickness (a surface "
+        "geometry: its smaller extent in x1, x2), else `solid` (and for a solid geometry)"),
     Key("grading", "float", "ratio of the longest to the shortest element along x1, "
-        "lengths in geometric progression from the clamp (1: uniform)",
+        "lengths in geometric progression from the clamp (1: uniform; boxes only)",
         bounds=Range(1.0, 1e3), default_doc=f"{PLATE_GRADING:g} for an `sri` plate (width >= {PLATE_ASPECT:g} length), "
         "else 1"),
-), doc="Structured hexahedral mesh of the panel.",
-    rules=(f"nx*ny*layers <= {MAX_CELLS} cells",))
+), doc="The panel's mesh: a structured box of hexahedra, or a drawing meshed by gmsh.",
+    rules=(f"nx*ny*layers <= {MAX_CELLS} cells; for a drawing, its area / size^2 (per layer) "
+           "or, solid, 8.5 volume / size^3 (regular tetrahedra) must not exceed it either",
+           "`nx`, `ny` and `grading` only for boxes, `size` only with `geometry`"))
 
 DAMPING = Table("[panels.NAME].damping", (
     Key("alpha", "float", "mass-proportional coefficient A, 1/s", default=0.0,
@@ -209,24 +223,43 @@ DAMPING = Table("[panels.NAME].damping", (
 
 PANEL = Table("[panels.NAME]", (
     Key("frame", "name", "the frame the panel is clamped to", required=True),
-    Key("origin", "vec3", "midpoint of the clamped edge in frame coordinates, m",
-        default=ZEROS),
+    Key("origin", "vec3", "the panel's origin in frame coordinates, m (a box's is the "
+        "midpoint of its clamped edge; a drawing's, its coordinates' origin)", default=ZEROS),
     Key("rotation", "rotation", "panel-to-frame rotation (orthonormal, det +1)",
         default=IDENTITY),
-    Key("length", "float", "length along x1, m; clamped face at x1 = 0", required=True,
-        bounds=SIZE),
-    Key("width", "float", "width along x2 (centred), m", required=True, bounds=SIZE),
-    Key("thickness", "float", "thickness along x3 (centred), m", required=True,
-        bounds=SIZE),
+    Key("length", "float", "a box's length along x1, m; clamped face at x1 = 0",
+        bounds=SIZE, default_doc="required for a box"),
+    Key("width", "float", "a box's width along x2 (centred), m", bounds=SIZE,
+        default_doc="required for a box"),
+    Key("thickness", "float", "thickness along x3 (centred), m: a box's, or the extrusion "
+        "of a surface geometry (a solid geometry's is drawn)", bounds=SIZE,
+        default_doc="required for a box and a surface geometry"),
+    Key("geometry", "string", "the panel drawn in gmsh: a .geo, .msh, .step/.stp or .brep "
+        "file, relative to the scene file, in the panel's coordinates (README, \"Panels drawn "
+        "in gmsh\"); a surface in the plane x3 = 0 is extruded through -thickness/2 <= x3 "
+        "<= thickness/2"),
+    Key("clamp", "names", "with `geometry`: the physical group(s) held by the frame, faces "
+        "of a solid or outline curves of a surface (their extruded faces)",
+        default_doc="required with `geometry`"),
+    Key("body", "string", "with `geometry`: the physical group of volumes (surfaces) that "
+        "is the panel when the drawing has several", default_doc="every volume (surface) "
+        "when it has zero or one groups"),
     Key("material", "name", "the name of a material", required=True),
     Key("mesh", "table", "mesh resolution", default={}, table=MESH),
     Key("monitors", "points", "monitored points in panel coordinates, m",
-        default_doc="tip = [length, 0, 0]"),
+        default_doc="tip = [length, 0, 0]; a drawing: its body point farthest from the clamp"),
     Key("n_modes", "int", "number of modes of the reduced model", default=10,
         bounds=Range(1.0, 2000.0)),
     Key("damping", "table", "Rayleigh damping", default={}, table=DAMPING),
-), doc="A rectangular panel, clamped at x1 = 0 to a frame.", rules=(
-    "monitors lie in the panel: 0 <= x1 <= length, |x2| <= width/2, |x3| <= thickness/2",
+), doc="A panel clamped to a frame: a rectangular box clamped at x1 = 0, or any shape "
+    "drawn in gmsh (`geometry`) clamped at its `clamp` groups.", rules=(
+    "a box has `length`, `width`, `thickness`; a drawing (`geometry`) has `clamp` and no "
+    "`length` or `width`, and `thickness` exactly when it is a surface",
+    "monitors lie in the panel: a box's in 0 <= x1 <= length, |x2| <= width/2, "
+    "|x3| <= thickness/2; a drawing's in its body",
+    "a drawn panel's `length` (the scale of the rules that use one: the range of the "
+    "linearized models, \"at rest\", the default monitor) is the largest distance of a "
+    "body point from the clamp",
 ))
 
 SCENE = Table("top level", (
@@ -267,6 +300,8 @@ def _default_doc(key: Key) -> str:
     if key.required:
         return "required"
     if key.default_doc is not None:
+        if key.default_doc.startswith("required"):
+            return key.default_doc
         return f"default {key.default_doc}"
     if key.default is None:
         return "optional"
