@@ -385,9 +385,24 @@ def _mesh_drawing(sel: _Selection, size: float | None, order: int, premeshed: bo
                 gmsh.option.setNumber("Mesh.RecombineAll", 1)
                 gmsh.option.setNumber("Mesh.RecombinationAlgorithm", 3)
             gmsh.model.mesh.generate(sel.dim)
+            if sel.dim == 2 and _has_triangles(sel.body):
+                # blossom left triangles (coarse meshes of curved outlines): mesh at twice
+                # the size and split every element into quadrangles
+                gmsh.model.mesh.clear()
+                if size is not None:
+                    gmsh.option.setNumber("Mesh.MeshSizeMax", 2 * size)
+                gmsh.option.setNumber("Mesh.SubdivisionAlgorithm", 1)
+                gmsh.model.mesh.generate(2)
         gmsh.model.mesh.setOrder(order)
     except Exception as exc:
         raise GeometryError("geometry", f"gmsh failed to mesh it: {_gmsh_error(exc)}") from None
+
+
+def _has_triangles(surfaces: list) -> bool:
+    import gmsh
+
+    return any(gmsh.model.mesh.getElementProperties(int(t))[5] == 3
+               for tag in surfaces for t in gmsh.model.mesh.getElementTypes(2, tag))
 
 
 def _nodes() -> tuple[dict, np.ndarray]:

@@ -362,3 +362,27 @@ def test_shipped_drawing_meshes_and_has_finite_modes(name, tmp_path):
     # the length scale: the largest distance of a body point from the clamp
     assert panel.length == pytest.approx(SHIPPED[name][1](geo_parameters(MESHES / name)),
                                          rel=1e-9)
+
+
+def test_coarse_curved_outline_is_split_into_quadrangles(tmp_path):
+    """At size 0.2 the blossom recombination leaves triangles by the cutout of the shipped
+    plate: the mesh is then made at twice the size and split into quadrangles (all
+    hexahedra after the extrusion; finite modes)."""
+    path = write_scene(tmp_path, textwrap.dedent(f"""\
+        name = "coarse"
+        t_end = 1.0
+        [materials.al]
+        E = 7e10
+        nu = 0.3
+        rho = 2700.0
+        [frames.hub]
+        [panels.p]
+        frame = "hub"
+        geometry = "{MESHES / 'plate_with_cutout.geo'}"
+        clamp = "root"
+        thickness = 0.005
+        material = "al"
+        mesh = {{size = 0.2}}
+        """))
+    lam = panel_modes(path, "p", 3)[0]
+    assert np.all(np.isfinite(lam)) and np.all(lam > 0)
