@@ -42,7 +42,7 @@ def plate2_system(n_modes: int):
     t = np.linspace(0, scene.t_end, 9)
     for a, b in zip(system.evaluate(t), evaluate_stacks(system.stacks(), *system.coefficients(t))):
         assert np.allclose(np.broadcast_to(a, b.shape), b, rtol=1e-12, atol=1e-12 * abs(b).max())
-    return scene, system, monitor_matrix(red, panel)[2]      # centre u3
+    return scene, system, monitor_matrix(red.monitor_modes, panel, red.n)[2]      # centre u3
 
 
 def timed(system, t_end, dt, **kw):

@@ -23,11 +23,12 @@ EXTREME = ROOT / "demos" / "extreme"
 
 
 def run_once(scene, model: str, dt: float | None, out: Path):
-    from flexdyn.run import RunOptions, run_reduced
+    from flexdyn import models
+    from flexdyn.driver import RunOptions
 
     t0 = time.perf_counter()
-    result = run_reduced(scene, RunOptions(model=model, dt=dt, out=out, plots=False,
-                                           quiet=True))
+    result = models.run(scene, RunOptions(model=model, dt=dt, out=out, plots=False,
+                                          quiet=True))
     return result.summary, time.perf_counter() - t0
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from flexdyn.full import run_full
-from flexdyn.run import RunOptions
+from flexdyn.driver import RunOptions
 from flexdyn.scene import load_scene
 
 ROOT = Path(__file__).resolve().parent.parent

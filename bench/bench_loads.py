@@ -23,12 +23,14 @@ def reduced_case(label, scene_path, n, dt, output_dt, repeats=3):
     from flexdyn.integrate import integrate
     from flexdyn.timestep.linear import prepare
     from flexdyn.reduced import ReducedSystem, response_bound
-    from flexdyn.run import RunOptions, offline_reduced, output_every
+    from flexdyn import driver, run
+    from flexdyn.driver import RunOptions, output_every
     from flexdyn.scene import load_scene
 
     scene = load_scene(scene_path)
     opts = RunOptions(model="kg", n=n, dt=dt, quiet=True)
-    reduced, _, _ = offline_reduced(scene, opts, scene.t_end)
+    setup = driver.Setup(scene.t_end, scene.rho_inf, None, Path("/dev/null"))
+    reduced = run.offline(scene, opts, setup, with_kg=True).panels
     prepare()
     every = output_every(dt, scene.t_end, output_dt)
     best = [float("inf")] * 3

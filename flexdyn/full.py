@@ -23,7 +23,6 @@ alone (empty cells after its last row); the clamp loads come from
 from __future__ import annotations
 
 import math
-import sys
 import time
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass, field, replace
@@ -44,6 +43,7 @@ from .newton import NewtonSettings, NewtonStats
 from . import driver
 from .driver import RunOptions, RunResult, check_step_count, output_every
 from .scene import Scene
+from .progress import TimeProgress
 from .stepper import AdaptivePanelStepper, LevelControl, PanelStepper
 
 
@@ -53,39 +53,6 @@ def default_full_dt(models: list[PanelModel], t_end: float, mode: int = 6) -> fl
     w_max = max((float(np.sqrt(max(solve_modes(model, mode).eigenvalues[-1], 0.0)))
                  for model in models), default=0.0)
     return default_dt(w_max, t_end)
-
-
-class _Progress:
-    def __init__(self, enabled: bool, t_end: float):
-        self.enabled = enabled and output.is_root() and sys.stderr.isatty()
-        self.t_end = t_end
-        self.start = time.perf_counter()
-        self.last = 0.0
-        self.steps = 0
-
-    def update(self, t: float, force: bool = False) -> None:
-        self.steps += 1
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        if not force and now - self.last < 0.5:
-            return
-        self.last = now
-        elapsed = now - self.start
-        rate = self.steps / elapsed if elapsed > 0 else 0.0
-        remaining = (self.t_end - t) / max(t - self.t0, 1e-300) * elapsed if t > self.t0 else 0
-        sys.stderr.write(f"\rt = {t:.4g} / {self.t_end:.4g} s, {rate:.1f} steps/s, "
-                         f"~{remaining:.0f} s left   ")
-        sys.stderr.flush()
-
-    def begin(self, t0: float) -> None:
-        self.t0 = t0
-        self.start = time.perf_counter()
-
-    def end(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
 
 
 @dataclass
@@ -310,7 +277,7 @@ def _step_all(run: FullRun, rec: _Recorder, k: int, motions: dict, k0: int) -> N
 
 
 def _march(run: FullRun, rec: _Recorder, clock: _Clock, step: int, flag: InterruptFlag,
-           progress: "_Progress", chunk: int = 256) -> int:
+           progress: "TimeProgress", chunk: int = 256) -> int:
     """Fixed steps from ``step`` to the end, with outputs and checkpoints; returns the last
     step completed. KeyboardInterrupt (after the step) when Ctrl-C was pressed."""
     dt, n_steps = run.dt, run.n_steps
@@ -335,7 +302,7 @@ def _march(run: FullRun, rec: _Recorder, clock: _Clock, step: int, flag: Interru
 
 
 def _march_adaptive(run: FullRun, rec: _Recorder, clock: _Clock, i: int, flag: InterruptFlag,
-                    progress: "_Progress") -> int:
+                    progress: "TimeProgress") -> int:
     """Error-controlled steps from output ``i`` to the end, each panel on its own between
     output times; outputs inside a longer step are interpolated. Checkpoints (and Ctrl-C)
     at the outputs that every running panel's steps end on."""
@@ -382,7 +349,7 @@ def _online(run: FullRun, step0: int) -> tuple[_Recorder, float, str, bool]:
     clock = _Clock(run, step0)
     if run.meta is None:
         rec.record(0.0)
-    progress = _Progress(not run.opts.quiet, run.t_end)
+    progress = TimeProgress(not run.opts.quiet, run.t_end)
     progress.begin(step0 * run.dt)
     reason, interrupted = "", False
     try:
@@ -454,7 +421,7 @@ def _summary(run: FullRun, rec: _Recorder, t_online: float, reason: str,
 
 
 def run_full(scene: Scene, opts: RunOptions, resume: Path | None = None) -> RunResult:
-    """Full-order nonlinear run of every panel; writes the run directory like ``run_reduced``
+    """Full-order nonlinear run of every panel; writes the run directory like ``driver.run_model``
     plus ``fields_PANEL.xdmf`` and ``checkpoint.npz`` (resume with ``resume=DIR``)."""
     comm = MPI.COMM_WORLD
     meta = None

@@ -35,7 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import NumericalError
-from .motion import MotionScalars, frame_motion, panel_motion, relative_rotation
+from .motion import (MotionScalars, frame_motion, not_finite_cause, panel_motion,
+                     relative_rotation)
 from .output import peaks
 from .scene import GROUND, Panel, Scene
 
@@ -209,16 +210,6 @@ def history_table(scene: Scene, times: np.ndarray, panels: list) -> np.ndarray:
     return np.column_stack([times] + monitors + [history_block(scene, times, clamp)])
 
 
-def finite_rows(data: np.ndarray) -> int:
-    """Number of leading rows to keep when a failed run's last rows have non-finite loads
-    (the motion that stopped the run is not finite at those output times): all but the
-    trailing non-finite rows, at least the first."""
-    n = len(data)
-    while n > 1 and not np.isfinite(data[n - 1]).all():
-        n -= 1
-    return n
-
-
 def summary_peaks(scene: Scene, columns: list[str], data: np.ndarray) -> dict:
     """summary.json's ``peaks`` (the monitor displacements, as before), ``load_peaks``
     (clamp loads and drive torques) and ``peak_drive_torque`` (per hinged frame): peak
@@ -329,7 +320,5 @@ class FullLoads:
         bad = next((n for n, v in y.items() if n not in stopped and not np.isfinite(v).all()),
                    None)
         if bad is not None:
-            raise NumericalError(bad, t, "the clamp loads are not finite: the prescribed "
-                                 "motion is not finite (NaN or Inf) at this time; check the "
-                                 "frames' expressions")
+            raise NumericalError(bad, t, "the clamp loads are not finite: " + not_finite_cause())
         return history_block(self.scene, kin, y)[0]

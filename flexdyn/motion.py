@@ -290,6 +290,14 @@ def frame_motion(scene: Scene, name: str, t: np.ndarray) -> FrameMotion:
     return motion
 
 
+def not_finite_cause(t: float | None = None) -> str:
+    """The one message of a prescribed motion that stops being finite (from ``t``, or at
+    the time of the error when None)."""
+    when = "at this time" if t is None else f"from t = {t:.6g} s"
+    return (f"the prescribed motion is not finite (NaN or Inf) {when}: check the frames' "
+            "expressions")
+
+
 def check_finite_motion(scene: Scene) -> None:
     """An InputError (exit 2) naming the first frame whose motion (rates, accelerations and
     the 12 motion scalars, whose products overflow first) is not finite at t = 0: nothing

@@ -38,9 +38,9 @@ from . import loads, output
 from .driver import (Offline, PanelTrajectory, RunOptions, Setup, n_modes,
                      output_every)
 from .errors import NumericalError
-from .motion import MotionScalars, active_scalars, panel_motion
+from .motion import MotionScalars, active_scalars, not_finite_cause, panel_motion
 from .nlbasis import BasisOptions, NonlinearBasis, nonlinear_operators
-from .reduced import RUNAWAY
+from .reduced import RUNAWAY, monitor_matrix, range_warning
 from .scene import Panel, Scene
 from .timestep.alpha import GeneralizedAlpha
 from .timestep.control import default_atol
@@ -124,9 +124,7 @@ class NonlinearPanel:
 
     def monitor_matrix(self) -> np.ndarray:
         """(3 * monitors, m): monitor displacement components (panel axes) from q."""
-        if not self.panel.monitors:
-            return np.zeros((0, self.basis.m))
-        return np.concatenate([self.basis.monitor_modes[k] for k in self.panel.monitors])
+        return monitor_matrix(self.basis.monitor_modes, self.panel, self.basis.m)
 
     def _sample(self, t: np.ndarray) -> np.ndarray:
         with np.errstate(all="ignore"):
@@ -259,8 +257,7 @@ class NonlinearPanel:
         if status == 2:
             bad = np.nonzero(~np.isfinite(grid).all(axis=1))[0]
             t_bad = gh * bad[0] if len(bad) else t_last
-            return ("the prescribed motion is not finite (NaN or Inf) from "
-                    f"t = {t_bad:.6g} s: check the frames' expressions")
+            return not_finite_cause(t_bad)
         if status == 4:
             return (definiteness + "; the nl basis, built about the undeformed panel, does "
                     "not follow a post-buckled state")
@@ -337,7 +334,7 @@ def _panel_run(scene, panel, basis, setup: Setup, times, dt, control) -> PanelTr
     block = tr.q @ system.monitor_matrix().T
     warnings = list(tr.warnings)
     if block.size and np.isfinite(block).all():
-        warnings += range_warning(panel, float(np.abs(block).max()))
+        warnings += range_warning(panel, float(np.abs(block).max()), CUBIC_RANGE, CUBIC_WHY)
     s = tr.stats
     mean = tr.t_reached / s["steps"] if s["steps"] else setup.t_end
     stepping = {"steps": s["steps"], "rejected_steps": s["rejected"],
@@ -392,16 +389,8 @@ def panel_clamp_loads(scene: Scene, panel: Panel, basis, traj: LoopResult) -> np
     return loads.clamp_loads(basis, panel, m.omega, m.scalars(), traj.q, traj.v, traj.a)
 
 
-RANGE = 0.3  # deflection / length beyond which the cubic model on its basis is stretched
-
-
-def range_warning(panel: Panel, peak: float) -> list:
-    """A warning when the monitored deflection exceeds ``RANGE`` of the panel's length: the
-    basis (modes and derivatives of the undeformed panel) and a cubic force represent
-    moderate rotations (0.19 L within 0.1 % of the full model, tests/test_nl.py), not
-    arbitrarily large ones."""
-    if peak <= RANGE * panel.length:
-        return []
-    return [f"panel {panel.name}: peak monitored displacement {peak:.3g} m is "
-            f"{100 * peak / panel.length:.0f} % of its length; the nl basis, built about the "
-            "undeformed panel, is stretched there (compare with --model full)"]
+CUBIC_RANGE = 0.3  # deflection / length beyond which the cubic model on its basis is stretched:
+# the basis (modes and derivatives of the undeformed panel) and a cubic force represent
+# moderate rotations (0.19 L within 0.1 % of the full model, tests/test_nl.py), not
+# arbitrarily large ones
+CUBIC_WHY = "the nl basis, built about the undeformed panel, is stretched there"

@@ -170,13 +170,19 @@ def response_bound(red: ReducedPanel, panel: Panel) -> float:
     return float(RUNAWAY * panel.length / max(red.mode_peak.max(), 1e-300))
 
 
-def range_warning(panel: Panel, peak: float) -> str:
-    """Say when the linearized model is used far outside its range (deflection ~ size)."""
-    if peak <= 0.1 * panel.length:
-        return ""
-    return (f"panel {panel.name}: peak monitored displacement {peak:.3g} m is "
-            f"{100 * peak / panel.length:.0f} % of its length; a model linearized in q is "
-            "outside its range there (compare with --model full)")
+LINEAR_RANGE = 0.1   # deflection / length beyond which a model linear in q is outside its range
+
+
+def range_warning(panel: Panel, peak: float, fraction: float = LINEAR_RANGE,
+                  why: str = "a model linearized in q is outside its range there") -> list:
+    """The one range warning of the reduced models: the monitored deflection exceeds
+    ``fraction`` of the panel's length, where the model (``why`` says how) stops being
+    accurate."""
+    if peak <= fraction * panel.length:
+        return []
+    return [f"panel {panel.name}: peak monitored displacement {peak:.3g} m is "
+            f"{100 * peak / panel.length:.0f} % of its length; {why} (compare with "
+            "--model full)"]
 
 
 RANGE = 1.0  # panel lengths: a linearized response beyond this has left its range
@@ -204,8 +210,9 @@ def out_of_range(red: ReducedPanel, panel: Panel, q: np.ndarray,
     return j, what
 
 
-def monitor_matrix(red: ReducedPanel, panel: Panel) -> np.ndarray:
-    """(3 * monitors, n): monitor displacement components (panel axes) from q."""
+def monitor_matrix(monitor_modes: dict, panel: Panel, size: int) -> np.ndarray:
+    """(3 * monitors, size): monitor displacement components (panel axes) from the ``size``
+    coordinates of a basis whose values at the monitors are ``monitor_modes``."""
     if not panel.monitors:
-        return np.zeros((0, red.n))
-    return np.concatenate([red.monitor_modes[m] for m in panel.monitors])
+        return np.zeros((0, size))
+    return np.concatenate([monitor_modes[m] for m in panel.monitors])

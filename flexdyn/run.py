@@ -18,7 +18,7 @@ from .driver import (Offline, PanelTrajectory, RunOptions, Setup, check_step_cou
 from .errors import NumericalError
 from .fields import write_modal
 from .integrate import integrate
-from .motion import active_scalars
+from .motion import active_scalars, not_finite_cause
 from .reduce import reduced_operators
 from .reduced import (ReducedSystem, default_dt, definiteness, monitor_matrix,
                       out_of_range, range_warning, response_bound)
@@ -84,8 +84,7 @@ def _failure_reason(system: ReducedSystem, panel, traj, message: str) -> str:
             motion_ok = all(np.isfinite(m).all() for m in system.motion_scalars(
                 np.array([traj.final.t, t_bad])))
         if not motion_ok:
-            cause = ("the prescribed motion is not finite (NaN or Inf) from "
-                     f"t = {t_bad:.6g} s: check the frames' expressions")
+            cause = not_finite_cause(t_bad)
         return str(NumericalError(panel.name, float(traj.final.t), cause))
     return message or (f"panel {panel.name}: response grows without bound ({cause}) "
                        "although the effective stiffness stays definite")
@@ -109,7 +108,7 @@ def integrate_panel(scene: Scene, panel, red, t_end: float, dt: float, rho_inf: 
     atol = default_atol(rtol, panel.length, red.mode_peak.max()) if rtol else None
     traj = integrate(system, t_end, dt, rho_inf=rho_inf, output_every=every,
                      bound=response_bound(red, panel), rtol=rtol, atol=atol)
-    block = traj.d @ monitor_matrix(red, panel).T
+    block = traj.d @ monitor_matrix(red.monitor_modes, panel, red.n).T
     keep = traj.step % every == 0                # rows on the output grid, the last step
     keep[-1] = traj.completed or (keep[-1] and traj.stop != "bound")  # when reached,
     #                                            never a step that ran away
@@ -126,8 +125,7 @@ def integrate_panel(scene: Scene, panel, red, t_end: float, dt: float, rho_inf: 
                   f"q: {what}, more than the panel's length {panel.length:g} m, at "
                   f"t = {traj.t[j]:.4g} s")
     elif stable and block.size and np.isfinite(block).all():
-        warning = range_warning(panel, float(np.abs(block).max()))
-        warnings += [warning] if warning else []
+        warnings += range_warning(panel, float(np.abs(block).max()))
     clamp = loads.reduced_clamp_loads(system, traj.t, traj.d, traj.v)
     bad = np.nonzero(~np.isfinite(clamp).all(axis=1))[0]
     if len(bad) and not traj.completed:     # the motion that stopped the run spoils the

@@ -310,7 +310,7 @@ def test_spinup_beam_kg_real_operators(tmp_path):
     for a, b in zip(system.evaluate(t), evaluate_stacks(system.stacks(), *system.coefficients(t))):
         np.testing.assert_allclose(np.broadcast_to(a, b.shape), b, rtol=1e-12,
                                    atol=1e-12 * np.abs(b).max())
-    tip = monitor_matrix(red, panel)
+    tip = monitor_matrix(red.monitor_modes, panel, red.n)
     fixed = integrate(system, 3.0, 2.5e-5, output_every=40)
     rtol = 1e-4
     tr = integrate(system, 3.0, 1e-3, rtol=rtol)

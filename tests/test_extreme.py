@@ -104,8 +104,10 @@ def test_violent_spinup(tmp_path):
     # bounded (no runaway), though far outside the linearized range: it must say so
     assert_bounded(status, s, h, limit=2 * 10.0)
     assert any("outside its range" in w for w in s["warnings"])
-    late = h["t"] > 5.0
-    assert np.abs(h["beam.tip.u2"][late]).max() < s["peaks"]["beam.tip.u2"]["value"]
+    late, early = h["t"] > 5.0, (h["t"] > 0.5) & (h["t"] <= 5.0)
+    u2 = np.abs(h["beam.tip.u2"])                 # the oscillation is held: it does not grow
+    assert u2[late].max() <= 1.001 * u2[early].max()
+    assert u2.max() == pytest.approx(s["peaks"]["beam.tip.u2"]["value"], rel=1e-10)
     status, s, _ = run(path, tmp_path / "linear", "--model", "linear")
     assert_linear_reported_unstable(status, s, "beam")
 

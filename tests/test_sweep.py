@@ -172,7 +172,7 @@ def _stacked(red, scene, panel):
 
 
 def _run_result(scene, red, panel, tr, wall, out):
-    """A RunResult of an integrated panel (its tip history), as run_reduced makes it."""
+    """A RunResult of an integrated panel (its tip history), as the modal model makes it."""
     from flexdyn.output import monitor_columns
     from flexdyn.reduced import monitor_matrix
     from flexdyn.driver import RunResult
@@ -182,7 +182,7 @@ def _run_result(scene, red, panel, tr, wall, out):
                "panels": {panel.name: {"stable": tr.completed, "reason": tr.reason,
                                        "t_reached": float(tr.t[-1])}},
                "steps": tr.accepted, "rejected": tr.rejected}
-    history = np.column_stack([tr.t, tr.d @ monitor_matrix(red, panel).T])
+    history = np.column_stack([tr.t, tr.d @ monitor_matrix(red.monitor_modes, panel, red.n).T])
     return RunResult(summary, Path(out), 0, monitor_columns(scene.panels.values()), history)
 
 
@@ -254,13 +254,14 @@ def test_rtol_sweep_real_kg(tmp_path):
     assert result["sweep"]["reference"]["rtol"] == pytest.approx(1e-6)
 
 
-def test_dt_sweep_through_run_reduced(tmp_path):
-    """Fixed steps through the real run driver (run_reduced): kg, n = 4, dt 4e-3..1e-3
+def test_dt_sweep_through_the_run_driver(tmp_path):
+    """Fixed steps through the real run driver (models.run): kg, n = 4, dt 4e-3..1e-3
     against dt / 4: the error falls as dt^2 (generalized-alpha's order), the report names
     the cheapest step under each threshold, and error_vs_runtime.png is written."""
     from conftest import beam_scene, write_scene
     from flexdyn.compare import make_report, reduced_entry
-    from flexdyn.run import RunOptions, run_reduced
+    from flexdyn import models
+    from flexdyn.driver import RunOptions
     from flexdyn.scene import load_scene
     from flexdyn.sweepplot import plot_pareto
 
@@ -269,8 +270,8 @@ def test_dt_sweep_through_run_reduced(tmp_path):
     grid = configurations(["kg"], [4], dts=dts)
     reference = reference_settings(dts=dts)
     base = dict(model="kg", n=4, output_dt=4e-3, plots=False, quiet=True)
-    ref = run_reduced(scene, RunOptions(dt=reference.dt, out=tmp_path / "ref", **base))
-    result = run_sweep(scene, lambda c: reduced_entry(scene, run_reduced(
+    ref = models.run(scene, RunOptions(dt=reference.dt, out=tmp_path / "ref", **base))
+    result = run_sweep(scene, lambda c: reduced_entry(scene, models.run(
         scene, RunOptions(dt=c.dt, out=tmp_path / c.name, **base)), ref, c.n), reference, grid)
     entries = result["entries"]
     errors = [main_error(e) for e in entries]
