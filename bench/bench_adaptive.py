@@ -3,7 +3,7 @@
 The scene (``demos/paper_two_plates/plate2.toml``): plate 2 of the paper, 2.0 m x 1.2 m x 2 mm aluminium, clamped
 along its 1.2 m edge to a hub turning about that edge's line (the panel's x2 axis) at
 theta_dot = 0.1 (t - (20/pi) sin(pi t/20)) rad/s over 80 s (FORMULATION.md, the default
-reading), 20 modes. The operators come from ``flexdyn.reduce.reduced_operators`` (cached
+reading), 20 modes. The operators come from ``flexdyn.models.modal_operators.reduced_operators`` (cached
 after the first run under $FLEXDYN_CACHE_DIR). Errors are the relative L2 error of the
 centre point's deflection u3 over the history at the output times (every 0.05 s), against a
 fixed-step run at dt = 1e-4.
@@ -20,12 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
-from flexdyn.integrate import evaluate_stacks, integrate
+from flexdyn.timestep.integrate import evaluate_stacks, integrate
 from flexdyn.timestep.linear import prepare
-from flexdyn.motion import active_scalars
-from flexdyn.reduce import reduced_operators
-from flexdyn.reduced import ReducedSystem, monitor_matrix
-from flexdyn.scene import load_scene
+from flexdyn.kinematics.motion import active_scalars
+from flexdyn.models.modal_operators import reduced_operators
+from flexdyn.models.modal_system import ReducedSystem, monitor_matrix
+from flexdyn.input.scene import load_scene
 
 SCENE = Path(__file__).resolve().parent.parent / "demos" / "paper_two_plates" / "plate2.toml"
 

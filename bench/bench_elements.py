@@ -38,7 +38,7 @@ CONFIGS = (
 
 
 def linear_row(order, element, grading, nx, ny, reference) -> dict:
-    from flexdyn.modes import solve_modes
+    from flexdyn.fem.modes import solve_modes
 
     t0 = time.perf_counter()
     model = plate_model(nx=nx, ny=ny, order=order, element=element, grading=grading)
@@ -54,8 +54,8 @@ def linear_row(order, element, grading, nx, ny, reference) -> dict:
 def dynamic_row(order, element, grading, nx, ny) -> dict:
     """Peak centre u3 over 0-25 s in kg and full, and full's time per step."""
     from flexdyn import models
-    from flexdyn.driver import RunOptions
-    from flexdyn.scene import load_scene
+    from flexdyn.models.driver import RunOptions
+    from flexdyn.input.scene import load_scene
 
     keys = {"nx": nx, "ny": ny, "order": order, "element": element, "grading": grading}
     scene = load_scene(PLATE2, {f"panels.plate2.mesh.{k}": v for k, v in keys.items()})

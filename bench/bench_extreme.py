@@ -24,7 +24,7 @@ EXTREME = ROOT / "demos" / "extreme"
 
 def run_once(scene, model: str, dt: float | None, out: Path):
     from flexdyn import models
-    from flexdyn.driver import RunOptions
+    from flexdyn.models.driver import RunOptions
 
     t0 = time.perf_counter()
     result = models.run(scene, RunOptions(model=model, dt=dt, out=out, plots=False,
@@ -38,7 +38,7 @@ def main_component(summary: dict) -> str:
 
 def bench(scene_path: Path, model: str, work: Path, tol: float, factor: int) -> dict:
     from flexdyn.errors import FlexdynError
-    from flexdyn.scene import load_scene
+    from flexdyn.input.scene import load_scene
 
     scene = load_scene(scene_path)
     row = {"scene": scene_path.stem, "model": model}

@@ -17,12 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-from flexdyn.fullproblem import motion_at as _motion_at
-from flexdyn.newton import NewtonSettings
-from flexdyn.stepper import PanelStepper
+from flexdyn.fem.dynamic_problem import motion_at as _motion_at
+from flexdyn.fem.newton import NewtonSettings
+from flexdyn.models.full_steps import PanelStepper
 from flexdyn.timestep.alpha import GeneralizedAlpha
-from flexdyn.modes import build_panel_model
-from flexdyn.scene import load_scene
+from flexdyn.fem.modes import build_panel_model
+from flexdyn.input.scene import load_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from flexdyn.full import run_full
-from flexdyn.driver import RunOptions
-from flexdyn.scene import load_scene
+from flexdyn.models.full import run_full
+from flexdyn.models.driver import RunOptions
+from flexdyn.input.scene import load_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "demos" / "paper_two_plates" / "scene.toml"

@@ -74,12 +74,12 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="a NewtonSettings field (e.g. refactor_after=6), repeatable")
     args = ap.parse_args()
-    from flexdyn.fullproblem import motion_at
+    from flexdyn.fem.dynamic_problem import motion_at
     from flexdyn.timestep.alpha import GeneralizedAlpha
-    from flexdyn.modes import MonitorProbe, build_panel_model
-    from flexdyn.newton import NewtonSettings
-    from flexdyn.scene import load_scene
-    from flexdyn.stepper import PanelStepper
+    from flexdyn.fem.modes import MonitorProbe, build_panel_model
+    from flexdyn.fem.newton import NewtonSettings
+    from flexdyn.input.scene import load_scene
+    from flexdyn.models.full_steps import PanelStepper
 
     nx, ny = (int(v) for v in args.mesh.split("x"))
     scene = load_scene(SCENE)

@@ -34,7 +34,7 @@ PARTS = (
 
 def profile_run(scene, fields: bool, out: Path, t_end: float, dt: float) -> tuple[float, dict]:
     from flexdyn import models
-    from flexdyn.driver import RunOptions
+    from flexdyn.models.driver import RunOptions
 
     opts = RunOptions(model="full", dt=dt, t_end=t_end, out=out, quiet=True, plots=False,
                       fields=fields, output_dt=dt)
@@ -62,7 +62,7 @@ def main() -> None:
     ap.add_argument("--mesh", default="10x6")
     ap.add_argument("--dt", type=float, default=0.01, help="step and output interval (s)")
     args = ap.parse_args()
-    from flexdyn.scene import load_scene
+    from flexdyn.input.scene import load_scene
 
     nx, ny = (int(x) for x in args.mesh.split("x"))
     scene = load_scene(SCENE)

@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from flexdyn.integrate import Stacks, integrate
+from flexdyn.timestep.integrate import Stacks, integrate
 
 
 class SpinUpSystem:

@@ -47,7 +47,7 @@ FLAGS = {
 
 
 def _panel(mesh: str):
-    from flexdyn.scene import load_scene
+    from flexdyn.input.scene import load_scene
     nx, ny, order = (int(v) for v in mesh.split("x"))
     scene = load_scene(SCENE, overrides={"panels.plate2.mesh.nx": nx,
                                          "panels.plate2.mesh.ny": ny,
@@ -59,10 +59,10 @@ def assembly(mesh: str, names: list[str], reps: int, inner: int) -> None:
     import numpy as np
     from dolfinx import fem
 
-    from flexdyn import compat
-    from flexdyn.fullproblem import GeneralizedAlphaProblem, motion_at
+    from flexdyn.fem import compat
+    from flexdyn.fem.dynamic_problem import GeneralizedAlphaProblem, motion_at
     from flexdyn.timestep.alpha import GeneralizedAlpha
-    from flexdyn.modes import build_panel_model
+    from flexdyn.fem.modes import build_panel_model
 
     scene, panel = _panel(mesh)
     model = build_panel_model(panel)
@@ -127,11 +127,11 @@ def step_worker(mesh: str, name: str, t_end: float) -> dict:
     import numpy as np
     from dolfinx import fem
 
-    from flexdyn import compat
-    from flexdyn.fullproblem import motion_at
+    from flexdyn.fem import compat
+    from flexdyn.fem.dynamic_problem import motion_at
     from flexdyn.timestep.alpha import GeneralizedAlpha
-    from flexdyn.modes import MonitorProbe, build_panel_model
-    from flexdyn.stepper import PanelStepper
+    from flexdyn.fem.modes import MonitorProbe, build_panel_model
+    from flexdyn.models.full_steps import PanelStepper
 
     jp = {"cffi_extra_compile_args": FLAGS[name]}
     compat.compile_form = lambda form: fem.form(form, jit_params=jp)

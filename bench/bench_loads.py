@@ -19,13 +19,13 @@ sys.path.insert(0, str(ROOT))
 
 def reduced_case(label, scene_path, n, dt, output_dt, repeats=3):
     """Best-of time of the integration and of the loads of every panel of a scene."""
-    from flexdyn import loads
-    from flexdyn.integrate import integrate
+    from flexdyn.kinematics import loads
+    from flexdyn.timestep.integrate import integrate
     from flexdyn.timestep.linear import prepare
-    from flexdyn.reduced import ReducedSystem, response_bound
-    from flexdyn import driver, run
-    from flexdyn.driver import RunOptions, output_every
-    from flexdyn.scene import load_scene
+    from flexdyn.models.modal_system import ReducedSystem, response_bound
+    from flexdyn.models import driver, modal as run
+    from flexdyn.models.driver import RunOptions, output_every
+    from flexdyn.input.scene import load_scene
 
     scene = load_scene(scene_path)
     opts = RunOptions(model="kg", n=n, dt=dt, quiet=True)
@@ -58,10 +58,10 @@ def reduced_case(label, scene_path, n, dt, output_dt, repeats=3):
 
 def full_case(scene_path, t_end=2.0):
     """Mean time of a full-model load row against a full-model step (output every step)."""
-    from flexdyn import loads
-    from flexdyn.full import run_full
-    from flexdyn.driver import RunOptions
-    from flexdyn.scene import load_scene
+    from flexdyn.kinematics import loads
+    from flexdyn.models.full import run_full
+    from flexdyn.models.driver import RunOptions
+    from flexdyn.input.scene import load_scene
 
     spent = {"rows": 0, "time": 0.0}
     original = loads.FullLoads.row

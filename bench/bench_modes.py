@@ -13,9 +13,9 @@ import tempfile
 CHILD = r"""
 import json, resource, sys, time, os
 import numpy as np
-from flexdyn.scene import load_scene
-from flexdyn.mesh import write_mesh
-from flexdyn.modes import build_panel_model, solve_modes
+from flexdyn.input.scene import load_scene
+from flexdyn.fem.mesh import write_mesh
+from flexdyn.fem.modes import build_panel_model, solve_modes
 scene = load_scene(sys.argv[1])
 panel = scene.panels["plate1"]
 t0 = time.perf_counter(); write_mesh(panel, force=True); t_mesh = time.perf_counter() - t0

@@ -31,14 +31,14 @@ PLATE2 = DEMOS / "paper_two_plates" / "plate2.toml"
 
 
 def scene(path: Path, **overrides):
-    from flexdyn.scene import load_scene
+    from flexdyn.input.scene import load_scene
 
     return load_scene(path, overrides=overrides)
 
 
 def run(sc, model: str, out: Path, **kw):
     from flexdyn import models
-    from flexdyn.driver import RunOptions
+    from flexdyn.models.driver import RunOptions
 
     return models.run(sc, RunOptions(model=model, out=out, quiet=True, plots=False, **kw))
 
@@ -55,8 +55,8 @@ def errors(res, ref, columns) -> dict:
 
 
 def offline() -> None:
-    from flexdyn.motion import active_scalars
-    from flexdyn.nlbasis import nonlinear_operators
+    from flexdyn.kinematics.motion import active_scalars
+    from flexdyn.models.nl_basis import nonlinear_operators
 
     sc = scene(PLATE2)
     panel = sc.panels["plate2"]

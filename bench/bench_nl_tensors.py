@@ -34,10 +34,10 @@ CASES = [
 def basis_vectors(path: Path, name: str, overrides: dict):
     """The model and the nl basis of ``build_basis`` (modes, static corrections, modal
     derivatives, M-orthonormalized) of one panel of a scene."""
-    from flexdyn import nlbasis
-    from flexdyn.modes import build_panel_model, solve_modes
-    from flexdyn.motion import active_scalars
-    from flexdyn.scene import load_scene
+    from flexdyn.models import nl_basis as nlbasis
+    from flexdyn.fem.modes import build_panel_model, solve_modes
+    from flexdyn.kinematics.motion import active_scalars
+    from flexdyn.input.scene import load_scene
 
     scene = load_scene(path, overrides=overrides)
     panel = scene.panels[name]
@@ -56,7 +56,7 @@ def assembled_tensors(model, vectors: list) -> tuple[np.ndarray, np.ndarray]:
     import ufl
     from mpi4py import MPI
 
-    from flexdyn import compat, forms
+    from flexdyn.fem import compat, forms
 
     f, m = model.forms, len(vectors)
     dirs = [compat.function(model.V) for _ in range(3)]
@@ -85,7 +85,7 @@ def assembled_tensors(model, vectors: list) -> tuple[np.ndarray, np.ndarray]:
 
 def product_flops(model, m: int) -> float:
     """Multiply-adds of the new path's products L H^T and H H^T (syrk: half of it)."""
-    from flexdyn import nlbasis
+    from flexdyn.models import nl_basis as nlbasis
 
     mesh = model.V.mesh
     cells = mesh.comm.allreduce(mesh.topology.index_map(3).size_local)
@@ -103,8 +103,8 @@ def timed(fn, *args):
 
 
 def main(skip_old: bool) -> None:
-    from flexdyn.mesh import mesh_text
-    from flexdyn.nlbasis import internal_force_tensors
+    from flexdyn.fem.mesh import mesh_text
+    from flexdyn.models.nl_basis import internal_force_tensors
 
     for label, path, name, overrides in CASES:
         model, vectors = basis_vectors(path, name, overrides)

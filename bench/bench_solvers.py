@@ -70,12 +70,12 @@ def run_case(nx: int, ny: int, method: str, steps: int, dt: float = 1e-3) -> dic
     import numpy as np
     from mpi4py import MPI
 
-    from flexdyn import compat
-    from flexdyn.fullproblem import motion_at
+    from flexdyn.fem import compat
+    from flexdyn.fem.dynamic_problem import motion_at
     from flexdyn.timestep.alpha import GeneralizedAlpha
-    from flexdyn.modes import build_panel_model
-    from flexdyn.scene import load_scene
-    from flexdyn.stepper import PanelStepper
+    from flexdyn.fem.modes import build_panel_model
+    from flexdyn.input.scene import load_scene
+    from flexdyn.models.full_steps import PanelStepper
 
     comm = MPI.COMM_WORLD
     scene = load_scene(SCENE)

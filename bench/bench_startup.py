@@ -1,7 +1,7 @@
 """Benchmark: start-up of a cached reduced run (issue 13 item 5; goal: whole process < 1 s).
 
 Prints, each the median of REPEAT fresh processes after one run that fills the caches:
-- loading the spin-up beam's cached kg operators (``import flexdyn.reduce`` +
+- loading the spin-up beam's cached kg operators (``import flexdyn.models.modal_operators`` +
   ``reduced_operators``), and which of the finite-element stack it imported;
 - the compiled step loops' load (``timestep.linear.prepare``, numba's on-disk cache);
 - the whole process ``flexdyn run demos/spinup_beam/scene.toml --model kg --no-plots``.
@@ -22,9 +22,9 @@ HEAVY = ("dolfinx", "mpi4py.MPI", "petsc4py.PETSc", "slepc4py.SLEPc", "gmsh", "u
 LOAD = """
 import sys, time
 t0 = time.perf_counter()
-from flexdyn.motion import active_scalars
-from flexdyn.reduce import reduced_operators
-from flexdyn.scene import load_scene
+from flexdyn.kinematics.motion import active_scalars
+from flexdyn.models.modal_operators import reduced_operators
+from flexdyn.input.scene import load_scene
 scene = load_scene(sys.argv[1])
 panel = scene.panels["beam"]
 red = reduced_operators(panel, panel.n_modes, active_scalars(scene, panel, scene.t_end))

@@ -11,7 +11,7 @@ round-off eps |phi|^T |K| |phi| / lambda of each. Measured (2026-12):
 - T^T K T of the assembled K (Legendre coefficients through the thickness, MatPtAP):
   still -22 % .. +49 % at 1e-4, x50 .. x250 at 1e-5, for the same reason.
 - K split in K_r (no E33) + K_33, T^T K_r T + Z T^T K_33 T Z (Z: zero the mean-w rows;
-  flexdyn/thickness.py): sri within 0.003 / 0.003 / 0.023 / 0.084 % at 1e-4 and
+  flexdyn/fem/thickness.py): sri within 0.003 / 0.003 / 0.023 / 0.084 % at 1e-4 and
   0.13 % / 0.004 % / 0.02 / 0.08 % at 1e-5; solid +0.05 / +0.34 / +0.81 / +1.5 % at both
   (its shear locking, not round-off). Scaling the coefficients by (t/2)^k: no gain.
 
@@ -28,10 +28,10 @@ import ufl
 from petsc4py import PETSc
 from slepc4py import SLEPc
 
-from flexdyn import compat
-from flexdyn.forms import stress_work
-from flexdyn.modes import build_panel_model
-from flexdyn.scene import load_scene
+from flexdyn.fem import compat
+from flexdyn.fem.forms import stress_work
+from flexdyn.fem.modes import build_panel_model
+from flexdyn.input.scene import load_scene
 
 BL2 = np.array([3.5160, 22.0345, 61.6972, 120.902])
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import FlexdynError, InputError
+from flexdyn.errors import FlexdynError, InputError
 
 EXAMPLES = {
     "mesh": "flexdyn mesh demos/paper_two_plates/scene.toml",
@@ -31,7 +31,7 @@ EXAMPLES = {
 
 
 def _rank() -> int:
-    from .output import world  # no mpi4py import in a serial run
+    from flexdyn.output import world
 
     return world().rank
 
@@ -96,7 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _run_arguments(p: argparse.ArgumentParser) -> None:
     """``flexdyn run``'s options; the model choices are the registry's."""
-    from . import models
+    from flexdyn import models
 
     p.add_argument("--model", choices=models.names(), default=None,
                    help="; ".join(f"{m.name}: {m.description}" for m in models.REGISTRY.values())
@@ -123,7 +123,7 @@ def _run_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _solver_argument(p: argparse.ArgumentParser) -> None:
-    from .schema import SOLVER_METHODS
+    from flexdyn.input.schema import SOLVER_METHODS
 
     p.add_argument("--solver", choices=SOLVER_METHODS, default="auto",
                    help="finite-element linear solves (full model's Newton steps, modal and "
@@ -134,7 +134,7 @@ def _solver_argument(p: argparse.ArgumentParser) -> None:
 
 def _model_options(p: argparse.ArgumentParser) -> None:
     """The options the registered models declare (``models.ModelOption``)."""
-    from . import models
+    from flexdyn import models
 
     for o in models.all_options():
         p.add_argument(o.flag, dest=o.name, type=o.parse, default=None, metavar=o.metavar,
@@ -143,14 +143,14 @@ def _model_options(p: argparse.ArgumentParser) -> None:
 
 def model_options(args) -> dict:
     """``RunOptions.model_options`` from the parsed arguments."""
-    from . import models
+    from flexdyn import models
 
     return {o.name: getattr(args, o.name, None) for o in models.all_options()}
 
 
 def _other_commands(command) -> None:
     """campbell, compare, check, render, init."""
-    from . import models
+    from flexdyn import models
 
     p = command("campbell", "natural frequencies against steady spin rate, of the models "
                 "linear in q (kg, or linear with --linear); nl and full have no fixed modal "
@@ -173,7 +173,7 @@ def _other_commands(command) -> None:
 
 
 def _compare_and_check(command) -> None:
-    from . import models
+    from flexdyn import models
 
     p = command("compare", "reduced models against the full-order reference: error and cost")
     p.add_argument("--models", default="linear,kg,full",
@@ -206,7 +206,7 @@ def _compare_and_check(command) -> None:
 
 
 def _converge_arguments(command) -> None:
-    from . import models
+    from flexdyn import models
 
     p = command("converge", "one model on meshes refined by 2 (every panel's nx and ny): "
                 "observed order, Richardson-extrapolated value and each level's estimated "
@@ -260,7 +260,7 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def cmd_render(args) -> int:
-    from .render import render
+    from flexdyn.reports.render import render
 
     out = args.out or args.run_dir / "render.png"
     if _rank() == 0:
@@ -272,9 +272,9 @@ def cmd_render(args) -> int:
 
 
 def cmd_init(args) -> int:
-    from .template import write_template
+    from flexdyn.input.template import write_template
 
-    from .output import world
+    from flexdyn.output import world
 
     error, path = None, None
     if _rank() == 0:  # one writer under mpirun
@@ -290,7 +290,7 @@ def cmd_init(args) -> int:
 
 
 def cmd_check(args, scene) -> int:
-    from .check import check_scene, format_report
+    from flexdyn.reports.check import check_scene, format_report
 
     report = check_scene(scene, n=args.n, use_cache=not args.no_cache, dt=args.dt or scene.dt,
                          model_options=model_options(args), solver=args.solver)
@@ -299,8 +299,8 @@ def cmd_check(args, scene) -> int:
 
 
 def cmd_compare(args, scene) -> int:
-    from . import models as registry
-    from .compare import compare
+    from flexdyn import models as registry
+    from flexdyn.reports.compare import compare
 
     models = [m.strip() for m in args.models.split(",") if m.strip()]
     if not models:
@@ -313,20 +313,20 @@ def cmd_compare(args, scene) -> int:
             raise ValueError
     except ValueError:
         raise InputError("--modes", "expected positive whole numbers, comma-separated")
-    from .sweep import parse_values
+    from flexdyn.reports.sweep import parse_values
     rtols = parse_values(args.rtol, "--rtol") if args.rtol is not None else None
     out = args.out or Path("results") / f"{scene.name}-compare"
     options = dict(t_end=args.t_end, dt=args.dt, rtols=rtols, use_cache=not args.no_cache,
                    quiet=args.quiet or args.json, solver=args.solver)
     if args.meshes is not None:
-        from .meshsweep import compare_meshes, parse_meshes
+        from flexdyn.reports.mesh_sweep import compare_meshes, parse_meshes
         report = compare_meshes(scene, parse_meshes(args.meshes), models, counts, out, **options)
     else:
         report = compare(scene, models, counts, out, **options)
     if args.json:
         say(json.dumps(report, indent=2))
     else:
-        from .compare import report_markdown
+        from flexdyn.reports.compare import report_markdown
         if args.meshes is None:
             say(report_markdown(report))
         elif _rank() == 0:
@@ -337,8 +337,8 @@ def cmd_compare(args, scene) -> int:
 
 
 def cmd_converge(args, scene) -> int:
-    from . import models
-    from .converge import converge, parse_levels, report_markdown
+    from flexdyn import models
+    from flexdyn.reports.converge import converge, parse_levels, report_markdown
 
     levels = parse_levels(args.levels)
     model = models.get(args.model or models.reference().name, "--model").name
@@ -356,7 +356,7 @@ def cmd_converge(args, scene) -> int:
 
 
 def cmd_mesh(args, scene) -> int:
-    from .mesh import write_mesh
+    from flexdyn.fem.mesh import write_mesh
 
     if _rank() == 0:
         for panel in scene.panels.values():
@@ -366,7 +366,7 @@ def cmd_mesh(args, scene) -> int:
 
 
 def cmd_modes(args, scene) -> int:
-    from .modes import build_panel_model, solve_modes
+    from flexdyn.fem.modes import build_panel_model, solve_modes
 
     result = {}
     for panel in scene.panels.values():
@@ -394,8 +394,8 @@ def cmd_modes(args, scene) -> int:
 
 
 def cmd_run(args, scene) -> int:
-    from . import models
-    from .driver import RunOptions
+    from flexdyn import models
+    from flexdyn.models.driver import RunOptions
 
     if args.rho_inf is not None and not 0 <= args.rho_inf <= 1:
         raise InputError("--rho-inf", "must lie in [0, 1]")
@@ -423,9 +423,9 @@ def cmd_run(args, scene) -> int:
 
 
 def cmd_campbell(args, scene) -> int:
-    from .campbell import campbell, needed_cases, parse_speeds
-    from .reduce import reduced_operators
-    from .viz import plot_campbell
+    from flexdyn.reports.campbell import campbell, needed_cases, parse_speeds
+    from flexdyn.models.modal_operators import reduced_operators
+    from flexdyn.reports.viz import plot_campbell
 
     panel = scene.panels.get(args.panel)
     if panel is None:
@@ -473,7 +473,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        from .scene import load_scene
+        from flexdyn.input.scene import load_scene
 
         if args.command in SCENELESS:
             status = COMMANDS[args.command](args)
@@ -482,7 +482,7 @@ def main(argv: list[str] | None = None) -> int:
             status = COMMANDS[args.command](args, scene)
     except FlexdynError as exc:
         if isinstance(exc, InputError):
-            from .output import discard_unused_dirs
+            from flexdyn.output import discard_unused_dirs
             discard_unused_dirs()
         if _rank() == 0:
             print(f"flexdyn: error: {exc}", file=sys.stderr, flush=True)

@@ -18,7 +18,7 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from .errors import InputError
+from flexdyn.errors import InputError
 
 # set by every MPI launcher we know (Open MPI, MPICH/Hydra, Intel MPI, PMIx, Slurm's PMI)
 LAUNCHER_ENV = ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMI_RANK", "PMIX_RANK", "MPI_LOCALNRANKS")

@@ -9,7 +9,7 @@ import time
 
 def _shown(enabled: bool) -> bool:
     """The one rule: asked for, on a terminal, on rank 0."""
-    from .output import world
+    from flexdyn.output import world
 
     return enabled and sys.stderr.isatty() and world().rank == 0
 

@@ -1,4 +1,4 @@
-"""Error-controlled generalized-alpha steps (flexdyn.integrate, ``rtol``; FORMULATION.md
+"""Error-controlled generalized-alpha steps (flexdyn.timestep.integrate, ``rtol``; FORMULATION.md
 section 9) against closed forms, solve_ivp, fixed-step runs and a 1D beam model of the
 paper's plate 2."""
 
@@ -7,7 +7,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from flexdyn.integrate import Stacks, evaluate_stacks, integrate
+from flexdyn.timestep.integrate import Stacks, evaluate_stacks, integrate
 from flexdyn.timestep.grid import State
 from flexdyn.timestep.table import coefficient_table
 
@@ -286,7 +286,7 @@ def test_rtol_input_errors():
 def stacked_reduced(red, scene, panel):
     """The kg ReducedSystem, which is a StackedSystem (reduced.py: K = diag(lambda) + sum
     alpha_k S_k + sum_c s_c (W_c + K_G^c), C = sum omega_k G_k + D, Q = sum s_c Q_c)."""
-    from flexdyn.reduced import ReducedSystem
+    from flexdyn.models.modal_system import ReducedSystem
 
     return ReducedSystem(red, scene, panel, with_kg=True)
 
@@ -296,10 +296,10 @@ def test_spinup_beam_kg_real_operators(tmp_path):
     alpha and omega^2 terms, K_G): the stacks reproduce ``evaluate``; the error-controlled
     tip history matches a fixed-step run at dt = 2.5e-5 within the tolerance."""
     from conftest import beam_scene, write_scene
-    from flexdyn.motion import active_scalars
-    from flexdyn.reduce import reduced_operators
-    from flexdyn.reduced import monitor_matrix
-    from flexdyn.scene import load_scene
+    from flexdyn.kinematics.motion import active_scalars
+    from flexdyn.models.modal_operators import reduced_operators
+    from flexdyn.models.modal_system import monitor_matrix
+    from flexdyn.input.scene import load_scene
 
     scene = load_scene(write_scene(tmp_path, beam_scene(nx=12, n_modes=6, t_end=3.0,
                                                         rate="spinup(30, 1.5)")))

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from conftest import beam_scene, run_cli, write_scene
-from flexdyn.convergence import estimate, l2_norm, observed_order, richardson
+from flexdyn.reports.convergence import estimate, l2_norm, observed_order, richardson
 
 
 @pytest.mark.parametrize("order", [2, 3])

@@ -20,8 +20,8 @@ A, B, H, E, NU, RHO = 2.0, 1.2, 0.002, 7.0e10, 0.3, 2766.0
 def plate_model(**mesh):
     """The finite-element model of plate 2 on 10 x 6 elements (the plate's defaults for
     the rest: ``sri``, graded 5) with the mesh keys ``mesh`` replacing them."""
-    from flexdyn.modes import build_panel_model
-    from flexdyn.scene import load_scene
+    from flexdyn.fem.modes import build_panel_model
+    from flexdyn.input.scene import load_scene
 
     keys = {"nx": 10, "ny": 6, **mesh}
     scene = load_scene(PLATE2, {f"panels.plate2.mesh.{k}": v for k, v in keys.items()})
@@ -30,8 +30,9 @@ def plate_model(**mesh):
 
 def static_u3(model) -> np.ndarray:
     """u3 at the monitors (centre, tip) of the static solution K_e u = f for a_O,3 = 1."""
-    from flexdyn import compat, reduce
-    from flexdyn.modes import MonitorProbe
+    from flexdyn.fem import compat
+    from flexdyn.models import modal_operators as reduce
+    from flexdyn.fem.modes import MonitorProbe
 
     case = reduce.SCALARS[2]   # a_O,3
     solver = reduce.StaticSolver(model)
@@ -71,7 +72,7 @@ def test_frequencies_and_no_spurious_modes(kirchhoff):
     Q2 ``sri``'s first eight within 0.5 % and its first 20 one-to-one with them. Reduced
     integration brings no zero-energy (hourglass) mode: it would appear as an extra low
     frequency and shift every later one."""
-    from flexdyn.modes import solve_modes
+    from flexdyn.fem.modes import solve_modes
 
     reference = kirchhoff[1]
     cubic = np.sqrt(solve_modes(plate_model(order=3), 20).eigenvalues)

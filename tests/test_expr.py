@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from flexdyn.errors import InputError
-from flexdyn.expr import Expr, constant, parse
+from flexdyn.input.expr import Expr, constant, parse
 
 T = np.linspace(0.1, 3.0, 37)
 

@@ -22,11 +22,11 @@ import pytest
 
 from conftest import DEMOS
 from flexdyn import cli
-from flexdyn.integrate import integrate
-from flexdyn.motion import active_scalars
-from flexdyn.reduce import SCALARS, reduced_operators
-from flexdyn.reduced import ReducedSystem
-from flexdyn.scene import load_scene
+from flexdyn.timestep.integrate import integrate
+from flexdyn.kinematics.motion import active_scalars
+from flexdyn.models.modal_operators import SCALARS, reduced_operators
+from flexdyn.models.modal_system import ReducedSystem
+from flexdyn.input.scene import load_scene
 
 EXTREME = DEMOS / "extreme"
 
@@ -134,7 +134,7 @@ def _thin_variant(tmp_path, thickness: float) -> Path:
 
 def test_very_thin_panel_modes_and_kg_spinup(tmp_path):
     """thickness/length = 1e-4: Euler-Bernoulli frequencies (thickness coordinates,
-    flexdyn/thickness.py; tests/test_thin.py), kg stable through the spin-up, linear
+    flexdyn/fem/thickness.py; tests/test_thin.py), kg stable through the spin-up, linear
     reported."""
     path = scene_path("thin_panel")
     scene = load_scene(path)

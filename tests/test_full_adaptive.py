@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexdyn import checkpoint
-from flexdyn.full import run_full
-from flexdyn.driver import RunOptions
-from flexdyn.scene import load_scene
+from flexdyn.models import checkpoint
+from flexdyn.models.full import run_full
+from flexdyn.models.driver import RunOptions
+from flexdyn.input.scene import load_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 BEAM = ROOT / "demos" / "spinup_beam" / "scene.toml"

@@ -17,9 +17,9 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings, strategies as st
 
 from conftest import DEMOS, run_cli
-from flexdyn import expr
+from flexdyn.input import expr
 from flexdyn.errors import InputError
-from flexdyn.scene import Scene, load_scene
+from flexdyn.input.scene import Scene, load_scene
 
 BEAM = DEMOS / "spinup_beam" / "scene.toml"
 T = np.array([0.0, 1e-9, 0.5, 1.0, 7.5, 15.0, 1e3, -1.0])

@@ -16,16 +16,16 @@ import scipy.linalg
 
 from conftest import ROOT, run_cli, write_scene
 from flexdyn import models
-from flexdyn.driver import RunOptions
-from flexdyn.scene import load_scene
+from flexdyn.models.driver import RunOptions
+from flexdyn.input.scene import load_scene
 
 MESHES = ROOT / "meshes"
 
 
 def panel_modes(path, name, n):
     """(eigenvalues, mode vectors as (nodes, 3) arrays, node coordinates) of one panel."""
-    from flexdyn import compat
-    from flexdyn.modes import build_panel_model, solve_modes
+    from flexdyn.fem import compat
+    from flexdyn.fem.modes import build_panel_model, solve_modes
 
     model = build_panel_model(load_scene(path).panels[name], solver="direct")
     modes = solve_modes(model, n)

@@ -1,10 +1,10 @@
-"""Generalized-alpha integration (flexdyn.integrate) against closed forms and solve_ivp."""
+"""Generalized-alpha integration (flexdyn.timestep.integrate) against closed forms and solve_ivp."""
 
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from flexdyn.integrate import integrate
+from flexdyn.timestep.integrate import integrate
 from flexdyn.timestep.alpha import GeneralizedAlpha
 from flexdyn.timestep.grid import State
 

@@ -4,8 +4,8 @@ the chain, differentiated numerically in the test."""
 import numpy as np
 
 from conftest import write_scene
-from flexdyn.motion import frame_motion, panel_motion, rotation_about
-from flexdyn.scene import load_scene
+from flexdyn.kinematics.motion import frame_motion, panel_motion, rotation_about
+from flexdyn.input.scene import load_scene
 
 SCENE = """
 name = "chain"

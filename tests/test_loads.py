@@ -12,8 +12,8 @@ import pytest
 
 from conftest import DEMOS, run_cli, write_scene
 from flexdyn import models
-from flexdyn.driver import RunOptions
-from flexdyn.scene import load_scene
+from flexdyn.models.driver import RunOptions
+from flexdyn.input.scene import load_scene
 
 MODELS = ("linear", "kg", "nl", "full")
 
@@ -157,7 +157,7 @@ def test_two_link_chain_torques_match_the_planar_manipulator(tmp_path):
 def spinup_scene(directory) -> "Path":
     """The spin-up beam (demos/spinup_beam/scene.toml, 3D-stable section) over its first
     4 s, coarse: 10 elements, 6 modes, a row every 0.02 s."""
-    from flexdyn.scene import write_scene as derive
+    from flexdyn.input.scene import write_scene as derive
 
     return derive(DEMOS / "spinup_beam" / "scene.toml",
                   {"t_end": 4.0, "output_dt": 0.02, "panels.beam.mesh.nx": 10,
@@ -381,7 +381,7 @@ def test_gravity_in_body_rate_frames_follows_the_attitude(tmp_path):
     (RK4, step 1e-3, in test_kinematics), and a_O shifts by exactly -g_B."""
     from test_kinematics import SCENE, _base_pose
 
-    from flexdyn.motion import frame_motion
+    from flexdyn.kinematics.motion import frame_motion
 
     g = np.array([0.3, -9.81, 1.2])
     plain = load_scene(write_scene(tmp_path, SCENE, name="a.toml"))

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from conftest import beam_scene, run_cli, write_scene
-from flexdyn.compare import history_errors
+from flexdyn.reports.compare import history_errors
 from flexdyn.errors import InputError
-from flexdyn.meshsweep import common_ratio, full_convergence, parse_meshes
+from flexdyn.reports.mesh_sweep import common_ratio, full_convergence, parse_meshes
 
 
 def test_mesh_text_and_ratio():

@@ -7,8 +7,8 @@ import pytest
 
 from conftest import beam_scene, write_scene
 from flexdyn import models, output
-from flexdyn.driver import SUMMARY_KEYS, RunOptions
-from flexdyn.scene import load_scene
+from flexdyn.models.driver import SUMMARY_KEYS, RunOptions
+from flexdyn.input.scene import load_scene
 
 # a 1 m steel strip on a hub spun up to 6 rad/s in 1 s: quick for every model
 TINY = dict(nx=8, n_modes=4, t_end=1.0, rate="spinup(6, 1.0)", width=0.05, thickness=0.01)
@@ -80,7 +80,7 @@ def test_rtol_steps_kg_with_error_control(tiny, tmp_path):
 def test_nl_run_renders_its_rebuilt_basis(runs):
     """An nl run keeps modal_PANEL.npz; its enriched basis is rebuilt from the basis options
     and reproduces the run's monitor values (no mismatch warning) in fields_PANEL.xdmf."""
-    from flexdyn.fields import read_modal, reconstruct_fields
+    from flexdyn.reports.fields import read_modal, reconstruct_fields
 
     out = runs["nl"].out
     modal = read_modal(out / "modal_beam.npz")
@@ -94,7 +94,7 @@ def test_a_model_that_raises_ends_with_status_3_and_keeps_its_rows(tiny, tmp_pat
     """The one status policy (driver.failed_result): a model whose online loop raises a
     NumericalError after writing rows returns status 3; history.csv keeps the rows and
     summary.json names the panel, the time and the cause."""
-    from flexdyn import driver
+    from flexdyn.models import driver
     from flexdyn.errors import NumericalError
 
     def run(scene, opts):

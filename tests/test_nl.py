@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexdyn.driver import RunOptions
-from flexdyn.scene import load_scene
+from flexdyn.models.driver import RunOptions
+from flexdyn.input.scene import load_scene
 
 SECTION = 0.0774597  # the spin-up beam's 3D-stable square section (reference/README.md)
 
@@ -150,8 +150,8 @@ def test_newton_failure_and_non_finite_motion_are_reported(tmp_path):
     a load from t = 0) and a motion that becomes NaN (sqrt of a negative number from
     t = 0.5 s) stop the run with the panel, the time and the cause, as a NumericalError;
     the rows before are kept."""
-    from flexdyn.nl import NonlinearPanel, StepControl, output_times
-    from flexdyn.nlbasis import nonlinear_operators
+    from flexdyn.models.nl import NonlinearPanel, StepControl, output_times
+    from flexdyn.models.nl_basis import nonlinear_operators
     from flexdyn.errors import NumericalError
 
     scene = strip(tmp_path, 'velocity = [0, 0, "100*t"]', 1.0)      # a_3 = 100 from t = 0
@@ -201,8 +201,8 @@ RUN_NL = """
 import sys
 from pathlib import Path
 from flexdyn import models
-from flexdyn.driver import RunOptions
-from flexdyn.scene import load_scene
+from flexdyn.models.driver import RunOptions
+from flexdyn.input.scene import load_scene
 models.run(load_scene(sys.argv[1]), RunOptions(model="nl", out=Path(sys.argv[2]), quiet=True,
                                                plots=False, use_cache=False))
 """
@@ -248,9 +248,9 @@ def test_abrupt_spin_is_a_transient_not_buckling(tmp_path):
     ends with the full model's centrifugal stretch of the tip; undamped, the stretch rings
     on and the stiffness is indefinite a third of the time, still no buckling. Judged step
     by step (window 0) it would stop at once as buckling."""
-    from flexdyn.motion import active_scalars
-    from flexdyn.nl import NonlinearPanel, StepControl, output_times
-    from flexdyn.nlbasis import nonlinear_operators
+    from flexdyn.kinematics.motion import active_scalars
+    from flexdyn.models.nl import NonlinearPanel, StepControl, output_times
+    from flexdyn.models.nl_basis import nonlinear_operators
 
     scene = plate1(tmp_path, "{alpha = 0.0, beta = 1e-4}")
     nl = run(scene, "nl", tmp_path / "nl", rtol=1e-5)

@@ -28,8 +28,8 @@ MESHES = {
 def curved_model(**mesh):
     """Plate 2 on 3 x 2 elements (geometry order 2) with its nodes moved by a smooth
     field that curves the cells (K and M are not reassembled: only the forms matter)."""
-    from flexdyn.modes import build_panel_model
-    from flexdyn.scene import load_scene
+    from flexdyn.fem.modes import build_panel_model
+    from flexdyn.input.scene import load_scene
 
     keys = {"nx": 3, "ny": 2, **mesh}
     scene = load_scene(PLATE2, {f"panels.plate2.mesh.{k}": v for k, v in keys.items()})
@@ -43,7 +43,7 @@ def curved_model(**mesh):
 
 def random_vectors(model, m: int, seed: int = 0) -> list:
     """m random dof vectors, zero on the clamp, the same on any number of processes."""
-    from flexdyn import compat
+    from flexdyn.fem import compat
 
     rng = np.random.default_rng(seed)
     size = compat.global_size(model.V)
@@ -64,7 +64,7 @@ class Reference:
     def __init__(self, model, vectors):
         import ufl
 
-        from flexdyn import compat, forms
+        from flexdyn.fem import compat, forms
 
         f = model.forms
         self.model, self.vectors = model, vectors
@@ -78,7 +78,7 @@ class Reference:
         """(m,): V_i . d^n f[V_j, V_k(, V_l)] for the given basis indices."""
         from mpi4py import MPI
 
-        from flexdyn import compat
+        from flexdyn.fem import compat
 
         for slot, j in enumerate(directions):
             self.vectors[j].copy(compat.petsc_vec(self.dirs[slot]))
@@ -90,7 +90,7 @@ class Reference:
 
 @pytest.fixture(scope="module", params=list(MESHES), ids=list(MESHES))
 def case(request):
-    from flexdyn.nlbasis import internal_force_tensors
+    from flexdyn.models.nl_basis import internal_force_tensors
 
     model = curved_model(**MESHES[request.param])
     vectors = random_vectors(model, M)
@@ -124,7 +124,7 @@ def test_tensors_are_fully_symmetric(case):
 
 def test_chunking_does_not_change_the_products(case):
     """One cell per chunk gives the same strain products as the default chunks."""
-    from flexdyn.nlbasis import strain_products
+    from flexdyn.models.nl_basis import strain_products
 
     ref, _, _ = case
     whole = strain_products(ref.model, ref.vectors)

@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from conftest import DEMOS
-from flexdyn.motion import active_scalars, panel_motion
-from flexdyn.reduce import reduced_operators
-from flexdyn.reduced import ReducedSystem
-from flexdyn.scene import MeshSpec, load_scene
+from flexdyn.kinematics.motion import active_scalars, panel_motion
+from flexdyn.models.modal_operators import reduced_operators
+from flexdyn.models.modal_system import ReducedSystem
+from flexdyn.input.scene import MeshSpec, load_scene
 
 SCENE = DEMOS / "paper_two_plates" / "scene.toml"
 T = np.linspace(0.0, 80.0, 321)

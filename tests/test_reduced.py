@@ -10,8 +10,8 @@ import pytest
 from scipy.linalg import eigh
 
 from conftest import DEMOS, beam_scene, run_cli, write_scene
-from flexdyn.reduce import SCALARS, reduced_operators
-from flexdyn.scene import load_scene
+from flexdyn.models.modal_operators import SCALARS, reduced_operators
+from flexdyn.input.scene import load_scene
 
 
 def test_modal_mass_participation_approaches_panel_mass(tmp_path):
@@ -212,14 +212,14 @@ def test_campbell_includes_hub_radius_stiffening(tmp_path, cache_env):
 
 
 FE_STACK = ("dolfinx", "petsc4py.PETSc", "slepc4py.SLEPc", "mpi4py.MPI", "gmsh", "ufl",
-            "flexdyn.compat", "flexdyn.forms")
+            "flexdyn.fem.compat", "flexdyn.fem.forms")
 
 
 def test_cached_operator_load_imports_no_finite_element_stack(tmp_path, cache_env):
     """A cache hit of the kg and nl operators (reduce.reduced_operators,
     nlbasis.nonlinear_operators) in a fresh serial process loads neither DOLFINx, PETSc,
     gmsh nor mpi4py, and gives the operators the finite-element stage wrote."""
-    from flexdyn.nlbasis import BasisOptions, nonlinear_operators
+    from flexdyn.models.nl_basis import BasisOptions, nonlinear_operators
 
     path = write_scene(tmp_path, beam_scene(nx=6, rate="spinup(4, 1)", t_end=0.5, n_modes=4))
     panel = load_scene(path).panels["beam"]
@@ -231,9 +231,9 @@ def test_cached_operator_load_imports_no_finite_element_stack(tmp_path, cache_en
 import sys
 import numpy as np
 from pathlib import Path
-from flexdyn.scene import load_scene
-from flexdyn.reduce import reduced_operators
-from flexdyn.nlbasis import BasisOptions, nonlinear_operators
+from flexdyn.input.scene import load_scene
+from flexdyn.models.modal_operators import reduced_operators
+from flexdyn.models.nl_basis import BasisOptions, nonlinear_operators
 panel = load_scene({str(path)!r}).panels["beam"]
 ops = Path({str(tmp_path / "ops")!r})
 red = reduced_operators(panel, 4, ("w33",), cache_dir=ops)

@@ -6,9 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexdyn import schema
+from flexdyn.input import schema
 from flexdyn.errors import InputError
-from flexdyn.scene import frame_chain, load_scene
+from flexdyn.input.scene import frame_chain, load_scene
 
 SPINUP_BEAM = """\
 name = "spinup_beam"
@@ -272,7 +272,7 @@ def test_reference_lists_every_key():
 
 
 def test_overrides_replace_keys_before_validation(tmp_path):
-    from flexdyn.scene import write_scene as write_merged
+    from flexdyn.input.scene import write_scene as write_merged
 
     path = write_scene(tmp_path, SPINUP_BEAM)
     scene = load_scene(path, {"panels.beam.mesh.nx": 8, "t_end": 12,

@@ -23,12 +23,12 @@ from petsc4py import PETSc
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from conftest import beam_scene, write_scene  # noqa: E402
 
-from flexdyn import compat  # noqa: E402
-from flexdyn.fullproblem import motion_at  # noqa: E402
+from flexdyn.fem import compat  # noqa: E402
+from flexdyn.fem.dynamic_problem import motion_at  # noqa: E402
 from flexdyn.timestep.alpha import GeneralizedAlpha  # noqa: E402
-from flexdyn.modes import build_panel_model, solve_modes  # noqa: E402
-from flexdyn.scene import load_scene  # noqa: E402
-from flexdyn.stepper import PanelStepper  # noqa: E402
+from flexdyn.fem.modes import build_panel_model, solve_modes  # noqa: E402
+from flexdyn.input.scene import load_scene  # noqa: E402
+from flexdyn.models.full_steps import PanelStepper  # noqa: E402
 
 # a chunky block (thickness / length = 0.1), on which CG + BoomerAMG converges on K_e
 BLOCK = dict(length=1.0, width=0.2, thickness=0.1, nx=8, ny=2, layers=2)
@@ -137,7 +137,7 @@ def test_full_runs_agree(tmp_path):
     """A coarse full-model run of the thin plate through the run driver: --solver iterative
     gives the direct run's history to the Newton tolerance, and says which it used."""
     from flexdyn import models
-    from flexdyn.driver import RunOptions
+    from flexdyn.models.driver import RunOptions
 
     scene, _ = _model(tmp_path, **PLATE)
     runs = {}
@@ -213,7 +213,7 @@ def test_iterative_run_under_mpirun_matches_serial_direct(tmp_path, cache_env):
     run: the same history (each unit against its own scale) and summary.json says so."""
     from conftest import run_cli
 
-    from flexdyn.loads import UNITS, column_quantity
+    from flexdyn.kinematics.loads import UNITS, column_quantity
     from flexdyn.output import read_history
 
     path = write_scene(tmp_path, beam_scene(**PLATE))

@@ -17,7 +17,7 @@ STRIP = DEMOS / "extreme" / "thin_strip_spinup.toml"
 def test_equivalent_section_has_the_benchmark_properties_and_frequencies(cache_env):
     """Square section, E = 4.66667e9, rho = 200: the benchmark's EA, EI, rho A, and its
     lowest cantilever frequencies (Euler-Bernoulli) in both bending directions."""
-    from flexdyn.scene import load_scene
+    from flexdyn.input.scene import load_scene
 
     for name in ("scene.toml", "omega6.toml", "omega10.toml"):
         beam = load_scene(SPINUP / name).panels["beam"]

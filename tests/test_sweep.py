@@ -1,4 +1,4 @@
-"""Accuracy sweeps (flexdyn.sweep, flexdyn.sweepplot): the grid, the reference's knobs,
+"""Accuracy sweeps (flexdyn.reports.sweep, flexdyn.reports.sweep_plot): the grid, the reference's knobs,
 Pareto fronts and cheapest choices against hand-built point sets and a brute-force
 dominance check, and end-to-end on the real kg model of a spun-up beam (FE operators),
 error-controlled and at fixed steps."""
@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from flexdyn.errors import InputError
-from flexdyn.sweep import (THRESHOLDS, Config, ReferenceSettings, cheapest_under,
-                           configurations, main_error, model_front, parse_values,
-                           pareto_front, reference_dt, reference_rtol, reference_settings,
-                           run_sweep, sweep_report_lines, tighter_than_all)
+from flexdyn.reports.sweep import (THRESHOLDS, Config, ReferenceSettings, cheapest_under,
+                                   configurations, main_error, model_front, parse_values,
+                                   pareto_front, reference_dt, reference_rtol, reference_settings,
+                                   run_sweep, sweep_report_lines, tighter_than_all)
 
 
 def entry(model, n, cost, err, rtol=None, stable=True, offline=1.0):
@@ -143,7 +143,7 @@ def test_parse_values():
 
 
 def test_plot_pareto_writes_png(tmp_path):
-    from flexdyn.sweepplot import plot_pareto
+    from flexdyn.reports.sweep_plot import plot_pareto
 
     entries = [entry("kg", 4, 0.1, 0.02, 1e-2), entry("kg", 8, 0.3, 0.004, 1e-3),
                entry("linear", 4, 0.1, 0.2), entry("linear", 8, 0.05, None, stable=False),
@@ -162,7 +162,7 @@ SPINUP = dict(nx=12, n_modes=6, t_end=3.0, rate="spinup(30, 1.5)")   # in-plane 
 
 def _stacked(red, scene, panel):
     """kg's ReducedSystem as a StackedSystem (error control needs the stacks)."""
-    from flexdyn.reduced import ReducedSystem
+    from flexdyn.models.modal_system import ReducedSystem
 
     system = ReducedSystem(red, scene, panel, with_kg=True)
     if hasattr(system, "stacks"):
@@ -174,8 +174,8 @@ def _stacked(red, scene, panel):
 def _run_result(scene, red, panel, tr, wall, out):
     """A RunResult of an integrated panel (its tip history), as the modal model makes it."""
     from flexdyn.output import monitor_columns
-    from flexdyn.reduced import monitor_matrix
-    from flexdyn.driver import RunResult
+    from flexdyn.models.modal_system import monitor_matrix
+    from flexdyn.models.driver import RunResult
 
     summary = {"model": "kg", "n_modes": {panel.name: red.n}, "stable": tr.completed,
                "reason": tr.reason, "wall_time_s": {"offline": 0.0, "online": wall},
@@ -189,9 +189,9 @@ def _run_result(scene, red, panel, tr, wall, out):
 def _spinup_operators(tmp_path, counts):
     """The spun-up beam's scene, its panel and kg's FE operators at each mode count."""
     from conftest import beam_scene, write_scene
-    from flexdyn.motion import active_scalars
-    from flexdyn.reduce import reduced_operators
-    from flexdyn.scene import load_scene
+    from flexdyn.kinematics.motion import active_scalars
+    from flexdyn.models.modal_operators import reduced_operators
+    from flexdyn.input.scene import load_scene
 
     scene = load_scene(write_scene(tmp_path, beam_scene(**SPINUP)))
     panel = scene.panels["beam"]
@@ -205,8 +205,8 @@ def test_rtol_sweep_real_kg(tmp_path):
     proportion; n = 2 stalls at its truncation error. Cost = steps taken (deterministic):
     the front, and the cheapest configuration under 1 % and 0.1 %, are those a brute-force
     search over the directly computed tip errors finds; under 0.1 % it needs n = 6."""
-    from flexdyn.compare import main_component_error, reduced_entry
-    from flexdyn.integrate import integrate
+    from flexdyn.reports.compare import main_component_error, reduced_entry
+    from flexdyn.timestep.integrate import integrate
 
     scene, panel, reds = _spinup_operators(tmp_path, (2, 6))
     rtols = [1e-2, 1e-3, 1e-4, 1e-5]
@@ -259,11 +259,11 @@ def test_dt_sweep_through_the_run_driver(tmp_path):
     against dt / 4: the error falls as dt^2 (generalized-alpha's order), the report names
     the cheapest step under each threshold, and error_vs_runtime.png is written."""
     from conftest import beam_scene, write_scene
-    from flexdyn.compare import make_report, reduced_entry
+    from flexdyn.reports.compare import make_report, reduced_entry
     from flexdyn import models
-    from flexdyn.driver import RunOptions
-    from flexdyn.scene import load_scene
-    from flexdyn.sweepplot import plot_pareto
+    from flexdyn.models.driver import RunOptions
+    from flexdyn.input.scene import load_scene
+    from flexdyn.reports.sweep_plot import plot_pareto
 
     scene = load_scene(write_scene(tmp_path, beam_scene(**SPINUP)))
     dts = [4e-3, 2e-3, 1e-3]

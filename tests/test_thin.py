@@ -1,5 +1,5 @@
 """Very thin panels (thickness / length 1e-4 and 1e-5) against Euler-Bernoulli, in the
-thickness coordinates of flexdyn/thickness.py, and the refusal of the nodal unknowns.
+thickness coordinates of flexdyn/fem/thickness.py, and the refusal of the nodal unknowns.
 
 The strip of demos/extreme/thin_panel.toml (1 m x 20 mm, steel, nu = 0 so that its bending
 stiffness is E I whatever the width/thickness ratio), 20 x 1 x 1 Q2 of the default element.
@@ -15,9 +15,9 @@ import pytest
 
 from conftest import DEMOS
 from flexdyn.errors import NumericalError
-from flexdyn.modes import MonitorProbe, build_panel_model, project_stiffness, solve_modes
-from flexdyn.reduce import StaticSolver, unit_loads
-from flexdyn.scene import load_scene
+from flexdyn.fem.modes import MonitorProbe, build_panel_model, project_stiffness, solve_modes
+from flexdyn.models.modal_operators import StaticSolver, unit_loads
+from flexdyn.input.scene import load_scene
 
 BETA_L2 = np.array([3.5160, 22.0345, 61.6972, 120.902])
 
@@ -66,7 +66,7 @@ def test_thin_strip_static_deflection(thickness):
     model = build_panel_model(panel)
     solver = StaticSolver(model)
     u = solver.solve(unit_loads(model, ("a3",))["a3"], "a3")
-    from flexdyn import compat
+    from flexdyn.fem import compat
 
     field = compat.function(model.V)
     u.copy(compat.petsc_vec(field))

@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 
 from conftest import beam_scene, write_scene
-from flexdyn import driver, models
-from flexdyn.driver import RunOptions
-from flexdyn.scene import load_scene
+from flexdyn.models import driver
+from flexdyn import models
+from flexdyn.models.driver import RunOptions
+from flexdyn.input.scene import load_scene
 
 L, W, T, RHO = 1.0, 0.05, 0.01, 7800.0
 OMEGA, T_SPIN = 6.0, 1.0
@@ -27,7 +28,7 @@ OMEGA, T_SPIN = 6.0, 1.0
 def toy_offline(scene, opts, setup):
     """The panel's lowest mode as the field basis (its coordinate stays zero) and the
     rigid-body load operators of the reduced model."""
-    from flexdyn.reduce import reduced_operators
+    from flexdyn.models.modal_operators import reduced_operators
 
     reds = {p.name: reduced_operators(p, 1, (), use_cache=opts.use_cache)
             for p in scene.panels.values()}
@@ -35,8 +36,8 @@ def toy_offline(scene, opts, setup):
 
 
 def toy_online(scene, opts, setup, off):
-    from flexdyn import loads
-    from flexdyn.motion import panel_motion
+    from flexdyn.kinematics import loads
+    from flexdyn.kinematics.motion import panel_motion
 
     rows = opts.option("toy_rows") or 101
     t = np.linspace(0.0, setup.t_end, rows)
@@ -53,7 +54,7 @@ def toy_online(scene, opts, setup, off):
 
 
 def toy_coordinates(scene, opts, out, off, runs, t_stop):
-    from flexdyn.fields import write_modal
+    from flexdyn.reports.fields import write_modal
 
     for name, r in runs.items():
         write_modal(out, off.panels[name], r.t, r.q)
@@ -108,7 +109,7 @@ def test_toy_model_runs_and_its_loads_are_the_rigid_body_loads(toy, scene, tmp_p
 
 def test_cli_check_and_render_take_the_toy_model(toy, scene, tmp_path):
     from flexdyn import cli
-    from flexdyn.check import check_scene
+    from flexdyn.reports.check import check_scene
 
     text = io.StringIO()
     with contextlib.redirect_stdout(text), pytest.raises(SystemExit):
@@ -120,7 +121,7 @@ def test_cli_check_and_render_take_the_toy_model(toy, scene, tmp_path):
     assert len(json.loads((out / "summary.json").read_text())["panels"]) == 1
     assert check_scene(scene)["panels"]["beam"]
     pytest.importorskip("pyvista")
-    from flexdyn.render import render
+    from flexdyn.reports.render import render
 
     picture = render(out, tmp_path / "rigid.png", size=(160, 120))
     assert picture.exists()
@@ -129,7 +130,7 @@ def test_cli_check_and_render_take_the_toy_model(toy, scene, tmp_path):
 def test_compare_takes_the_toy_model(toy, scene, tmp_path):
     """Against the full model a rigid panel misses the whole deflection: its tip error is
     total (100 %), its drive torque close (the strip is stiff)."""
-    from flexdyn.compare import compare
+    from flexdyn.reports.compare import compare
 
     report = compare(scene, ["rigid"], [1], tmp_path / "cmp", dt=0.01, quiet=True)
     entry = next(e for e in report["entries"] if e["model"] == "rigid")

@@ -12,7 +12,7 @@ import pytest
 
 from conftest import DEMOS, run_cli
 
-from flexdyn import schema
+from flexdyn.input import schema
 from flexdyn.output import read_history
 
 BEAM = DEMOS / "spinup_beam" / "scene.toml"

@@ -51,11 +51,11 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent.parent))
 
 from flexdyn import models  # noqa: E402
-from flexdyn.compare import make_report, reduced_entry, verdict_cell, write_report  # noqa: E402
+from flexdyn.reports.compare import make_report, reduced_entry, verdict_cell, write_report  # noqa: E402
 from flexdyn.errors import FlexdynError  # noqa: E402
-from flexdyn.driver import RunOptions  # noqa: E402
-from flexdyn.scene import load_scene, write_scene  # noqa: E402
-from flexdyn.viz import plot_models  # noqa: E402
+from flexdyn.models.driver import RunOptions  # noqa: E402
+from flexdyn.input.scene import load_scene, write_scene  # noqa: E402
+from flexdyn.reports.viz import plot_models  # noqa: E402
 
 MODELS = models.names()  # every registered model, in table order
 DT = 0.02               # s: every model's step (see run_model)
@@ -153,7 +153,7 @@ def table(results: dict, entries: dict, panels: list[str], converged: dict) -> s
 
 
 # %% [markdown]
-# The reduced runs are then judged against ``full`` (``flexdyn.compare``: each monitor's
+# The reduced runs are then judged against ``full`` (``flexdyn.reports.compare``: each monitor's
 # dominant component on its own panel, relative L2 error over the history) and drawn over
 # it: the paper's Figs. 4-5.
 

@@ -38,8 +38,8 @@ sys.path.insert(0, str(HERE.parent.parent))
 
 from flexdyn.errors import FlexdynError  # noqa: E402
 from flexdyn import models  # noqa: E402
-from flexdyn.driver import RunOptions  # noqa: E402
-from flexdyn.scene import load_scene, write_scene  # noqa: E402
+from flexdyn.models.driver import RunOptions  # noqa: E402
+from flexdyn.input.scene import load_scene, write_scene  # noqa: E402
 
 SCENES = {4: "scene.toml", 6: "omega6.toml", 10: "omega10.toml"}
 # the reduced models of the registry (the full one is the reference: tests/test_spinup.py)

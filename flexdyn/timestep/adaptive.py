@@ -1,5 +1,5 @@
 """The compiled error-controlled loop of a linear time-varying system given as stacks
-(:class:`flexdyn.integrate.Stacks`): the steps of :mod:`.linear` with the operators
+(:class:`flexdyn.timestep.integrate.Stacks`): the steps of :mod:`.linear` with the operators
 interpolated from a coefficient table (:mod:`.table`) at each step's time, the error
 control of :mod:`.control` and the outputs of :mod:`.hermite`."""
 
@@ -9,12 +9,13 @@ import math
 
 import numpy as np
 
-from .alpha import newmark_next
-from .control import error_ratio, local_error, next_factor, retry_factor, tolerance, GROWTH
-from .hermite import hermite_into
-from .jit import kernel
-from .linear import solve_step
-from .table import interpolate_row_into
+from flexdyn.timestep.alpha import newmark_next
+from flexdyn.timestep.control import (error_ratio, local_error, next_factor, retry_factor,
+                                      tolerance, GROWTH)
+from flexdyn.timestep.hermite import hermite_into
+from flexdyn.timestep.jit import kernel
+from flexdyn.timestep.linear import solve_step
+from flexdyn.timestep.table import interpolate_row_into
 
 
 @kernel

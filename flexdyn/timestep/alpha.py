@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .jit import kernel
+from flexdyn.timestep.jit import kernel
 
 
 @dataclass(frozen=True)

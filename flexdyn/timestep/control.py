@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .jit import kernel
+from flexdyn.timestep.jit import kernel
 
 GROWTH = 2.0       # largest growth of the step from one step to the next
 SHRINK = 0.2       # largest shrink

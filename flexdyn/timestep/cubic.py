@@ -19,11 +19,12 @@ import math
 
 import numpy as np
 
-from .alpha import solve_dense_inplace
-from .control import GROWTH, error_ratio, local_error, next_factor, retry_factor, tolerance
-from .hermite import hermite_into
-from .jit import JIT, fast_kernel, kernel
-from .table import interpolate_row_into
+from flexdyn.timestep.alpha import solve_dense_inplace
+from flexdyn.timestep.control import (GROWTH, error_ratio, local_error, next_factor, retry_factor,
+                                      tolerance)
+from flexdyn.timestep.hermite import hermite_into
+from flexdyn.timestep.jit import JIT, fast_kernel, kernel
+from flexdyn.timestep.table import interpolate_row_into
 
 
 # --- the loop ------------------------------------------------------------------------

@@ -3,7 +3,7 @@ derivative, a linearly (every model's outputs between step ends)."""
 
 from __future__ import annotations
 
-from .jit import kernel
+from flexdyn.timestep.jit import kernel
 
 
 @kernel

@@ -1,5 +1,5 @@
 """The fixed-step loops of a linear time-varying system M q'' + C(t) q' + K(t) q = Q(t)
-(FORMULATION.md section 4), by chunks of steps (:mod:`flexdyn.integrate` drives them).
+(FORMULATION.md section 4), by chunks of steps (:mod:`flexdyn.timestep.integrate` drives them).
 
 Eliminating d_{k+1} and v_{k+1} from the generalized-alpha balance (:mod:`.alpha`) leaves,
 per step,
@@ -24,8 +24,8 @@ from itertools import repeat
 
 import numpy as np
 
-from .alpha import GeneralizedAlpha, newmark_next, solve_dense_inplace
-from .jit import JIT, kernel, python_fallback
+from flexdyn.timestep.alpha import GeneralizedAlpha, newmark_next, solve_dense_inplace
+from flexdyn.timestep.jit import JIT, kernel, python_fallback
 
 
 def step_operators(mass: np.ndarray, C: np.ndarray, K: np.ndarray, Q: np.ndarray,
@@ -213,7 +213,7 @@ def prepare() -> None:
     _TRIED = True
     if JIT is None:
         return
-    from . import adaptive
+    from flexdyn.timestep import adaptive
 
     try:
         n = 1

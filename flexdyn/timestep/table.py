@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .jit import kernel
+from flexdyn.timestep.jit import kernel
 
 
 def _cubic_weights(s):

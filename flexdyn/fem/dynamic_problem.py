@@ -1,0 +1,148 @@
+"""The full-order model's discrete problem: one panel's weak form (W) at the intermediate
+time of the generalized-alpha method (FORMULATION.md section 3; Chung & Hulbert 1993).
+
+The balance holds at the intermediate times,
+
+    R(u_{n+1-af}, v_{n+1-af}, a_{n+1-am}; motion(t_{n+1-af})) = 0,
+    x_{n+1-a} = (1 - a) x_{n+1} + a x_n,
+
+with the Newmark relations
+
+    a_{n+1} = (u_{n+1} - u_n - dt v_n) / (beta dt^2) - (1 / (2 beta) - 1) a_n,
+    v_{n+1} = v_n + dt ((1 - gamma) a_n + gamma a_{n+1}).
+
+The unknown Function is the intermediate displacement u_m = u_{n+1-af} itself, so that
+``forms.residual`` (which differentiates the strain with respect to its displacement
+argument) is used unchanged; u_{n+1} = (u_m - af u_n) / (1 - af). The Jacobian is
+``ufl.derivative`` of that residual. Like DOLFINx's ``NonlinearProblem``, this module holds
+the forms, the boundary conditions and the assembly; the iteration is
+:class:`flexdyn.fem.newton.ModifiedNewton`'s.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import ufl
+from petsc4py import PETSc
+
+from flexdyn.fem import compat, forms
+from flexdyn.timestep.integrate import GeneralizedAlpha
+from flexdyn.fem.modes import PanelModel
+from flexdyn.kinematics.motion import MotionScalars, panel_motion
+from flexdyn.input.scene import Panel, Scene
+
+
+def newmark_update(c: GeneralizedAlpha, um, u, v, a, dt):
+    """u, v, a at t_{n+1} from the intermediate displacement u_m = u_{n+1-af} (module
+    docstring). Plain arithmetic, so one definition serves the UFL residual (on Functions
+    and a Constant dt) and the state update (on arrays)."""
+    u1 = (um - c.alpha_f * u) / (1 - c.alpha_f)
+    a1 = (u1 - u - dt * v) / (c.beta * dt ** 2) - (1 / (2 * c.beta) - 1) * a
+    v1 = v + dt * ((1 - c.gamma) * a + c.gamma * a1)
+    return u1, v1, a1
+
+
+def motion_at(scene: Scene, panel: Panel, t) -> np.ndarray:
+    """(nt, 9): acc_origin, omega, alpha of the panel's axes at times t."""
+    return panel_motion(scene, panel, np.atleast_1d(np.asarray(t, dtype=float))).full_vector()
+
+
+class GeneralizedAlphaProblem:
+    """R(u_m; u_n, v_n, a_n, dt, motion) = 0 of one panel and its Jacobian dR/du_m.
+
+    State: Functions ``u``, ``v``, ``a`` at t_n (with ghosts); ``um`` is the unknown
+    u_{n+1-af}; ``dt_c`` and ``motion`` are the form's constants. ``J`` is the matrix the
+    Jacobian is assembled into, ``R`` the residual vector.
+    """
+
+    def __init__(self, model: PanelModel, coeffs: GeneralizedAlpha,
+                 quadrature_degree: int | None = None):
+        self.model, self.coeffs = model, coeffs
+        self.comm, self.bcs = model.comm, model.bcs
+        V, f = model.V, model.forms
+        self.u, self.v, self.a = compat.function(V), compat.function(V), compat.function(V)
+        self.um = compat.function(V)
+        self.dt_c = compat.constant(V.mesh, 1.0)
+        self.motion = f.motion
+        quad = f.quad if quadrature_degree is None else forms.Quadrature.create(
+            V.mesh, model.panel.mesh.order, model.panel.mesh.element, quadrature_degree)
+        self.residual_form, self.jacobian_form = self._forms(quad)
+        self.R = compat.create_vector(self.residual_form)
+        self.J = compat.assemble_matrix(self.jacobian_form, self.bcs, diagonal=1.0)
+
+    def _forms(self, quad):
+        """R(u_m; u_n, v_n, a_n, dt) of (W) at the intermediate time, and dR/du_m."""
+        c, f = self.coeffs, self.model.forms
+        af, am = c.alpha_f, c.alpha_m
+        u1, v1, a1 = newmark_update(c, self.um, self.u, self.v, self.a, self.dt_c)
+        v_mid = (1 - af) * v1 + af * self.v
+        a_mid = (1 - am) * a1 + am * self.a
+        R = forms.residual(f.material, f.X, self.um, v_mid, a_mid, f.v, self.motion, quad)
+        R = f.with_damping(R, self.um, v_mid, quad)  # Rayleigh damping (FORMULATION.md sec. 8)
+        J = ufl.derivative(R, self.um, f.du)
+        return compat.compile_form(R), compat.compile_form(J)
+
+    # --- the step's data ------------------------------------------------------------------
+
+    def set_step(self, motion: np.ndarray, dt: float) -> None:
+        """The motion (acc_origin, omega, alpha) at t_{n+1-af} and the step dt."""
+        self.set_motion(motion)
+        self.dt_c.value = dt
+
+    def set_motion(self, m: np.ndarray) -> None:
+        self.motion.set(**MotionScalars.full_parts(m))
+
+    def predict(self, dt: float) -> None:
+        """u_m from the constant-acceleration predictor u_{n+1} = u_n + dt v_n + dt^2/2 a_n."""
+        af = self.coeffs.alpha_f
+        x = self.um.x.array
+        x[:] = self.u.x.array
+        x += ((1 - af) * dt) * self.v.x.array
+        x += ((1 - af) * 0.5 * dt * dt) * self.a.x.array
+
+    # --- assembly (the NonlinearProblem part) -----------------------------------------------
+
+    def residual(self) -> PETSc.Vec:
+        """R at the current u_m (clamped entries zero)."""
+        compat.assemble_vector(self.residual_form, self.bcs, b=self.R)
+        return self.R
+
+    def jacobian(self) -> PETSc.Mat:
+        """dR/du_m at the current u_m, assembled into ``J`` (1 on the clamped diagonal)."""
+        compat.assemble_matrix_into(self.J, self.jacobian_form, self.bcs, diagonal=1.0)
+        return self.J
+
+    def unknown(self) -> PETSc.Vec:
+        return compat.petsc_vec(self.um)
+
+    def update_ghosts(self) -> None:
+        compat.scatter_forward(self.um)
+
+    # --- the state ------------------------------------------------------------------------
+
+    def trial(self, dt: float):
+        """u, v, a at t_{n+1} (arrays, ghosts included) from the converged u_m."""
+        return newmark_update(self.coeffs, self.um.x.array, self.u.x.array, self.v.x.array,
+                              self.a.x.array, dt)
+
+    def commit(self, state) -> None:
+        """Make ``state`` = (u, v, a) at t_{n+1} (from :meth:`trial`) the current one."""
+        for w, x in zip((self.u, self.v, self.a), state):
+            w.x.array[:] = x
+
+    def initial_acceleration(self, motion0: np.ndarray) -> None:
+        """u = v = 0 and M a0 = -R(0, 0, 0; motion(0)) (M with 1 on the clamped diagonal)."""
+        f = self.model.forms
+        self.set_motion(motion0)
+        M = compat.assemble_matrix(compat.compile_form(f.mass()), self.bcs, diagonal=1.0)
+        b = compat.assemble_vector(compat.compile_form(f.rigid_inertia()), self.bcs)
+        b.scale(-1.0)
+        ksp = compat.linear_solver(M, self.model.V, self.model.solver, "mass",
+                                   prefix="flexdyn_mass_")
+        for w in (self.u, self.v, self.a, self.um):
+            w.x.array[:] = 0.0
+        ksp.solve(b, compat.petsc_vec(self.a))
+        compat.scatter_forward(self.a)
+        ksp.destroy()
+        M.destroy()
+        self.motion.set()

@@ -1,0 +1,804 @@
+"""Scene loader: a TOML scene file validated against :mod:`flexdyn.input.schema` into dataclasses.
+
+Every problem is an :class:`~flexdyn.errors.InputError` whose ``where`` is
+``"FILE: dotted.key"`` (``"FILE"`` for file-level problems) and whose reason is one line.
+"""
+
+from __future__ import annotations
+
+import difflib
+import functools
+import json
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from flexdyn.input import expr, schema
+from flexdyn.errors import InputError
+from flexdyn.input.expr import Expr
+from flexdyn.input.schema import Key, Table
+
+GROUND = "ground"
+
+
+# --- data objects ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class Material:
+    """Isotropic St Venant-Kirchhoff material: ``E`` (Pa), ``nu``, ``rho`` (kg/m^3)."""
+
+    name: str
+    E: float
+    nu: float
+    rho: float
+
+
+@dataclass(frozen=True, eq=False)
+class Hinge:
+    """Rotation about a fixed unit ``axis`` (child coordinates); one of angle/rate is set."""
+
+    axis: np.ndarray
+    angle: Expr | None
+    rate: Expr | None
+
+
+def _zeros(*shape):
+    return lambda: _frozen(np.zeros(shape))
+
+
+@dataclass(frozen=True, eq=False)
+class Frame:
+    """A body frame (FORMULATION.md section 1).
+
+    ``rotation`` is child-to-parent at zero hinge angle and ``origin`` is in parent
+    coordinates. ``omega`` and ``velocity`` (body components) are either both ``None``
+    or both set (a missing one is zero); they occur only on root frames. ``mass``,
+    ``center`` (frame coordinates) and ``inertia`` (about the centre, frame components)
+    describe the frame's own rigid body (FORMULATION.md section 7); zero by default.
+    """
+
+    name: str
+    parent: str
+    origin: np.ndarray
+    rotation: np.ndarray
+    hinge: Hinge | None
+    omega: tuple[Expr, Expr, Expr] | None
+    velocity: tuple[Expr, Expr, Expr] | None
+    mass: float = 0.0
+    center: np.ndarray = field(default_factory=_zeros(3))
+    inertia: np.ndarray = field(default_factory=_zeros(3, 3))
+
+    @property
+    def is_rigid_body(self) -> bool:
+        return self.mass > 0 or bool(np.any(self.inertia))
+
+
+@dataclass(frozen=True, eq=False)
+class Damping:
+    """Rayleigh damping C = alpha M + beta K_e (FORMULATION.md section 8)."""
+
+    alpha: float = 0.0
+    beta: float = 0.0
+
+    def __bool__(self) -> bool:
+        return self.alpha > 0 or self.beta > 0
+
+    def ratios(self, omega: np.ndarray) -> np.ndarray:
+        """Modal damping ratios zeta_i = alpha / (2 w_i) + beta w_i / 2 at w_i (rad/s)."""
+        w = np.asarray(omega, dtype=float)
+        return self.alpha / (2 * w) + self.beta * w / 2
+
+
+@dataclass(frozen=True, eq=False)
+class MeshSpec:
+    """A panel's mesh: a box's elements along x1, x2 (``nx``, ``ny``; None for a drawn
+    panel), a drawn panel's target ``size`` (None for a box or a .msh file), the layers
+    through x3 and the polynomial orders."""
+
+    nx: int | None
+    ny: int | None
+    layers: int
+    order: int
+    geometry_order: int = 2
+    element: str = "solid"
+    grading: float = 1.0
+    size: float | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class Geometry:
+    """A panel drawn in gmsh (``geometry = "FILE"``, :func:`flexdyn.fem.mesh.inspect_geometry`).
+
+    ``path`` is resolved, ``digest`` the sha256 of its content (the mesh cache key),
+    ``clamp`` and ``body`` the physical groups named in the scene, ``kind`` "surface"
+    (extruded by flexdyn) or "solid", ``where`` the panel's place in the scene file
+    (``"FILE: panels.NAME"``) for errors found when it is meshed. ``far_point`` is the body
+    point farthest from the clamp (at distance ``Panel.length``), ``lower``/``upper`` the
+    bounding box of the body."""
+
+    path: Path
+    digest: str
+    clamp: tuple[str, ...]
+    body: str | None
+    kind: str
+    premeshed: bool
+    where: str
+    far_point: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class Panel:
+    """A panel clamped to ``frame``; ``origin``/``rotation`` place it in the frame.
+
+    A box (``geometry`` None) is 0 <= x1 <= length, |x2| <= width/2, |x3| <= thickness/2,
+    clamped at x1 = 0. A drawn panel has the drawing's coordinates; its ``length`` is its
+    length scale, the largest distance of a body point from the clamp (every rule that
+    uses a panel's length uses it), ``width`` its extent in x2 and ``thickness`` the
+    extrusion of a surface drawing or a solid's extent in x3."""
+
+    name: str
+    frame: str
+    origin: np.ndarray
+    rotation: np.ndarray
+    length: float
+    width: float
+    thickness: float
+    material: Material
+    mesh: MeshSpec
+    monitors: dict[str, np.ndarray]
+    n_modes: int
+    damping: Damping = Damping()
+    geometry: Geometry | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """A validated scene; ``frames`` is ordered so that parents come before children."""
+
+    name: str
+    path: Path
+    t_end: float
+    dt: float | None
+    output_dt: float | None
+    rho_inf: float
+    description: str
+    materials: dict[str, Material]
+    frames: dict[str, Frame]
+    panels: dict[str, Panel]
+    gravity: np.ndarray = field(default_factory=_zeros(3))
+    rtol: float | None = None      # error-controlled steps (``--rtol``), None: fixed steps
+
+
+# --- locations and messages -----------------------------------------------------------
+
+
+def _one_line(text: str) -> str:
+    return text.replace("\r", "\\r").replace("\n", "\\n")
+
+
+def _key_text(name: str) -> str:
+    """A key as written in a dotted TOML path (quoted if it is not a bare key)."""
+    return name if re.fullmatch(r"[A-Za-z0-9_-]+", name) else json.dumps(name)
+
+
+@dataclass(frozen=True)
+class Loc:
+    """A place in a scene file: the file as given and a dotted key path."""
+
+    file: str
+    dotted: str = ""
+
+    def child(self, name: str) -> Loc:
+        part = _key_text(name)
+        return Loc(self.file, f"{self.dotted}.{part}" if self.dotted else part)
+
+    def index(self, i: int) -> Loc:
+        return Loc(self.file, f"{self.dotted}[{i}]")
+
+    def __str__(self) -> str:
+        return _one_line(f"{self.file}: {self.dotted}" if self.dotted else self.file)
+
+    def error(self, reason: str) -> InputError:
+        return InputError(str(self), _one_line(reason))
+
+
+def _toml_type(value: Any) -> str:
+    kinds = ((bool, "boolean"), (int, "integer"), (float, "float"), (str, "string"),
+             (list, "array"), (dict, "table"))
+    return next((name for kind, name in kinds if isinstance(value, kind)), "date/time")
+
+
+def _got(value: Any) -> str:
+    if isinstance(value, (dict, list)):
+        return f"got {_toml_type(value)}"
+    text = repr(value) if not isinstance(value, bool) else str(value).lower()
+    return f"got {_toml_type(value)} {text[:40]}"
+
+
+def _length(value: Any) -> str:
+    return f" of length {len(value)}" if isinstance(value, list) else ""
+
+
+def _did_you_mean(name: str, known: list[str]) -> str:
+    match = difflib.get_close_matches(name, known, n=1)
+    if match:
+        return f" (did you mean '{match[0]}'?)"
+    return f" (known: {', '.join(known)})" if known else " (none defined)"
+
+
+# --- conversion of single values ------------------------------------------------------
+
+
+def _frozen(array: np.ndarray) -> np.ndarray:
+    array.setflags(write=False)
+    return array
+
+
+def _string(value: Any, key: Key, loc: Loc) -> str:
+    if not isinstance(value, str):
+        raise loc.error(f"expected a string, {_got(value)}")
+    if key.choices is not None and value not in key.choices:
+        raise loc.error(f"must be one of {', '.join(key.choices)}, got {value!r}")
+    return value
+
+
+def _valid_name(value: Any, loc: Loc) -> str:
+    if not isinstance(value, str):
+        raise loc.error(f"expected a name (a string), {_got(value)}")
+    if not re.fullmatch(schema.NAME_PATTERN, value):
+        raise loc.error(f"invalid name {value!r} (letters, digits, '_', '-'; not first digit)")
+    return value
+
+
+def _name(value: Any, key: Key, loc: Loc) -> str:
+    return _valid_name(value, loc)
+
+
+def _number(value: Any, loc: Loc) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise loc.error(f"expected a number, {_got(value)}")
+    try:
+        number = float(value)
+    except OverflowError:
+        raise loc.error("number too large") from None
+    if not math.isfinite(number):
+        raise loc.error(f"expected a finite number, got {number}")
+    return number
+
+
+def _check_bounds(number: float, key: Key, loc: Loc) -> None:
+    if key.bounds is not None and not key.bounds.contains(number):
+        raise loc.error(f"must be {key.bounds}, got {number:g}")
+    if key.choices is not None and number not in key.choices:
+        raise loc.error(f"must be one of {', '.join(map(str, key.choices))}, got {number:g}")
+
+
+def _float(value: Any, key: Key, loc: Loc) -> float:
+    number = _number(value, loc)
+    _check_bounds(number, key, loc)
+    return number
+
+
+def _int(value: Any, key: Key, loc: Loc) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise loc.error(f"expected an integer, {_got(value)}")
+    _check_bounds(value, key, loc)
+    return value
+
+
+def _numbers(value: Any, count: int, loc: Loc) -> np.ndarray:
+    if not isinstance(value, list) or len(value) != count:
+        raise loc.error(f"expected an array of {count} numbers, {_got(value)}{_length(value)}")
+    return np.array([_number(x, loc.index(i)) for i, x in enumerate(value)])
+
+
+def _vec3(value: Any, key: Key, loc: Loc) -> np.ndarray:
+    return _frozen(_numbers(value, 3, loc))
+
+
+def _axis(value: Any, key: Key, loc: Loc) -> np.ndarray:
+    axis = _numbers(value, 3, loc)
+    norm = float(np.linalg.norm(axis))
+    if not (norm > 0 and math.isfinite(norm)):
+        raise loc.error("axis must be non-zero")
+    return _frozen(axis / norm)
+
+
+def _rotation(value: Any, key: Key, loc: Loc) -> np.ndarray:
+    if not isinstance(value, list) or len(value) != 3:
+        raise loc.error(f"expected a 3x3 array (3 rows of 3 numbers), {_got(value)}")
+    matrix = np.array([_numbers(row, 3, loc.index(i)) for i, row in enumerate(value)])
+    deviation = float(np.max(np.abs(matrix.T @ matrix - np.eye(3))))
+    det = float(np.linalg.det(matrix))
+    tol = schema.ROTATION_TOLERANCE
+    if deviation > tol or abs(det - 1.0) > tol:
+        raise loc.error(f"not a rotation matrix (orthonormal with det +1 within {tol:g}): "
+                        f"max |R^T R - I| = {deviation:.3g}, det = {det:.6g}")
+    return _frozen(matrix)
+
+
+def _inertia(value: Any, key: Key, loc: Loc) -> np.ndarray:
+    """A rigid body's inertia tensor: symmetric, principal moments >= 0 obeying the
+    triangle inequality I1 + I2 >= I3 (within a relative 1e-9)."""
+    if not isinstance(value, list) or len(value) != 3:
+        raise loc.error(f"expected a 3x3 array (3 rows of 3 numbers), {_got(value)}")
+    matrix = np.array([_numbers(row, 3, loc.index(i)) for i, row in enumerate(value)])
+    scale = float(np.abs(matrix).max())
+    tol = 1e-9 * scale
+    if np.abs(matrix - matrix.T).max() > tol:
+        raise loc.error("inertia tensor is not symmetric")
+    moments = np.linalg.eigvalsh(matrix)
+    if moments[0] < -tol or moments[0] + moments[1] < moments[2] - tol:
+        raise loc.error("not the inertia of a rigid body: principal moments "
+                        f"{', '.join(f'{m:.4g}' for m in moments)} must be >= 0 and satisfy "
+                        "I1 + I2 >= I3")
+    return _frozen(matrix)
+
+
+def _expr(value: Any, key: Key, loc: Loc) -> Expr:
+    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+        raise loc.error(f"expected a number or an expression string, {_got(value)}")
+    try:
+        return expr.parse(value, str(loc))
+    except InputError as err:
+        raise loc.error(err.reason) from None
+
+
+def _expr3(value: Any, key: Key, loc: Loc) -> tuple[Expr, Expr, Expr]:
+    if not isinstance(value, list) or len(value) != 3:
+        raise loc.error(f"expected an array of 3 expressions, {_got(value)}{_length(value)}")
+    x, y, z = (_expr(v, key, loc.index(i)) for i, v in enumerate(value))
+    return x, y, z
+
+
+def _points(value: Any, key: Key, loc: Loc) -> dict[str, np.ndarray]:
+    if not isinstance(value, dict):
+        raise loc.error(f"expected a table of NAME = [x1, x2, x3], {_got(value)}")
+    if not value:
+        raise loc.error("no monitors given (omit the key for the default tip monitor)")
+    return {_valid_name(name, loc.child(name)): _vec3(point, key, loc.child(name))
+            for name, point in value.items()}
+
+
+def _names(value: Any, key: Key, loc: Loc) -> tuple[str, ...]:
+    """A string or an array of strings (physical group names), as a tuple."""
+    items = [value] if isinstance(value, str) else value
+    if not isinstance(items, list) or not all(isinstance(v, str) for v in items):
+        raise loc.error(f"expected a string or an array of strings, {_got(value)}")
+    return tuple(items)
+
+
+_CONVERTERS: dict[str, Callable[[Any, Key, Loc], Any]] = {
+    "string": _string, "name": _name, "float": _float, "int": _int, "vec3": _vec3,
+    "axis": _axis, "rotation": _rotation, "inertia": _inertia, "expr": _expr, "expr3": _expr3,
+    "points": _points, "names": _names,
+}
+
+
+# --- generic table validation ---------------------------------------------------------
+
+
+def _check_unknown(data: dict, table: Table, loc: Loc) -> None:
+    for name in data:
+        if name not in table.names():
+            hint = difflib.get_close_matches(name, table.names(), n=1)
+            more = f"did you mean '{hint[0]}'?" if hint else f"allowed: {', '.join(table.names())}"
+            raise loc.child(name).error(f"unknown key {name!r} ({more})")
+
+
+def check_table(data: Any, table: Table, loc: Loc) -> dict[str, Any]:
+    """Validate ``data`` against ``table``: converted values, defaults filled, absent is None."""
+    if not isinstance(data, dict):
+        raise loc.error(f"expected a table, {_got(data)}")
+    _check_unknown(data, table, loc)
+    values = {}
+    for key in table.keys:
+        if key.name in data:
+            values[key.name] = _convert(data[key.name], key, loc.child(key.name))
+        elif key.required:
+            raise loc.child(key.name).error(f"missing required key '{key.name}'")
+        else:
+            values[key.name] = (None if key.default is None
+                                else _convert(key.default, key, loc.child(key.name)))
+    return values
+
+
+def _check_named_tables(data: Any, table: Table, loc: Loc) -> dict[str, dict[str, Any]]:
+    if not isinstance(data, dict):
+        raise loc.error(f"expected tables [{loc.dotted}.NAME], {_got(data)}")
+    return {_valid_name(name, loc.child(name)):
+            check_table(entry, table, loc.child(name)) for name, entry in data.items()}
+
+
+def _convert(value: Any, key: Key, loc: Loc) -> Any:
+    if key.kind == "table":
+        return check_table(value, key.table, loc)
+    if key.kind == "tables":
+        return _check_named_tables(value, key.table, loc)
+    return _CONVERTERS[key.kind](value, key, loc)
+
+
+# --- frames ---------------------------------------------------------------------------
+
+
+def _check_parents(raw: dict[str, dict], loc: Loc) -> None:
+    for name, values in raw.items():
+        if name == GROUND:
+            raise loc.child(name).error("a frame may not be called 'ground' (the inertial root)")
+        parent = values["parent"]
+        if parent != GROUND and parent not in raw:
+            known = [GROUND, *raw]
+            raise loc.child(name).child("parent").error(
+                f"unknown frame {parent!r}{_did_you_mean(parent, known)}")
+
+
+def _parents_first(raw: dict[str, dict], loc: Loc) -> list[str]:
+    """Frame names ordered parents first; a cycle of parent links is an error naming it."""
+    order: list[str] = []
+    for name in raw:
+        walk = []
+        node = name
+        while node != GROUND and node not in order:
+            if node in walk:
+                cycle = walk[walk.index(node):] + [node]
+                raise loc.child(node).child("parent").error(
+                    f"cycle in the frame tree: {' -> '.join(cycle)}")
+            walk.append(node)
+            node = raw[node]["parent"]
+        order += reversed(walk)
+    return order
+
+
+def _hinge(values: dict[str, Any] | None, loc: Loc) -> Hinge | None:
+    if values is None:
+        return None
+    if (values["rate"] is None) == (values["angle"] is None):
+        raise loc.error("give exactly one of 'rate' and 'angle'")
+    return Hinge(values["axis"], values["angle"], values["rate"])
+
+
+_ZERO3 = (expr.constant(0.0), expr.constant(0.0), expr.constant(0.0))
+
+
+def _frame(name: str, values: dict[str, Any], loc: Loc) -> Frame:
+    omega, velocity = values["omega"], values["velocity"]
+    if omega is not None or velocity is not None:
+        given = "omega" if omega is not None else "velocity"
+        if values["hinge"] is not None:
+            raise loc.child("hinge").error(f"'hinge' cannot be combined with '{given}'")
+        if values["parent"] != GROUND:
+            raise loc.child(given).error(
+                f"'{given}' is allowed only when parent = \"ground\" (parent is "
+                f"{values['parent']!r}); use a hinge")
+        omega, velocity = omega or _ZERO3, velocity or _ZERO3
+    return Frame(name, values["parent"], values["origin"], values["rotation"],
+                 _hinge(values["hinge"], loc.child("hinge")), omega, velocity,
+                 values["mass"], values["center"], values["inertia"])
+
+
+def _frames(raw: dict[str, dict], loc: Loc) -> dict[str, Frame]:
+    _check_parents(raw, loc)
+    return {name: _frame(name, raw[name], loc.child(name))
+            for name in _parents_first(raw, loc)}
+
+
+# --- panels ---------------------------------------------------------------------------
+
+
+def _reference(name: str, known: dict, what: str, loc: Loc) -> None:
+    if name not in known:
+        raise loc.error(f"unknown {what} {name!r}{_did_you_mean(name, list(known))}")
+
+
+def default_element(width: float, thickness: float) -> str:
+    """``sri`` for a plate or strip (width >= PLATE_WIDTH_RATIO thickness: x3 is its thin
+    direction and its transverse shear locks), ``solid`` for a bar of compact section."""
+    return "sri" if width >= schema.PLATE_WIDTH_RATIO * thickness else "solid"
+
+
+def default_grading(element: str, length: float, width: float) -> float:
+    """PLATE_GRADING for an ``sri`` plate (width >= PLATE_ASPECT length): the stress
+    singularities at the clamped edge's corners spoil uniform meshes; 1 (uniform) for a
+    strip or a bar, whose modes want the tip resolved as well as the root."""
+    plate = element == "sri" and width >= schema.PLATE_ASPECT * length
+    return schema.PLATE_GRADING if plate else 1.0
+
+
+def _orders(values: dict[str, Any], loc: Loc) -> tuple[int, int]:
+    order = values["order"]
+    geometry = values["geometry_order"] or min(order, 2)
+    if geometry > order:
+        raise loc.child("geometry_order").error(
+            f"must not exceed the displacement order {order}, got {geometry}")
+    return order, geometry
+
+
+def _only_with(values: dict[str, Any], names: tuple, loc: Loc, reason: str) -> None:
+    for name in names:
+        if values[name] is not None:
+            raise loc.child(name).error(f"not allowed {reason}")
+
+
+def _mesh(values: dict[str, Any], panel: dict[str, Any], loc: Loc) -> MeshSpec:
+    """A box's mesh (``nx``, ``ny`` default ``schema.BOX_NX``, ``BOX_NY``)."""
+    _only_with(values, ("size",), loc, "for a box (`size` is for a panel with `geometry`)")
+    nx = values["nx"] or schema.BOX_NX
+    ny = values["ny"] or schema.BOX_NY
+    cells = nx * ny * values["layers"]
+    if cells > schema.MAX_CELLS:
+        raise loc.error(f"mesh too large: nx*ny*layers = {cells} cells "
+                        f"(limit {schema.MAX_CELLS})")
+    order, geometry = _orders(values, loc)
+    element = values["element"] or default_element(panel["width"], panel["thickness"])
+    grading = values["grading"] or default_grading(element, panel["length"], panel["width"])
+    return MeshSpec(nx, ny, values["layers"], order, geometry, element, grading)
+
+
+def _monitors(values: dict[str, Any], loc: Loc) -> dict[str, np.ndarray]:
+    length, width, thickness = values["length"], values["width"], values["thickness"]
+    points = values["monitors"]
+    if points is None:
+        return {"tip": _frozen(np.array([length, 0.0, 0.0]))}
+    tol = schema.MONITOR_TOLERANCE * max(length, width, thickness)
+    for name, (x1, x2, x3) in points.items():
+        if not (-tol <= x1 <= length + tol and abs(x2) <= width / 2 + tol
+                and abs(x3) <= thickness / 2 + tol):
+            raise loc.child(name).error(
+                f"monitor ({x1:g}, {x2:g}, {x3:g}) lies outside the panel "
+                f"0 <= x1 <= {length:g}, |x2| <= {width / 2:g}, |x3| <= {thickness / 2:g}")
+    return points
+
+
+def _panel(name: str, values: dict[str, Any], materials: dict[str, Material],
+           frames: dict[str, Frame], loc: Loc, base: Path) -> Panel:
+    _reference(values["frame"], frames, "frame", loc.child("frame"))
+    _reference(values["material"], materials, "material", loc.child("material"))
+    if values["geometry"] is not None:
+        return _drawn_panel(name, values, materials, loc, base)
+    _only_with(values, ("clamp", "body"), loc, "without `geometry` (a box is clamped at "
+               "x1 = 0)")
+    for key in ("length", "width", "thickness"):
+        if values[key] is None:
+            raise loc.child(key).error(f"missing required key '{key}' (or draw the panel: "
+                                       "`geometry`)")
+    return Panel(name, values["frame"], values["origin"], values["rotation"],
+                 values["length"], values["width"], values["thickness"],
+                 materials[values["material"]], _mesh(values["mesh"], values, loc.child("mesh")),
+                 _monitors(values, loc.child("monitors")), values["n_modes"],
+                 Damping(**values["damping"]))
+
+
+def _child(loc: Loc, dotted: str) -> Loc:
+    for part in dotted.split("."):
+        loc = loc.child(part)
+    return loc
+
+
+@functools.lru_cache(maxsize=64)
+def _inspect(path: str, digest: str, clamp: tuple, body: str | None,
+             thickness: float | None, size: float | None, points: tuple, layers: int):
+    """``mesh.inspect_geometry`` once per drawing and keys (scenes are loaded again and
+    again by sweeps); ``digest`` keys a changed file."""
+    from flexdyn.fem import mesh
+
+    return mesh.inspect_geometry(Path(path), clamp, body, thickness, size,
+                                 {k: np.array(p) for k, p in points}, layers)
+
+
+def _drawn_panel(name: str, values: dict[str, Any], materials: dict[str, Material],
+                 loc: Loc, base: Path) -> Panel:
+    """A panel drawn in gmsh: its keys checked against the drawing (``mesh.inspect_geometry``,
+    the errors naming the key at fault), its length scale and default monitor from it."""
+    from flexdyn.fem.mesh import GeometryError, file_digest
+
+    _only_with(values, ("length", "width"), loc, "with `geometry` (the drawing gives the "
+               "panel's shape; its length scale is its largest distance from the clamp)")
+    mesh_values, mesh_loc = values["mesh"], loc.child("mesh")
+    _only_with(mesh_values, ("nx", "ny", "grading"), mesh_loc,
+               "with `geometry` (give `size`, the target element size)")
+    if values["clamp"] is None:
+        raise loc.child("clamp").error("missing required key 'clamp' (the physical group(s) "
+                                       "of the drawing held by the frame)")
+    path = (base / values["geometry"]).resolve()
+    points = values["monitors"] or {}
+    try:
+        digest = file_digest(path) if path.is_file() else ""
+        info = _inspect(str(path), digest, values["clamp"], values["body"],
+                        values["thickness"], mesh_values["size"],
+                        tuple((k, tuple(map(float, p))) for k, p in points.items()),
+                        mesh_values["layers"])
+    except GeometryError as err:
+        raise _child(loc, err.key).error(err.reason) from None
+    except OSError as err:
+        raise loc.child("geometry").error(f"cannot read {path}: {err.strerror or err}") \
+            from None
+    lower, upper = np.array(info.lower), np.array(info.upper)
+    extent = upper - lower
+    width = float(extent[1])
+    thickness = values["thickness"] if info.kind == "surface" else float(extent[2])
+    order, geometry_order = _orders(mesh_values, mesh_loc)
+    size = mesh_values["size"]
+    if size is None and not info.premeshed:
+        size = schema.DRAWN_SIZE_FRACTION * float(max(extent[0], extent[1]))
+    element = mesh_values["element"] or (default_element(min(extent[0], extent[1]), thickness)
+                                         if info.kind == "surface" else "solid")
+    spec = MeshSpec(None, None, mesh_values["layers"], order, geometry_order, element, 1.0,
+                    size)
+    drawing = Geometry(path, digest, values["clamp"], values["body"], info.kind,
+                       info.premeshed, str(loc), _frozen(np.array(info.far_point)),
+                       _frozen(lower), _frozen(upper))
+    monitors = values["monitors"] or {"tip": _frozen(np.array(info.far_point))}
+    return Panel(name, values["frame"], values["origin"], values["rotation"], info.length,
+                 width, thickness, materials[values["material"]], spec, monitors,
+                 values["n_modes"], Damping(**values["damping"]), drawing)
+
+
+# --- reading --------------------------------------------------------------------------
+
+
+def _read_toml(path: str | Path) -> dict[str, Any]:
+    loc = Loc(str(path))
+    try:
+        text = Path(path).read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise loc.error("file not found") from None
+    except IsADirectoryError:
+        raise loc.error("is a directory, not a scene file") from None
+    except OSError as err:
+        raise loc.error(f"cannot read file: {err.strerror or err}") from None
+    except UnicodeDecodeError as err:
+        raise loc.error(f"not UTF-8 text (bad byte at offset {err.start})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise loc.error(f"TOML syntax error: {err}") from None
+
+
+# --- overrides ------------------------------------------------------------------------
+
+
+def _override_items(overrides: dict, prefix: tuple = ()) -> list[tuple[tuple, Any]]:
+    """(key path, value) of each override: dotted keys split, nested dicts flattened."""
+    items = []
+    for name, value in overrides.items():
+        parts = prefix + tuple(str(name).split("."))
+        if isinstance(value, dict):
+            items += _override_items(value, parts)
+        else:
+            items.append((parts, value))
+    return items
+
+
+def _check_override(parts: tuple, data: dict, loc: Loc) -> None:
+    """The key path ``parts`` names a key of the schema (in a named table only one the
+    scene has), else an InputError naming the override's key."""
+    table, node, i = schema.SCENE, data, 0
+    while True:
+        name, loc = parts[i], loc.child(parts[i])
+        if name not in table.names():
+            hint = difflib.get_close_matches(name, table.names(), n=1)
+            more = f"did you mean '{hint[0]}'?" if hint else f"allowed: {', '.join(table.names())}"
+            raise loc.error(f"override of unknown key {name!r} ({more})")
+        key, rest = table.key(name), parts[i + 1:]
+        node = node.get(name) if isinstance(node, dict) else None
+        if not rest or (key.kind == "points" and len(rest) == 1):
+            return
+        if key.kind == "tables":
+            loc = loc.child(rest[0])
+            if not isinstance(node, dict) or rest[0] not in node:
+                raise loc.error(f"override of {rest[0]!r}: the scene has no [{name}.{rest[0]}]")
+            node, i = node[rest[0]], i + 1
+        elif key.kind != "table":
+            raise loc.error(f"override {'.'.join(parts)!r}: {name!r} has no sub-keys")
+        if i + 1 == len(parts):
+            return
+        table, i = key.table, i + 1
+
+
+def apply_overrides(data: dict, overrides: dict, loc: Loc) -> dict:
+    """A copy of the raw scene ``data`` with ``overrides`` (dotted keys or nested dicts,
+    e.g. ``{"panels.plate1.mesh.nx": 8, "t_end": 12}``) merged in, each key checked
+    against the schema (``_check_override``); values are validated later with the rest."""
+    merged = json.loads(json.dumps(data))   # raw TOML data: plain, JSON-safe values
+    for parts, value in _override_items(overrides):
+        _check_override(parts, merged, loc)
+        node = merged
+        for name in parts[:-1]:
+            node = node.setdefault(name, {})
+        node[parts[-1]] = value
+    return merged
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value) if isinstance(value, int) or math.isfinite(value) else \
+            {math.inf: "inf", -math.inf: "-inf"}.get(value, "nan")
+    if isinstance(value, str):
+        return json.dumps(value)               # a TOML basic string
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{_key_text(k)} = {_toml_value(v)}" for k, v in value.items()) + "}"
+    raise TypeError(f"not a TOML value: {type(value)}")
+
+
+def dump_toml(data: dict, header: tuple = ()) -> str:
+    """Raw scene data as TOML text: plain keys first, then ``[a.b]`` tables (inline
+    tables for tables of plain values below the second level); ``tomllib`` reads it back
+    to ``data``."""
+    plain = {k: v for k, v in data.items() if not isinstance(v, dict) or len(header) >= 2}
+    lines = ["", f"[{'.'.join(_key_text(h) for h in header)}]"] if header and plain else []
+    lines += [f"{_key_text(k)} = {_toml_value(v)}" for k, v in plain.items()]
+    for k, v in data.items():
+        if k not in plain:
+            lines.append(dump_toml(v, header + (k,)))
+    return "\n".join(lines) + ("\n" if lines and not header else "")
+
+
+def write_scene(path: str | Path, overrides: dict, out: str | Path) -> Path:
+    """Write the scene file ``path`` with ``overrides`` merged in (``apply_overrides``) to
+    ``out`` and validate it (``load_scene``): a file others (``flexdyn render``) can read."""
+    data = apply_overrides(_read_toml(path), overrides, Loc(f"{path} (overrides)"))
+    Path(out).write_text(f"# {Path(path).name} with overrides {json.dumps(overrides)}\n"
+                         + dump_toml(data))
+    load_scene(out)
+    return Path(out)
+
+
+# --- entry points ---------------------------------------------------------------------
+
+
+def load_scene(path: str | Path, overrides: dict | None = None) -> Scene:
+    """Read and validate a scene file, with keys replaced by ``overrides``.
+
+    Parameters
+    ----------
+    path
+        The TOML file; error messages name it as given.
+    overrides
+        Values replacing (or adding) keys before validation: dotted keys or nested dicts,
+        e.g. ``{"panels.plate1.mesh.nx": 8, "t_end": 12}`` (``apply_overrides``).
+
+    Raises
+    ------
+    InputError
+        For any problem, with ``where = "PATH: dotted.key"`` (``"PATH (overrides): ..."``
+        for a value that came from an override) and a one-line reason.
+    """
+    loc = Loc(str(path))
+    data = _read_toml(path)
+    if overrides:
+        loc = Loc(f"{path} (overrides)")
+        data = apply_overrides(data, overrides, loc)
+    top = check_table(data, schema.SCENE, loc)
+    if not top["panels"]:
+        raise loc.child("panels").error("at least one panel is required")
+    materials = {name: Material(name, **values) for name, values in top["materials"].items()}
+    frames = _frames(top["frames"], loc.child("frames"))
+    base = Path(path).resolve().parent
+    panels = {name: _panel(name, values, materials, frames, loc.child("panels").child(name),
+                           base) for name, values in top["panels"].items()}
+    return Scene(top["name"], Path(path), top["t_end"], top["dt"], top["output_dt"],
+                 top["rho_inf"], top["description"], materials, frames, panels,
+                 top["gravity"], top["rtol"])
+
+
+def frame_chain(scene: Scene, frame_name: str) -> list[Frame]:
+    """The frames from the root down to ``frame_name`` (root first)."""
+    chain = []
+    name = frame_name
+    while name != GROUND:
+        frame = scene.frames[name]
+        chain.append(frame)
+        name = frame.parent
+    return chain[::-1]

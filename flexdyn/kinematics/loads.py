@@ -1,0 +1,324 @@
+"""What the panels do to the carrier: clamp loads and drive torques (FORMULATION.md section 7).
+
+A panel puts on its frame the force F = -int rho a dV and the moment
+M_O = -int (X + u) x rho a dV about the frame's origin (frame components); with gravity in
+the motion's a_O (``motion``) these are -int rho (a - g) dV, the weight included. No other
+load acts on a panel, so this is the clamp's reaction:
+
+- reduced models (``linear``, ``kg``): the loads projected from ``forms.clamp_load`` on the
+  modes (``reduce``), linear in q, q_dot and q_ddot like the equations, with q_ddot from the
+  reduced equations at the output times (consistent acceleration);
+- full model: the residual of (W) at the clamped degrees of freedom, at the output time,
+  with the acceleration that makes (W) hold at every free degree of freedom.
+
+Rayleigh damping (section 8) enters as in (W): its mass-proportional force -alpha rho u_t is
+a body force on the panel (like u_tt), so the clamp also carries alpha int rho u_t; its
+stiffness-proportional part does no work in a rigid displacement.
+
+A hinged frame's drive torque is tau = -n . M_B, with M_B the moment about the frame's
+origin (its hinge point) of everything the frame carries: its panels, its child frames (their
+total load, passed through their hinges) and its own rigid body (``mass``, ``center``,
+``inertia``): F = -m a_c, M_O = -(I_c alpha + omega x I_c omega) - c x m a_c, with
+a_c = a_O + alpha x c + omega x (omega x c). Positive tau accelerates a positive hinge rate.
+
+The loads follow the accelerations, so a motion that starts abruptly (a rate or an angular
+acceleration that jumps at t = 0) puts a step load on a panel at rest: its loads then carry
+the vibration that step excites, physically, in the modes the time step resolves, and, damped
+only numerically (rho_inf), in those it does not. Start motions smoothly (``spinup``,
+``ramp``, or a rate ~ t^2) where the loads matter.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from flexdyn.errors import NumericalError
+from flexdyn.kinematics.motion import (MotionScalars, frame_motion, not_finite_cause, panel_motion,
+                                       relative_rotation)
+from flexdyn.output import peaks
+from flexdyn.input.scene import GROUND, Panel, Scene
+
+COMPONENTS = ("F1", "F2", "F3", "M1", "M2", "M3")
+BLOCK = 256  # output times whose motion the full model evaluates at once
+
+
+def hinged_frames(scene: Scene) -> list[str]:
+    """Frames with a prescribed hinge: the ones whose drive torque is reported."""
+    return [name for name, f in scene.frames.items() if f.hinge is not None]
+
+
+def load_columns(scene: Scene) -> list[str]:
+    """``PANEL.clamp.F1..M3`` (N, N m) for every panel, then ``FRAME.torque`` (N m)."""
+    return ([f"{p}.clamp.{c}" for p in scene.panels for c in COMPONENTS]
+            + [f"{f}.torque" for f in hinged_frames(scene)])
+
+
+UNITS = {"displacement": "m", "clamp force": "N", "clamp moment": "N m", "drive torque": "N m"}
+
+
+def column_quantity(name: str) -> str:
+    """What a history column holds: a key of ``UNITS``."""
+    if name.endswith(".torque"):
+        return "drive torque"
+    if ".clamp.F" in name:
+        return "clamp force"
+    return "clamp moment" if ".clamp.M" in name else "displacement"
+
+
+def transported(R: np.ndarray, offset: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Loads y = (F, M) (nt, 6) about a child's origin in its components, expressed in the
+    parent's components about the parent's origin: R F and R M + p x R F."""
+    F = np.einsum("tij,tj->ti", R, y[:, :3])
+    M = np.einsum("tij,tj->ti", R, y[:, 3:]) + np.cross(offset, F)
+    return np.hstack([F, M])
+
+
+def panel_to_frame(panel: Panel, y: np.ndarray) -> np.ndarray:
+    """Loads about the panel's origin in panel components -> about its frame's origin."""
+    R = np.broadcast_to(panel.rotation, (len(y), 3, 3))
+    return transported(R, panel.origin, y)
+
+
+# --- reduced models -----------------------------------------------------------------------------
+
+
+def consistent_acceleration(system, t: np.ndarray, q: np.ndarray, q_dot: np.ndarray):
+    """q_ddot = Q - C q_dot - K q from the reduced equations (``reduced.ReducedSystem``) at
+    the times t, with the motion there: (q_ddot, omega, s)."""
+    omega, s = system.motion_scalars(t)
+    return system.acceleration(omega, s, q, q_dot), omega, s
+
+
+def reduced_clamp_loads(system, t: np.ndarray, q: np.ndarray, q_dot: np.ndarray) -> np.ndarray:
+    """Clamp loads (nt, 6) in frame components at the times t of a reduced trajectory, with
+    q_ddot from the reduced equations there (:func:`clamp_loads`)."""
+    with np.errstate(all="ignore"):  # a diverged run has non-finite rows: they stay so
+        q_ddot, omega, s = consistent_acceleration(system, t, q, q_dot)
+    return clamp_loads(system.red, system.panel, omega, s, q, q_dot, q_ddot)
+
+
+def clamp_loads(red, panel: Panel, omega: np.ndarray, s: np.ndarray, q: np.ndarray,
+                q_dot: np.ndarray, q_ddot: np.ndarray) -> np.ndarray:
+    """Clamp loads (nt, 6) in frame components of a panel on a basis whose load operators
+    ``red`` holds (``reduce.clamp_load_operators``), from the motion (omega, s) and the
+    coordinates: y = sum_c s_c (Y_c + L_c q) + sum_k omega_k D_k q_dot
+    + A (q_ddot + alpha q_dot) (``reduce`` module docstring; alpha q_dot: the
+    mass-proportional damping force)."""
+    with np.errstate(all="ignore"):
+        y = s @ red.load_rigid + (q_ddot + panel.damping.alpha * q_dot) @ red.load_qddot.T
+        for c in np.nonzero(np.any(s != 0, axis=0))[0]:      # the scalars the motion excites
+            y += s[:, c:c + 1] * (q @ red.load_q[c].T)
+        for k in np.nonzero(np.any(omega != 0, axis=0))[0]:
+            y += omega[:, k:k + 1] * (q_dot @ red.load_qdot[k].T)
+        return panel_to_frame(panel, y)
+
+
+# --- frames and drive torques ------------------------------------------------------------------
+
+
+def rigid_body_load(frame, m) -> np.ndarray:
+    """(nt, 6) d'Alembert load and weight of a frame's own rigid body, about its origin in its
+    components (module docstring), from its motion ``m`` (``motion.FrameMotion``)."""
+    c, I = frame.center, frame.inertia
+    a_c = m.acc_origin + np.cross(m.alpha, c) + np.cross(m.omega, np.cross(m.omega, c))
+    F = -frame.mass * a_c
+    M = -(m.alpha @ I.T + np.cross(m.omega, m.omega @ I.T)) + np.cross(c, F)
+    return np.hstack([F, M])
+
+
+@dataclass
+class LoadKinematics:
+    """What the loads need of the motion at times t, computed at once: the panels' motions
+    (for the full model's reaction), the frames' child-to-parent rotations and their rigid
+    bodies' loads (for the drive torques)."""
+
+    t: np.ndarray
+    panels: dict      # panel -> (nt, 9): acc_origin, omega, alpha
+    rotations: dict   # frame (with a parent frame) -> (nt, 3, 3)
+    rigid: dict       # frame with a rigid body -> (nt, 6)
+
+    @classmethod
+    def create(cls, scene: Scene, t: np.ndarray, with_panels: bool = False) -> "LoadKinematics":
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        panels = {}
+        with np.errstate(all="ignore"):  # a motion that is not finite is reported by the run
+            if with_panels:
+                for name, panel in scene.panels.items():
+                    m = panel_motion(scene, panel, t)
+                    panels[name] = np.hstack([m.acc_origin, m.omega, m.alpha])
+            rotations = {name: relative_rotation(f.rotation, f.hinge, t)
+                         for name, f in scene.frames.items() if f.parent != GROUND}
+            rigid = {name: rigid_body_load(f, frame_motion(scene, name, t))
+                     for name, f in scene.frames.items() if f.is_rigid_body}
+        return cls(t, panels, rotations, rigid)
+
+    def row(self, i: int) -> "LoadKinematics":
+        """The kinematics at the single time t[i]."""
+        def pick(d):
+            return {k: v[i:i + 1] for k, v in d.items()}
+        return LoadKinematics(self.t[i:i + 1], pick(self.panels), pick(self.rotations),
+                              pick(self.rigid))
+
+
+def frame_loads(scene: Scene, kin: LoadKinematics, panel_loads: dict) -> dict:
+    """Total load (nt, 6) on each frame about its origin, in its components: its panels'
+    (``panel_loads``, frame components), its own rigid body's, and its children's totals
+    passed through their hinges."""
+    nt = len(kin.t)
+    totals = {name: kin.rigid.get(name, np.zeros((nt, 6))) for name in scene.frames}
+    for name, y in panel_loads.items():
+        totals[scene.panels[name].frame] = totals[scene.panels[name].frame] + y
+    for name in reversed(list(scene.frames)):       # children before their parents
+        frame = scene.frames[name]
+        if frame.parent != GROUND:
+            totals[frame.parent] = totals[frame.parent] + transported(
+                kin.rotations[name], frame.origin, totals[name])
+    return totals
+
+
+def drive_torques(scene: Scene, kin: LoadKinematics, panel_loads: dict) -> dict:
+    """tau = -n . M_B (nt,) of every hinged frame (module docstring)."""
+    totals = frame_loads(scene, kin, panel_loads)
+    return {name: -totals[name][:, 3:] @ scene.frames[name].hinge.axis
+            for name in hinged_frames(scene)}
+
+
+def history_block(scene: Scene, t, panel_loads: dict) -> np.ndarray:
+    """The ``load_columns`` (nt, 6 panels + hinges) from the panels' clamp loads at the
+    times t (or their ``LoadKinematics``)."""
+    kin = t if isinstance(t, LoadKinematics) else LoadKinematics.create(scene, t)
+    with np.errstate(all="ignore"):
+        torques = drive_torques(scene, kin, panel_loads)
+    return np.column_stack([panel_loads[p] for p in scene.panels]
+                           + [torques[f] for f in hinged_frames(scene)])
+
+
+def history_table(scene: Scene, times: np.ndarray, panels: list) -> np.ndarray:
+    """(rows, 1 + columns) of ``history.csv`` on the output grid ``times``: per panel, in
+    scene order, ``(rows, monitors, clamp)`` with the grid rows it reached; its cells
+    elsewhere (after it stopped) are NaN, written empty. Columns: t, the monitors, then the
+    clamp loads and drive torques (:func:`load_columns`)."""
+    def on_grid(rows: np.ndarray, values: np.ndarray) -> np.ndarray:
+        block = np.full((len(times), values.shape[1]), np.nan)
+        block[rows] = values
+        return block
+
+    monitors = [on_grid(rows, m) for rows, m, _ in panels]
+    clamp = {p: on_grid(rows, y) for p, (rows, _, y) in zip(scene.panels, panels)}
+    return np.column_stack([times] + monitors + [history_block(scene, times, clamp)])
+
+
+def summary_peaks(scene: Scene, columns: list[str], data: np.ndarray) -> dict:
+    """summary.json's ``peaks`` (the monitor displacements, as before), ``load_peaks``
+    (clamp loads and drive torques) and ``peak_drive_torque`` (per hinged frame): peak
+    absolute values and their times."""
+    every = peaks(columns, data)
+    out = {"peaks": {k: v for k, v in every.items() if column_quantity(k) == "displacement"},
+           "load_peaks": {k: v for k, v in every.items() if column_quantity(k) != "displacement"}}
+    out["peak_drive_torque"] = {f: out["load_peaks"][f"{f}.torque"] for f in hinged_frames(scene)
+                                if f"{f}.torque" in out["load_peaks"]}
+    return out
+
+
+# --- the full model --------------------------------------------------------------------------
+
+
+class ClampReaction:
+    """The clamp loads of a full-order panel (``full.PanelStepper``) from the residual of (W).
+
+    At an output time, with the stepper's u and v: the residual r0 = R(u, v, a = 0) of (W)
+    (damping included) without boundary conditions, the acceleration a_c that makes (W) hold
+    at every free dof (M a_c = -r0 there), and the reaction r = r0 + M a_c, whose clamped
+    entries are the clamp's nodal forces on the panel. The panel's load on its frame is
+    F_j = -sum_i r_i . e_j and M_j = -sum_i r_i . (e_j x X_i) over the clamped nodes (u = 0
+    there), i.e. the rigid vectors e_j, e_j x X restricted to the clamped dofs.
+    """
+
+    def __init__(self, stepper):
+        import ufl  # the finite-element stack only for the full model (a reduced run skips it)
+
+        from flexdyn.fem import compat, forms
+
+        model = stepper.model
+        f = model.forms
+        self.panel, self.forms, self.bcs = model.panel, f, model.bcs
+        r0 = forms.residual(f.material, f.X, stepper.u, stepper.v, ufl.as_vector((0.0, 0.0, 0.0)),
+                            f.v, f.motion, f.quad)
+        self.r0_form = compat.compile_form(f.with_damping(r0, stepper.u, stepper.v))
+        mass = compat.compile_form(f.mass())
+        self.M_free = compat.assemble_matrix(mass, model.bcs, diagonal=1.0)
+        self.M = compat.assemble_matrix(mass, [], diagonal=0.0)
+        self.ksp = compat.linear_solver(self.M_free, model.V, model.solver, "mass",
+                                        prefix="flexdyn_reaction_")
+        self.r0 = compat.create_vector(self.r0_form)
+        self.b, self.acc, self.r = self.r0.duplicate(), self.r0.duplicate(), self.r0.duplicate()
+        self.rigid = [_clamped_rigid_vector(model, j) for j in range(6)]
+
+    def loads(self, motion: np.ndarray) -> np.ndarray:
+        """(6,) clamp loads about the panel's origin, panel components, for the panel's
+        motion (acc_origin, omega, alpha) at the stepper's time."""
+        from flexdyn.fem import compat
+
+        self.forms.motion.set(**MotionScalars.full_parts(motion))
+        compat.assemble_vector(self.r0_form, [], b=self.r0)
+        self.r0.copy(self.b)
+        self.b.scale(-1.0)
+        compat.zero_constrained(self.b, self.bcs)
+        self.ksp.solve(self.b, self.acc)
+        self.M.mult(self.acc, self.r)
+        self.r.axpy(1.0, self.r0)
+        return -np.array([w.dot(self.r) for w in self.rigid])
+
+
+def _clamped_rigid_vector(model, j: int):
+    """The rigid field e_j (j < 3) or e_{j-3} x X, nonzero only at the clamped dofs."""
+    from flexdyn.fem import compat
+
+    e = np.eye(3)[j % 3]
+    w = compat.function(model.V)
+    if j < 3:
+        compat.interpolate(w, lambda x: np.outer(e, np.ones(x.shape[1])))
+    else:
+        compat.interpolate(w, lambda x: np.cross(e, x.T).T)
+    vec = compat.petsc_vec(w).copy()
+    free = vec.copy()
+    compat.zero_constrained(free, model.bcs)
+    vec.axpy(-1.0, free)
+    return vec
+
+
+class FullLoads:
+    """Clamp loads of every panel and drive torques of a full-order run, one row per output.
+
+    The motion at the output times t0 + k h (h the output interval) is evaluated in blocks of
+    ``BLOCK`` times (``LoadKinematics``), as the stepper does for its steps; a time off that
+    grid starts a new block."""
+
+    def __init__(self, scene: Scene, steppers: dict, interval: float):
+        self.scene, self.interval = scene, float(interval)
+        self.reactions = {name: ClampReaction(st) for name, st in steppers.items()}
+        self.block: LoadKinematics | None = None
+
+    def _kinematics(self, t: float) -> LoadKinematics:
+        h = self.interval
+        if self.block is not None:
+            i = int(round((t - self.block.t[0]) / h))
+            if 0 <= i < len(self.block.t) and abs(self.block.t[i] - t) <= 1e-9 * h:
+                return self.block.row(i)
+        self.block = LoadKinematics.create(self.scene, t + h * np.arange(BLOCK), True)
+        return self.block.row(0)
+
+    def row(self, t: float, stopped=()) -> np.ndarray:
+        """The ``load_columns`` at time t (the steppers' current state); the panels in
+        ``stopped`` (failed earlier) and the torques that carry them are NaN."""
+        kin = self._kinematics(t)
+        y = {name: (np.full((1, 6), np.nan) if name in stopped else
+                    panel_to_frame(r.panel, r.loads(kin.panels[name][0])[None, :]))
+             for name, r in self.reactions.items()}
+        bad = next((n for n, v in y.items() if n not in stopped and not np.isfinite(v).all()),
+                   None)
+        if bad is not None:
+            raise NumericalError(bad, t, "the clamp loads are not finite: " + not_finite_cause())
+        return history_block(self.scene, kin, y)[0]

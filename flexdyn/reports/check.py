@@ -1,0 +1,213 @@
+"""``flexdyn check``: stability and accuracy report of a scene before a run.
+
+Per panel: the lowest eigenvalue of the symmetric effective stiffness over [0, t_end]
+with and without K_G, the spin rate about the panel's main spin axis at which the model
+without K_G loses definiteness, the step that resolves the retained modes, the elements'
+aspect ratio, and the residual norms of the modal and static solves; with warnings for
+anything that will spoil a result. The mesh's discretization error is estimated from one
+refinement (nx and ny doubled): the change of the lowest frequencies.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dataclasses import replace
+
+from flexdyn.fem.mesh import element_aspect_ratio, mesh_text
+from flexdyn.kinematics.motion import MotionScalars, active_scalars, panel_motion
+from flexdyn.models.modal_operators import reduced_operators
+from flexdyn.models.modal_system import ReducedSystem, definiteness
+from flexdyn.input.scene import Scene
+
+
+def critical_spin(red, axis: np.ndarray) -> float | None:
+    """Smallest steady spin about ``axis`` (panel components) at which the model without
+    K_G, K_r + Omega^2 K_omega, loses definiteness; None if spin softening never wins."""
+    w = np.asarray(axis, float) / np.linalg.norm(axis)
+    s = MotionScalars.of(np.zeros(3), np.zeros(3), w)
+    _, K, _ = ReducedSystem(red, None, None, False).operators(w[None, :], s)
+    Kw = K[0] - np.diag(red.eigenvalues)
+    Kw = 0.5 * (Kw + Kw.T)
+    lam = np.linalg.eigvals(np.linalg.solve(np.diag(red.eigenvalues), -Kw)).real
+    top = lam.max()
+    return float(1 / np.sqrt(top)) if top > 0 else None
+
+
+def check_scene(scene: Scene, n: int | None = None, use_cache: bool = True,
+                dt: float | None = None, model_options: dict | None = None,
+                solver: str = "auto") -> dict:
+    """Per panel: the stiffness's definiteness with and without K_G over the run, the step
+    that resolves the modes, mesh and solver quality, and the nl model's basis
+    (:func:`nl_view`); the warnings they give."""
+    t_end = scene.t_end
+    report = {"scene": scene.name, "t_end": t_end, "panels": {}, "warnings": []}
+    for panel in scene.panels.values():
+        cases = active_scalars(scene, panel, t_end)
+        red = reduced_operators(panel, n or panel.n_modes, cases, use_cache=use_cache,
+                                solver=solver)
+        with_kg = definiteness(ReducedSystem(red, scene, panel, True), t_end)
+        without = definiteness(ReducedSystem(red, scene, panel, False), t_end)
+        entry = _panel_entry(scene, panel, red, cases, with_kg, without, t_end)
+        entry["mesh_error"] = mesh_error_estimate(scene, panel, red, cases,
+                                                  entry["time_of_peak_spin"], use_cache, solver)
+        entry["nl"] = nl_view(panel, red.n, cases, model_options or {})
+        entry["warnings"] = _panel_warnings(panel, red, entry, with_kg, without, dt)
+        report["panels"][panel.name] = entry
+        report["warnings"] += entry["warnings"]
+    return report
+
+
+MESH_ERROR_MODES = 3      # the frequencies whose change under refinement estimates the error
+MESH_ERROR_WARNING = 1e-2
+SOLID_ASPECT_WARNING = 20.0
+
+
+def refined(panel):
+    """The panel on its mesh refined by 2 in the plane (nx, ny doubled; as ``converge``)."""
+    m = panel.mesh
+    return replace(panel, mesh=replace(m, nx=2 * m.nx, ny=2 * m.ny))
+
+
+def spun_frequency(scene, panel, red, t_peak: float | None) -> float | None:
+    """The lowest frequency (rad/s) of the stiffness with K_G at the run's peak spin (time
+    ``t_peak``; None: no spin), which carries the motion-induced stress, whose
+    singularities at the clamp's corners converge more slowly than the frequencies at rest."""
+    if t_peak is None:
+        return None
+    K = ReducedSystem(red, scene, panel, True).stiffness(np.array([t_peak]))[0]
+    low = float(np.linalg.eigvalsh(0.5 * (K + K.T))[0])
+    return float(np.sqrt(low)) if low > 0 else None
+
+
+def mesh_error_estimate(scene, panel, red, cases: tuple, t_peak: float | None,
+                        use_cache: bool = True, solver: str = "auto") -> dict:
+    """The lowest frequencies, at rest and (with K_G) at the peak spin, on the panel's mesh
+    and on one refinement: their largest relative change estimates the mesh's
+    discretization error (FORMULATION.md section 11: with an observed order p >= 1 the
+    coarse mesh's error is 1 to 2 times it)."""
+    k = min(MESH_ERROR_MODES, red.n)
+    fine = reduced_operators(refined(panel), red.n, cases, use_cache=use_cache, solver=solver)
+    f0, f1 = red.frequencies_hz[:k], fine.frequencies_hz[:k]
+    change = np.abs(f0 - f1) / f1
+    spun = (spun_frequency(scene, panel, red, t_peak), spun_frequency(scene, panel, fine, t_peak))
+    spun_change = abs(spun[0] - spun[1]) / spun[1] if None not in spun else None
+    estimate = max([float(change.max())] + ([spun_change] if spun_change is not None else []))
+    return {"refined_mesh": [2 * panel.mesh.nx, 2 * panel.mesh.ny], "modes": k,
+            "frequency_change": change.tolist(), "spun_frequency_rad_s": list(spun),
+            "spun_frequency_change": spun_change, "estimate": estimate}
+
+
+def _panel_entry(scene, panel, red, cases, with_kg, without, t_end: float) -> dict:
+    """The numbers of one panel's report."""
+    t = np.linspace(0, t_end, 2001)
+    omega = panel_motion(scene, panel, t).omega
+    i = int(np.argmax(np.linalg.norm(omega, axis=1)))
+    spin_max = float(np.linalg.norm(omega[i]))
+    axis = omega[i] / spin_max if spin_max > 0 else None
+    w_max = float(np.sqrt(red.eigenvalues.max()))
+    return {
+        "n_modes": red.n, "load_cases": list(cases),
+        "frequencies_hz": red.frequencies_hz.tolist(),
+        "min_eigenvalue_kg": with_kg.min_eigenvalue, "time_of_min_kg": with_kg.time_of_min,
+        "min_eigenvalue_linear": without.min_eigenvalue,
+        "time_of_min_linear": without.time_of_min,
+        "max_spin_rad_s": spin_max,
+        "time_of_peak_spin": float(t[i]) if spin_max > 0 else None,
+        "spin_axis": axis.tolist() if axis is not None else None,
+        "critical_spin_linear_rad_s": critical_spin(red, axis) if axis is not None else None,
+        "dt_resolving_modes": 2 * np.pi / w_max / 20,
+        "element_aspect_ratio": element_aspect_ratio(panel),
+        "mesh": mesh_text(panel.mesh),
+        "modal_residual_max": float(np.max(red.modal_residuals)),
+        "static_residuals": red.static_residuals,
+    }
+
+
+def _panel_warnings(panel, red, entry: dict, with_kg, without, dt: float | None) -> list:
+    """What the numbers of :func:`_panel_entry` warn about."""
+    warnings = []
+    resolving_dt, aspect = entry["dt_resolving_modes"], entry["element_aspect_ratio"]
+    if not with_kg.definite:
+        warnings.append(with_kg.message(red.eigenvalues))
+    if not without.definite:
+        warnings.append(without.message(red.eigenvalues) + " (use --model kg)")
+    if dt is not None and dt > resolving_dt:
+        warnings.append(f"panel {panel.name}: dt = {dt:.3g} s does not resolve mode {red.n} "
+                        f"(needs <= {resolving_dt:.3g} s); rho_inf damps what it misses")
+    if panel.mesh.element == "solid" and aspect > SOLID_ASPECT_WARNING:
+        warnings.append(f"panel {panel.name}: element aspect ratio {aspect:.0f} > "
+                        f"{SOLID_ASPECT_WARNING:g} with element = \"solid\": the transverse "
+                        "shear locks (use element = \"sri\", or refine nx/ny)")
+    error = entry["mesh_error"]
+    if error["estimate"] > MESH_ERROR_WARNING:
+        warnings.append(f"panel {panel.name}: the lowest frequencies (at rest and spun with "
+                        f"K_G) change by up to {100 * error['estimate']:.2g} % when nx, ny are "
+                        "doubled: the mesh is far from converged (refine it, raise mesh.order, "
+                        "or see flexdyn converge)")
+    if entry["modal_residual_max"] > 1e-4:
+        warnings.append(f"panel {panel.name}: modal residual {entry['modal_residual_max']:.2g} "
+                        "(ill-conditioned stiffness: very thin panel)")
+    return warnings
+
+
+def nl_view(panel, n: int, cases: tuple, model_options: dict) -> dict:
+    """The nl model's basis for this panel: n modes, the static corrections of the active
+    load cases, the modal derivatives (``--modal-derivatives``); its size after the
+    near-dependent vectors are dropped when the basis is cached already (else an upper
+    bound: building it is the nl model's offline stage)."""
+    from dataclasses import asdict
+
+    from flexdyn.models.driver import RunOptions
+    from flexdyn.models.nl import basis_options
+    from flexdyn.models.nl_basis import basis_key, basis_path, load_basis
+
+    options = basis_options(RunOptions(model="nl", model_options=model_options))
+    view = {"vibration_modes": n, "static_corrections": len(cases),
+            "modal_derivatives": options.modal_derivatives, "options": asdict(options),
+            "size_at_most": n + len(cases) + options.modal_derivatives, "cached": False}
+    path = basis_path(panel, basis_key(panel, n, cases, options))
+    if path.exists():
+        try:
+            report = load_basis(path).report
+        except (OSError, ValueError, KeyError):
+            return view
+        view.update(cached=True, size=report["size"], dropped=len(report["dropped"]),
+                    static_corrections=len(report["static_corrections"]),
+                    modal_derivatives=len(report["modal_derivatives"]))
+    return view
+
+
+def _nl_line(v: dict) -> str:
+    parts = (f"{v['vibration_modes']} modes + {v['static_corrections']} static corrections + "
+             f"{v['modal_derivatives']} modal derivatives")
+    if v["cached"]:
+        return f"{v['size']} vectors ({parts}, {v['dropped']} dropped; cached)"
+    return f"at most {v['size_at_most']} vectors ({parts}; built by the first nl run)"
+
+
+def format_report(report: dict) -> str:
+    lines = [f"check {report['scene']} over 0..{report['t_end']:.4g} s"]
+    for name, e in report["panels"].items():
+        crit = e["critical_spin_linear_rad_s"]
+        lines += [
+            f"panel {name}: {e['n_modes']} modes, f = {e['frequencies_hz'][0]:.4g}..{e['frequencies_hz'][-1]:.4g} Hz",
+            f"  lowest stiffness eigenvalue with K_G   {e['min_eigenvalue_kg']:.4g} (rad/s)^2 at t = {e['time_of_min_kg']:.4g} s",
+            f"  lowest stiffness eigenvalue without    {e['min_eigenvalue_linear']:.4g} (rad/s)^2 at t = {e['time_of_min_linear']:.4g} s",
+            f"  peak spin {e['max_spin_rad_s']:.4g} rad/s; without K_G definiteness is lost above "
+            + (f"{crit:.4g} rad/s" if crit else "no spin rate"),
+            f"  step resolving the retained modes      {e['dt_resolving_modes']:.3g} s",
+            f"  element aspect ratio                   {e['element_aspect_ratio']:.3g} "
+            f"({e['mesh']})",
+            f"  mesh error (frequencies at rest and spun, 1 refinement) "
+            f"{100 * e['mesh_error']['estimate']:.2g} % "
+            f"(against {e['mesh_error']['refined_mesh'][0]} x {e['mesh_error']['refined_mesh'][1]})",
+            f"  residuals: modal {e['modal_residual_max']:.2g}, static "
+            + (", ".join(f"{k} {v:.2g}" for k, v in e["static_residuals"].items()) or "-"),
+            "  nl basis                               " + _nl_line(e["nl"]),
+        ]
+    for w in report["warnings"]:
+        lines.append(f"warning: {w}")
+    if not report["warnings"]:
+        lines.append("no warnings")
+    return "\n".join(lines)
