@@ -10,29 +10,30 @@ A drawn panel (``geometry = "FILE"``: .geo, .msh, .step/.stp, .brep) is meshed f
 drawing: a surface in the plane x3 = 0 in quadrangles, extruded here to |x3| <= thickness/2
 in layers of hexahedra; a solid as drawn (tetrahedra, or hexahedra where it recombines).
 Its clamp (physical groups of faces, or of outline curves for a surface) becomes
-``CLAMPED_TAG`` (section "panels drawn in gmsh" below). Either mesh file is keyed by a hash
-of everything it depends on and written atomically.
+``CLAMPED_TAG`` (:mod:`flexdyn.fem.drawn`). Either mesh file is keyed by a hash of
+everything it depends on (:func:`mesh_parameters`, the one cache rule) and written
+atomically; the physical groups and the gmsh session are :mod:`flexdyn.fem.mesh_file`'s.
 """
 
 from __future__ import annotations
 
-import difflib
 import hashlib
 import json
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from flexdyn.errors import InputError
+# file_digest, inspect_geometry: what the scene loader asks of a drawing, from here
+from flexdyn.fem.drawn import GeometryError, build_drawn, file_digest, inspect_geometry  # noqa: F401
+from flexdyn.fem.mesh_file import CLAMPED_TAG, VOLUME_TAG, CellQuality, file_cell_quality, \
+    start_gmsh
 from flexdyn.output import atomic_path, mpi_world
 from flexdyn.input.scene import Panel
-from flexdyn.input.schema import MAX_CELLS
 
-CLAMPED_TAG = 1
-VOLUME_TAG = 1
 MESH_DIR_ENV = "FLEXDYN_MESH_DIR"
 
 
@@ -130,11 +131,11 @@ def write_mesh(panel: Panel, directory: Path | None = None, force: bool = False)
     if path.exists() and not force:
         return path
     path.parent.mkdir(parents=True, exist_ok=True)
-    _start_gmsh()
+    start_gmsh()
     try:
         if panel.geometry is not None:
             try:
-                _build_drawn(panel)
+                build_drawn(panel)
             except GeometryError as err:
                 raise InputError(f"{panel.geometry.where}.{err.key}", err.reason) from None
         else:
@@ -145,15 +146,6 @@ def write_mesh(panel: Panel, directory: Path | None = None, force: bool = False)
     finally:
         gmsh.finalize()
     return path
-
-
-def _start_gmsh() -> None:
-    import gmsh
-
-    gmsh.initialize()
-    gmsh.option.setNumber("General.Terminal", 0)
-    gmsh.option.setNumber("General.NumThreads", 1)
-    gmsh.option.setNumber("Mesh.SecondOrderIncomplete", 0)
 
 
 def load_panel_mesh(panel: Panel, comm=None, directory: Path | None = None) -> PanelMesh:
@@ -171,7 +163,7 @@ def load_panel_mesh(panel: Panel, comm=None, directory: Path | None = None) -> P
         except InputError as err:           # every rank raises it, none waits
             failure = (err.where, err.reason)
         else:
-            _start_gmsh()
+            start_gmsh()
             gmsh.open(str(path))
     path, failure = comm.bcast((path, failure), root=0)
     if failure is not None:
@@ -203,581 +195,39 @@ def element_lengths(panel: Panel) -> np.ndarray:
     return panel.length * h / h.sum()
 
 
-def element_aspect_ratio(panel: Panel) -> float:
-    """Largest over smallest edge of the hexahedra (a drawn panel: the largest ratio of
-    longest to shortest edge of one cell, from its mesh file)."""
+def element_quality(panel: Panel) -> CellQuality:
+    """The shape of the panel's cells (:class:`~flexdyn.fem.mesh_file.CellQuality`). A box's
+    from its dimensions: rectangular hexahedra (scaled Jacobian 1), aspect ratio the
+    largest over the smallest element edge of the whole box. A drawing's from its mesh file
+    (written if missing): every cell's corners."""
     if panel.geometry is not None:
-        return _drawn_aspect_ratio(write_mesh(panel))
+        return file_cell_quality(write_mesh(panel))
     m = panel.mesh
     h1 = element_lengths(panel)
     h = np.array([h1.max(), h1.min(), panel.width / m.ny, panel.thickness / m.layers])
-    return float(h.max() / h.min())
-
-
-# --- panels drawn in gmsh (``geometry = "FILE"``) ---------------------------------------------
-#
-# DOLFINx 0.5's ``gmshio.model_to_mesh`` reads only the entities in physical groups, takes
-# every group of the top dimension (two groups sharing a volume give duplicate cells), keeps
-# one cell type (dropping the others silently) and gives a facet one tag only. So the drawn
-# model is never handed to it: flexdyn meshes the drawing, checks the cells, and writes a new
-# discrete gmsh model with one body group (VOLUME_TAG) and facet groups that do not overlap
-# (CLAMPED_TAG; TOP_TAG and BOTTOM_TAG on the faces x3 = +-t/2 of an extruded surface).
-
-TOP_TAG = 2
-BOTTOM_TAG = 3
-GEOMETRY_SUFFIXES = (".geo", ".msh", ".step", ".stp", ".brep")
-# gmsh element types DOLFINx 0.5 takes (one per mesh): tetrahedra 4/10, hexahedra 8/27 nodes
-SOLID_CELLS = {4: 1, 11: 2, 5: 1, 12: 2}            # type -> geometry order
-SURFACE_CELLS = {3: 1, 10: 2}                       # quadrangles 4/9 nodes (extruded)
-HEX_OF_QUAD = {3: 5, 10: 12}
-QUAD_OF_LINE = {1: 3, 8: 10}
-# per tetrahedral cell, cells ~ TET_CELLS_PER_VOLUME volume / size^3 (regular tetrahedra)
-TET_CELLS_PER_VOLUME = 6 * 2 ** 0.5
-PROBE_DIVISIONS = 30       # the probe mesh (checks, length scale): bounding box / 30
-
-
-class GeometryError(ValueError):
-    """A problem with a drawn panel: ``key`` is the panel key at fault (``geometry``,
-    ``clamp``, ``body``, ``thickness``, ``mesh.size``, ``monitors.NAME``), ``reason`` one line."""
-
-    def __init__(self, key: str, reason: str):
-        self.key, self.reason = key, reason
-        super().__init__(f"{key}: {reason}")
-
-
-@dataclass(frozen=True)
-class GeometryInfo:
-    """What a panel drawing is, from ``inspect_geometry`` (all in the drawing's coordinates).
-
-    ``length`` is the panel's length scale, the largest distance of a body point from the
-    clamp, reached at ``far_point``; ``lower``/``upper`` the bounding box (the extruded one
-    for a surface); ``measure`` the body's area (surface) or volume (solid)."""
-
-    kind: str               # "surface" (extruded by flexdyn) or "solid"
-    length: float
-    far_point: tuple
-    lower: tuple
-    upper: tuple
-    measure: float
-    premeshed: bool         # a .msh file: meshed as given
-
-
-def file_digest(path: Path) -> str:
-    """sha256 of a file's content (the mesh cache key of a drawn panel)."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
-def _gmsh_error(exc: Exception) -> str:
-    text = " ".join(str(exc).split())
-    return text[:200] or type(exc).__name__
-
-
-def _open_drawing(path: Path) -> None:
-    """Open ``path`` in a started gmsh (STEP/BREP in metres)."""
-    import gmsh
-
-    gmsh.option.setString("Geometry.OCCTargetUnit", "M")
-    try:
-        gmsh.open(str(path))
-    except Exception as exc:     # gmsh raises plain Exceptions with its last error
-        raise GeometryError("geometry", f"gmsh cannot read {path.name}: {_gmsh_error(exc)}") \
-            from None
-
-
-@dataclass
-class _Selection:
-    """The body and clamp entities of an opened drawing."""
-
-    dim: int                 # 2: surface (extruded), 3: solid
-    body: list
-    clamp: list
-    groups: dict
-
-
-def _physical_groups() -> dict:
-    """name -> (dim, [entity tags]) of the opened model's physical groups (unnamed ones
-    as their number)."""
-    import gmsh
-
-    groups = {}
-    for dim, tag in gmsh.model.getPhysicalGroups():
-        name = gmsh.model.getPhysicalName(dim, tag) or str(tag)
-        entities = [int(e) for e in gmsh.model.getEntitiesForPhysicalGroup(dim, tag)]
-        old = groups.get(name, (dim, []))
-        groups[name] = (dim, old[1] + entities) if old[0] == dim else (dim, entities)
-    return groups
-
-
-def _group(groups: dict, name: str, dim: int, key: str, what: str) -> list:
-    if name not in groups:
-        known = [n for n, (d, _) in groups.items() if d == dim]
-        hint = difflib.get_close_matches(name, known, n=1)
-        more = (f" (did you mean '{hint[0]}'?)" if hint else
-                f" (its {what} groups: {', '.join(known)})" if known else
-                f" (it has no {what} groups)")
-        raise GeometryError(key, f"no physical group {name!r} in the geometry{more}")
-    gdim, entities = groups[name]
-    if gdim != dim:
-        raise GeometryError(key, f"physical group {name!r} holds {_DIM_NAMES[gdim]}s, "
-                            f"not {what}s")
-    if not entities:
-        raise GeometryError(key, f"physical group {name!r} is empty")
-    return entities
-
-
-_DIM_NAMES = {0: "point", 1: "curve", 2: "surface", 3: "volume"}
-
-
-def _select(clamp: tuple, body: str | None) -> _Selection:
-    """Body and clamp entities of the opened drawing (``GeometryError`` naming the key)."""
-    import gmsh
-
-    entities = gmsh.model.getEntities()
-    dim = max((d for d, _ in entities), default=-1)
-    if dim < 2:
-        raise GeometryError("geometry", "no surface or volume in the geometry "
-                            f"(found {len(entities)} points and curves)")
-    groups = _physical_groups()
-    what = _DIM_NAMES[dim]
-    if body is not None:
-        body_tags = _group(groups, body, dim, "body", what)
-    else:
-        top = [n for n, (d, _) in groups.items() if d == dim]
-        if len(top) > 1:
-            raise GeometryError("body", f"the geometry has {len(top)} {what} groups "
-                                f"({', '.join(top)}): name the panel's with body = \"...\"")
-        body_tags = groups[top[0]][1] if top else [t for d, t in entities if d == dim]
-    if not clamp:
-        raise GeometryError("clamp", "empty: name the physical group(s) held by the frame")
-    face = _DIM_NAMES[dim - 1]
-    clamp_tags = sorted({t for name in clamp
-                         for t in _group(groups, name, dim - 1, "clamp", face)})
-    boundary = {abs(t) for _, t in gmsh.model.getBoundary([(dim, t) for t in body_tags],
-                                                         combined=False, oriented=False)}
-    off = [t for t in clamp_tags if t not in boundary]
-    if off:
-        raise GeometryError("clamp", f"{face}(s) {', '.join(map(str, off))} of the clamp "
-                            f"are not on the boundary of the body")
-    return _Selection(dim, sorted(body_tags), clamp_tags, groups)
-
-
-def _set_size(size: float) -> None:
-    import gmsh
-
-    gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
-    gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 1)
-    gmsh.option.setNumber("Mesh.MeshSizeMin", 0.0)
-    gmsh.option.setNumber("Mesh.MeshSizeMax", size)
-
-
-def _mesh_drawing(sel: _Selection, size: float | None, order: int, premeshed: bool) -> None:
-    """Mesh the opened drawing: surfaces in quadrangles (Frontal-Delaunay, blossom full-quad
-    recombination), volumes as the drawing says (tetrahedra unless it recombines); then
-    ``setOrder(order)`` (complete: 9-node quadrangles, 27-node hexahedra)."""
-    import gmsh
-
-    try:
-        if not premeshed:
-            if size is not None:
-                _set_size(size)
-            if sel.dim == 2:
-                gmsh.option.setNumber("Mesh.Algorithm", 6)
-                gmsh.option.setNumber("Mesh.RecombineAll", 1)
-                gmsh.option.setNumber("Mesh.RecombinationAlgorithm", 3)
-            gmsh.model.mesh.generate(sel.dim)
-            if sel.dim == 2 and _has_triangles(sel.body):
-                # blossom left triangles (coarse meshes of curved outlines): mesh at twice
-                # the size and split every element into quadrangles
-                gmsh.model.mesh.clear()
-                if size is not None:
-                    gmsh.option.setNumber("Mesh.MeshSizeMax", 2 * size)
-                gmsh.option.setNumber("Mesh.SubdivisionAlgorithm", 1)
-                gmsh.model.mesh.generate(2)
-        gmsh.model.mesh.setOrder(order)
-    except Exception as exc:
-        raise GeometryError("geometry", f"gmsh failed to mesh it: {_gmsh_error(exc)}") from None
-
-
-def _has_triangles(surfaces: list) -> bool:
-    import gmsh
-
-    return any(gmsh.model.mesh.getElementProperties(int(t))[5] == 3
-               for tag in surfaces for t in gmsh.model.mesh.getElementTypes(2, tag))
-
-
-def _nodes() -> tuple[dict, np.ndarray]:
-    import gmsh
-
-    tags, x, _ = gmsh.model.mesh.getNodes()
-    return {int(t): i for i, t in enumerate(tags)}, np.asarray(x, dtype=float).reshape(-1, 3)
-
-
-def _elements(dim: int, tags: list) -> tuple[int, np.ndarray]:
-    """(gmsh type, (n, nodes) node tags) of the elements of ``dim`` on entities ``tags``;
-    GeometryError unless they are of one type."""
-    import gmsh
-
-    found: dict[int, list] = {}
-    for tag in tags:
-        types, _, nodes = gmsh.model.mesh.getElements(dim, tag)
-        for t, n in zip(types, nodes):
-            found.setdefault(int(t), []).append(np.asarray(n, dtype=np.int64))
-    if not found:
-        raise GeometryError("geometry", f"no {_DIM_NAMES[dim]} elements in the mesh")
-    if len(found) > 1:
-        names = [gmsh.model.mesh.getElementProperties(t)[0] for t in found]
-        raise GeometryError("geometry", "mixed cell types " + ", ".join(names)
-                            + " (DOLFINx 0.5 takes one cell type per mesh)")
-    (kind, parts), = found.items()
-    n = gmsh.model.mesh.getElementProperties(kind)[3]
-    return kind, np.concatenate(parts).reshape(-1, n)
-
-
-def _check_cells(sel: _Selection, kind: int) -> None:
-    import gmsh
-
-    name = gmsh.model.mesh.getElementProperties(kind)[0]
-    allowed = SURFACE_CELLS if sel.dim == 2 else SOLID_CELLS
-    if kind not in allowed:
-        need = ("quadrangles (triangles are left: recombine the surface)" if sel.dim == 2 else
-                "tetrahedra or hexahedra (no prisms or pyramids)")
-        raise GeometryError("geometry", f"cells of type {name}: DOLFINx 0.5 needs {need}")
-
-
-def _triangles(kind: int, nodes: np.ndarray) -> np.ndarray:
-    """Corner triangles (n, 3) of triangle or quadrangle elements."""
-    import gmsh
-
-    corners = gmsh.model.mesh.getElementProperties(kind)[5]
-    c = nodes[:, :corners]
-    if corners == 3:
-        return c
-    return np.vstack([c[:, [0, 1, 2]], c[:, [0, 2, 3]]])
-
-
-def _measure(dim: int, tags: list) -> float:
-    """Area (dim 2) or volume (dim 3) of the meshed entities, by gmsh's Jacobians."""
-    import gmsh
-
-    total = 0.0
-    for tag in tags:
-        for kind in gmsh.model.mesh.getElementTypes(dim, tag):
-            points, weights = gmsh.model.mesh.getIntegrationPoints(kind, "Gauss2")
-            det = gmsh.model.mesh.getJacobians(kind, points, tag)[1]
-            total += float((np.abs(det).reshape(-1, len(weights)) @ weights).sum())
-    return total
-
-
-def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(np,) distance of points p (np, d) from the nearest of the segments a-b (ns, d)."""
-    ab = b - a
-    out = np.full(len(p), np.inf)
-    for i in range(0, len(p), 2048):
-        q = p[i:i + 2048, None, :]
-        s = np.clip(((q - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-300), 0, 1)
-        out[i:i + 2048] = np.linalg.norm(q - a - s[..., None] * ab, axis=-1).min(axis=1)
-    return out
-
-
-def _point_triangle_distance(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
-    """(np,) distance of points p (np, 3) from the nearest of the triangles tri (nt, 3, 3):
-    the least of the distance to the plane inside the triangle and to its three edges."""
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    n = np.cross(b - a, c - a)
-    n = n / np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
-    edges = np.minimum.reduce([_point_segment_distance_all(p, u, v)
-                               for u, v in ((a, b), (b, c), (c, a))])
-    out = np.empty(len(p))
-    for i in range(0, len(p), 1024):
-        q = p[i:i + 1024, None, :]
-        h = ((q - a) * n).sum(-1)                     # signed height above the plane
-        f = q - h[..., None] * n                      # foot of the perpendicular
-        inside = np.ones(h.shape, dtype=bool)
-        for u, v in ((a, b), (b, c), (c, a)):
-            inside &= (np.cross(v - u, f - u) * n).sum(-1) >= -1e-12 * (
-                np.linalg.norm(v - u, axis=-1) ** 2)
-        plane = np.where(inside, np.abs(h), np.inf)
-        out[i:i + 1024] = np.minimum(plane, edges[i:i + 1024]).min(axis=1)
-    return out
-
-
-def _point_segment_distance_all(p, a, b) -> np.ndarray:
-    """(np, ns) distances of points p from each segment a-b."""
-    ab = b - a
-    q = p[:, None, :]
-    s = np.clip(((q - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-300), 0, 1)
-    return np.linalg.norm(q - a - s[..., None] * ab, axis=-1)
-
-
-def _clamp_distances(sel: _Selection, index: dict, x: np.ndarray, points: np.ndarray):
-    """Distance of ``points`` from the clamp (in the plane for a surface drawing: its
-    extruded faces span the thickness)."""
-    kind, nodes = _elements(sel.dim - 1, sel.clamp)
-    if sel.dim == 2:
-        ends = np.vectorize(index.get)(nodes[:, :2])
-        return _point_segment_distance(points[:, :2], x[ends[:, 0], :2], x[ends[:, 1], :2])
-    tri = np.vectorize(index.get)(_triangles(kind, nodes))
-    return _point_triangle_distance(points, x[tri])
-
-
-def _body_nodes(sel: _Selection, index: dict, x: np.ndarray) -> np.ndarray:
-    import gmsh
-
-    tags = set()
-    for tag in sel.body:
-        t, _, _ = gmsh.model.mesh.getNodes(sel.dim, tag, includeBoundary=True)
-        tags.update(int(v) for v in t)
-    return x[[index[t] for t in sorted(tags)]]
-
-
-def _body_elements(sel: _Selection) -> set:
-    import gmsh
-
-    return {int(e) for tag in sel.body for tags in gmsh.model.mesh.getElements(sel.dim, tag)[1]
-            for e in tags}
-
-
-def _inside(sel: _Selection, elements: set, point: np.ndarray, thickness: float | None,
-            tol: float) -> bool:
-    """Whether ``point`` lies in the body: in a probe element of a body entity (a surface
-    drawing: in the plane, |x3| <= t/2) or within ``tol`` of the drawn boundary."""
-    import gmsh
-
-    if sel.dim == 2 and abs(point[2]) > thickness / 2 + tol:
-        return False
-    q = [float(point[0]), float(point[1]), 0.0 if sel.dim == 2 else float(point[2])]
-    try:
-        if int(gmsh.model.mesh.getElementByCoordinates(*q, dim=sel.dim)[0]) in elements:
-            return True
-    except Exception:       # not in any element
-        pass
-    for _, tag in gmsh.model.getBoundary([(sel.dim, t) for t in sel.body], combined=False,
-                                         oriented=False):
-        try:
-            closest = np.array(gmsh.model.getClosestPoint(sel.dim - 1, abs(tag), q)[0])
-        except Exception:   # a discrete entity of a .msh: no exact geometry
-            continue
-        if np.linalg.norm(closest - q) <= tol:
-            return True
-    return False
-
-
-def inspect_geometry(path: Path, clamp: tuple, body: str | None, thickness: float | None,
-                     size: float | None, points: dict, layers: int = 1) -> GeometryInfo:
-    """Open a panel drawing and check it against the panel's keys: its body and clamp
-    groups (``_select``), a surface drawing in the plane x3 = 0 with a thickness, a solid
-    without, the cells ``size`` would give, ``points`` (monitors) in the body. Its length
-    scale and measure come from a probe mesh (bounding box / ``PROBE_DIVISIONS``, or the
-    drawing's own mesh for a .msh). Raises ``GeometryError`` naming the key at fault.
-    Serial and cheap (a 2D or coarse 3D mesh); every rank may call it."""
-    import gmsh
-
-    path = Path(path)
-    if path.suffix.lower() not in GEOMETRY_SUFFIXES:
-        raise GeometryError("geometry", f"unknown kind of file {path.name!r} (one of "
-                            f"{', '.join(GEOMETRY_SUFFIXES)})")
-    if not path.is_file():
-        raise GeometryError("geometry", f"file not found: {path}")
-    premeshed = path.suffix.lower() == ".msh"
-    _start_gmsh()
-    try:
-        _open_drawing(path)
-        sel = _select(tuple(clamp), body)
-        lo, hi = (np.array(v) for v in _bounding_box(sel))
-        scale = float(np.linalg.norm(hi - lo)) or 1.0
-        if sel.dim == 2:
-            if thickness is None:
-                raise GeometryError("thickness", "a surface geometry needs thickness (it is "
-                                    "extruded to |x3| <= thickness/2)")
-            if max(abs(lo[2]), abs(hi[2])) > 1e-9 * scale:
-                raise GeometryError("geometry", "a surface geometry must lie in the plane "
-                                    f"x3 = 0 (its x3 spans {lo[2]:g} to {hi[2]:g})")
-            lo[2], hi[2] = -thickness / 2, thickness / 2
-        elif thickness is not None:
-            raise GeometryError("thickness", "not allowed with a solid geometry (its "
-                                "thickness is drawn)")
-        if premeshed and size is not None:
-            raise GeometryError("mesh.size", f"not allowed with a mesh file ({path.name} is "
-                                "meshed as given)")
-        if not premeshed:
-            _set_size(scale / PROBE_DIVISIONS)
-        _mesh_drawing(sel, None, 1, premeshed)
-        measure = _measure(sel.dim, sel.body)
-        if size is not None:
-            cells = (layers * measure / size ** 2 if sel.dim == 2
-                     else TET_CELLS_PER_VOLUME * measure / size ** 3)
-            if cells > MAX_CELLS:
-                raise GeometryError("mesh.size", f"size {size:g} would give about "
-                                    f"{cells:.3g} cells (limit {MAX_CELLS})")
-        index, x = _nodes()
-        body_x = _body_nodes(sel, index, x)
-        if sel.dim == 2:
-            body_x[:, 2] = 0.0
-        d = _clamp_distances(sel, index, x, body_x)
-        far = body_x[int(np.argmax(d))].copy()
-        tol, elements = 1e-9 * scale, _body_elements(sel)
-        for name, point in points.items():
-            if not _inside(sel, elements, np.asarray(point, dtype=float), thickness, tol):
-                raise GeometryError(f"monitors.{name}", f"monitor ({', '.join(f'{v:g}' for v in point)})"
-                                    f" lies outside the body drawn in {path.name}")
-        return GeometryInfo("surface" if sel.dim == 2 else "solid", float(d.max()),
-                            tuple(far), tuple(lo), tuple(hi), measure, premeshed)
-    finally:
-        gmsh.finalize()
-
-
-def _bounding_box(sel: _Selection) -> tuple:
-    import gmsh
-
-    boxes = np.array([gmsh.model.getBoundingBox(sel.dim, t) for t in sel.body])
-    if np.all(np.isfinite(boxes)) and np.all(boxes[:, 3:] >= boxes[:, :3]):
-        return boxes[:, :3].min(axis=0), boxes[:, 3:].max(axis=0)
-    _, x = _nodes()                      # a discrete entity without a box: its nodes
-    return x.min(axis=0), x.max(axis=0)
-
-
-# quadrangle node orders: reversed orientation (4 and 9 nodes)
-_FLIP = {4: [0, 3, 2, 1], 9: [0, 3, 2, 1, 7, 6, 5, 4, 8]}
-# the 27-node hexahedron (gmsh type 12) of a 9-node quadrangle q extruded through three node
-# levels b(ottom), m(id), t(op): gmsh's order of corners, edges, faces and centre
-_HEX27 = [(0, "b"), (1, "b"), (2, "b"), (3, "b"), (0, "t"), (1, "t"), (2, "t"), (3, "t"),
-          (4, "b"), (7, "b"), (0, "m"), (5, "b"), (1, "m"), (6, "b"), (2, "m"), (3, "m"),
-          (4, "t"), (7, "t"), (5, "t"), (6, "t"), (8, "b"), (4, "m"), (7, "m"), (5, "m"),
-          (6, "m"), (8, "t"), (8, "m")]
-# the 9-node quadrangle of a 3-node line (ends a, b, middle c) extruded the same way
-_QUAD9 = [(0, "b"), (1, "b"), (1, "t"), (0, "t"), (2, "b"), (1, "m"), (2, "t"), (0, "m"),
-          (2, "m")]
-_FACET_OF_CELL = {4: 2, 11: 9, 5: 3, 12: 10}   # tetrahedra: triangles; hexahedra: quadrangles
-
-
-@dataclass
-class _CellMesh:
-    """A mesh to hand to DOLFINx: node coordinates, cells of one gmsh type (node indices
-    from 0) and facet groups tag -> (gmsh type, node indices)."""
-
-    x: np.ndarray
-    kind: int
-    cells: np.ndarray
-    facets: dict
-
-
-def _local(tags: np.ndarray, used: np.ndarray) -> np.ndarray:
-    return np.searchsorted(used, tags)
-
-
-def _extruded(sel: _Selection, thickness: float, layers: int, order: int) -> _CellMesh:
-    """The meshed surface drawing extruded to |x3| <= thickness/2 in ``layers`` layers of
-    hexahedra (8 or 27 nodes), its quadrangles turned counter-clockwise about +x3 first;
-    facet groups: the clamp curves' extruded faces, the faces x3 = +-thickness/2."""
-    kind, quads = _elements(2, sel.body)
-    _check_cells(sel, kind)
-    index, x = _nodes()
-    used = np.unique(quads)
-    q = _local(quads, used)
-    xy = x[[index[int(t)] for t in used], :2]
-    c = xy[q[:, :4]]
-    area2 = (c[:, :, 0] * np.roll(c[:, :, 1], -1, axis=1)
-             - np.roll(c[:, :, 0], -1, axis=1) * c[:, :, 1]).sum(axis=1)
-    if np.any(area2 == 0.0):
-        raise GeometryError("geometry", "degenerate quadrangles in the surface mesh")
-    q[area2 < 0] = q[area2 < 0][:, _FLIP[q.shape[1]]]
-    n2, steps = len(used), order * layers
-    z = np.linspace(-thickness / 2, thickness / 2, steps + 1)
-    X = np.column_stack([np.tile(xy, (steps + 1, 1)), np.repeat(z, n2)])
-
-    def at(local, level):
-        return local + level * n2
-
-    line_kind, lines = _elements(1, sel.clamp)
-    ln = _local(lines, used)
-    if order == 1:
-        cells = [np.hstack([at(q, k), at(q, k + 1)]) for k in range(layers)]
-        sides = [np.column_stack([at(ln[:, 0], k), at(ln[:, 1], k), at(ln[:, 1], k + 1),
-                                  at(ln[:, 0], k + 1)]) for k in range(layers)]
-        faces = q
-    else:
-        def lift(table, nodes, k):
-            level = {"b": 2 * k, "m": 2 * k + 1, "t": 2 * k + 2}
-            return np.column_stack([at(nodes[:, i], level[s]) for i, s in table])
-        cells = [lift(_HEX27, q, k) for k in range(layers)]
-        sides = [lift(_QUAD9, ln, k) for k in range(layers)]
-        faces = q
-    facet_kind = QUAD_OF_LINE[line_kind]
-    return _CellMesh(X, HEX_OF_QUAD[kind], np.vstack(cells), {
-        CLAMPED_TAG: (facet_kind, np.vstack(sides)),
-        TOP_TAG: (facet_kind, at(faces, steps)),
-        BOTTOM_TAG: (facet_kind, at(faces, 0))})
-
-
-def _solid(sel: _Selection) -> _CellMesh:
-    """The meshed solid drawing's body cells and clamp faces, its nodes renumbered."""
-    kind, cells = _elements(3, sel.body)
-    _check_cells(sel, kind)
-    facet_kind, faces = _elements(2, sel.clamp)
-    if facet_kind != _FACET_OF_CELL[kind]:
-        raise GeometryError("clamp", "the clamp's faces are not faces of the body's cells")
-    index, x = _nodes()
-    used = np.unique(cells)
-    if not np.all(np.isin(faces, used)):
-        raise GeometryError("clamp", "the clamp's mesh does not match the body's")
-    X = x[[index[int(t)] for t in used]]
-    return _CellMesh(X, kind, _local(cells, used), {CLAMPED_TAG: (facet_kind,
-                                                                 _local(faces, used))})
-
-
-def _add_discrete_model(name: str, cm: _CellMesh) -> None:
-    """A new current gmsh model holding ``cm``: one volume entity in the physical group
-    VOLUME_TAG, one surface entity per facet group (physical group = its tag)."""
-    import gmsh
-
-    gmsh.model.add(name)
-    gmsh.model.addDiscreteEntity(3, 1)
-    n = len(cm.x)
-    gmsh.model.mesh.addNodes(3, 1, np.arange(1, n + 1), cm.x.ravel())
-    first = len(cm.cells) + 1
-    gmsh.model.mesh.addElements(3, 1, [cm.kind], [np.arange(1, first)],
-                                [(cm.cells + 1).ravel()])
-    for tag, (kind, nodes) in cm.facets.items():
-        gmsh.model.addDiscreteEntity(2, tag)
-        gmsh.model.mesh.addElements(2, tag, [kind], [np.arange(first, first + len(nodes))],
-                                    [(nodes + 1).ravel()])
-        first += len(nodes)
-        gmsh.model.addPhysicalGroup(2, [tag], tag)
-    gmsh.model.addPhysicalGroup(3, [1], VOLUME_TAG)
-
-
-def _build_drawn(panel: Panel) -> None:
-    """Mesh the panel's drawing (``panel.geometry``) and make the current gmsh model the
-    mesh DOLFINx is given (``_add_discrete_model``); GeometryError on bad cells."""
-    g, m = panel.geometry, panel.mesh
-    _open_drawing(g.path)
-    sel = _select(g.clamp, g.body)
-    order = m.geometry_order
-    _mesh_drawing(sel, m.size, order, g.premeshed)
-    cm = (_extruded(sel, panel.thickness, m.layers, order) if sel.dim == 2 else _solid(sel))
-    if len(cm.cells) > MAX_CELLS:
-        raise GeometryError("mesh.size", f"the mesh has {len(cm.cells)} cells "
-                            f"(limit {MAX_CELLS})")
-    _add_discrete_model(f"{panel.name}-flexdyn", cm)
-
-
-_CELL_EDGES = {4: [(0, 1), (1, 2), (2, 0), (0, 3), (1, 3), (2, 3)],
-               5: [(0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4),
-                   (0, 4), (1, 5), (2, 6), (3, 7)]}
-
-
-def _drawn_aspect_ratio(path: Path) -> float:
-    """The largest over the cells of a mesh file of longest / shortest corner edge."""
-    import gmsh
-
-    _start_gmsh()
-    try:
-        gmsh.open(str(path))
-        kind, cells = _elements(3, [1])
-        index, x = _nodes()
-    finally:
-        gmsh.finalize()
-    edges = _CELL_EDGES[4 if kind in (4, 11) else 5]
-    corners = x[np.vectorize(index.get)(cells[:, :max(max(e) for e in edges) + 1])]
-    h = np.stack([np.linalg.norm(corners[:, a] - corners[:, b], axis=1) for a, b in edges])
-    return float((h.max(axis=0) / h.min(axis=0)).max())
+    return CellQuality(m.nx * m.ny * m.layers, float(h.max() / h.min()), 1.0)
+
+
+def refinement(panel: Panel, factor: int) -> dict:
+    """The mesh keys that refine the panel's mesh ``factor`` times in the plane, layers and
+    orders kept: a box's ``nx`` and ``ny`` times ``factor``, a drawing's target ``size``
+    over it (the one rule of ``check``, ``converge`` and ``compare --meshes``). A drawing
+    given as a .msh file is meshed as given: ValueError saying so."""
+    m = panel.mesh
+    if panel.geometry is None:
+        return {"nx": int(m.nx * factor), "ny": int(m.ny * factor)}
+    if m.size is None:
+        raise ValueError(f"panel {panel.name} is the mesh file {panel.geometry.path.name}, "
+                         "meshed as given: flexdyn cannot refine it (give its drawing, .geo, "
+                         ".step or .brep, with mesh.size)")
+    return {"size": m.size / factor}
+
+
+def refined(panel: Panel, factor: int = 2) -> Panel:
+    """The panel on its mesh refined ``factor`` times (:func:`refinement`)."""
+    return replace(panel, mesh=replace(panel.mesh, **refinement(panel, factor)))
+
+
+def refinement_text(keys: dict) -> str:
+    """``20 x 12`` (a box's nx, ny) or ``size 0.05`` (a drawing's): :func:`refinement`'s keys."""
+    return f"size {keys['size']:g}" if "size" in keys else f"{keys['nx']} x {keys['ny']}"

@@ -3,18 +3,21 @@
 Per panel: the lowest eigenvalue of the symmetric effective stiffness over [0, t_end]
 with and without K_G, the spin rate about the panel's main spin axis at which the model
 without K_G loses definiteness, the step that resolves the retained modes, the elements'
-aspect ratio, and the residual norms of the modal and static solves; with warnings for
+shape (aspect ratio and smallest scaled Jacobian: a box's from its dimensions, a drawing's
+from its mesh), and the residual norms of the modal and static solves; with warnings for
 anything that will spoil a result. The mesh's discretization error is estimated from one
-refinement (nx and ny doubled): the change of the lowest frequencies.
+refinement (a box's nx and ny doubled, a drawing's mesh.size halved): the change of the
+lowest frequencies.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from dataclasses import replace
+from dataclasses import asdict
 
-from flexdyn.fem.mesh import element_aspect_ratio, mesh_text
+from flexdyn.fem import mesh as fem_mesh
+from flexdyn.fem.mesh import element_quality, mesh_text, refinement, refinement_text
 from flexdyn.kinematics.motion import MotionScalars, active_scalars, panel_motion
 from flexdyn.models.modal_operators import reduced_operators
 from flexdyn.models.modal_system import ReducedSystem, definiteness
@@ -61,12 +64,13 @@ def check_scene(scene: Scene, n: int | None = None, use_cache: bool = True,
 MESH_ERROR_MODES = 3      # the frequencies whose change under refinement estimates the error
 MESH_ERROR_WARNING = 1e-2
 SOLID_ASPECT_WARNING = 20.0
+SCALED_JACOBIAN_WARNING = 0.1   # below: nearly flat (or tangled) cells
 
 
 def refined(panel):
-    """The panel on its mesh refined by 2 in the plane (nx, ny doubled; as ``converge``)."""
-    m = panel.mesh
-    return replace(panel, mesh=replace(m, nx=2 * m.nx, ny=2 * m.ny))
+    """The panel on its mesh refined by 2 in the plane (``fem.mesh.refined``: a box's nx,
+    ny doubled, a drawing's size halved; as ``converge``)."""
+    return fem_mesh.refined(panel, 2)
 
 
 def spun_frequency(scene, panel, red, t_peak: float | None) -> float | None:
@@ -85,15 +89,22 @@ def mesh_error_estimate(scene, panel, red, cases: tuple, t_peak: float | None,
     """The lowest frequencies, at rest and (with K_G) at the peak spin, on the panel's mesh
     and on one refinement: their largest relative change estimates the mesh's
     discretization error (FORMULATION.md section 11: with an observed order p >= 1 the
-    coarse mesh's error is 1 to 2 times it)."""
+    coarse mesh's error is 1 to 2 times it). A drawing given as a .msh file cannot be
+    refined: ``estimate`` None and the ``reason``."""
     k = min(MESH_ERROR_MODES, red.n)
+    try:
+        keys = refinement(panel, 2)
+    except ValueError as err:
+        return {"refined_mesh": None, "refined_text": None, "modes": k,
+                "estimate": None, "reason": str(err)}
     fine = reduced_operators(refined(panel), red.n, cases, use_cache=use_cache, solver=solver)
     f0, f1 = red.frequencies_hz[:k], fine.frequencies_hz[:k]
     change = np.abs(f0 - f1) / f1
     spun = (spun_frequency(scene, panel, red, t_peak), spun_frequency(scene, panel, fine, t_peak))
     spun_change = abs(spun[0] - spun[1]) / spun[1] if None not in spun else None
     estimate = max([float(change.max())] + ([spun_change] if spun_change is not None else []))
-    return {"refined_mesh": [2 * panel.mesh.nx, 2 * panel.mesh.ny], "modes": k,
+    return {"refined_mesh": [keys["nx"], keys["ny"]] if "nx" in keys else keys,
+            "refined_text": refinement_text(keys), "modes": k,
             "frequency_change": change.tolist(), "spun_frequency_rad_s": list(spun),
             "spun_frequency_change": spun_change, "estimate": estimate}
 
@@ -106,6 +117,7 @@ def _panel_entry(scene, panel, red, cases, with_kg, without, t_end: float) -> di
     spin_max = float(np.linalg.norm(omega[i]))
     axis = omega[i] / spin_max if spin_max > 0 else None
     w_max = float(np.sqrt(red.eigenvalues.max()))
+    quality = element_quality(panel)
     return {
         "n_modes": red.n, "load_cases": list(cases),
         "frequencies_hz": red.frequencies_hz.tolist(),
@@ -117,7 +129,9 @@ def _panel_entry(scene, panel, red, cases, with_kg, without, t_end: float) -> di
         "spin_axis": axis.tolist() if axis is not None else None,
         "critical_spin_linear_rad_s": critical_spin(red, axis) if axis is not None else None,
         "dt_resolving_modes": 2 * np.pi / w_max / 20,
-        "element_aspect_ratio": element_aspect_ratio(panel),
+        "element_aspect_ratio": quality.aspect_ratio,
+        "element_quality": dict(asdict(quality), measured="box dimensions"
+                                if panel.geometry is None else "mesh file"),
         "mesh": mesh_text(panel.mesh),
         "modal_residual_max": float(np.max(red.modal_residuals)),
         "static_residuals": red.static_residuals,
@@ -135,16 +149,27 @@ def _panel_warnings(panel, red, entry: dict, with_kg, without, dt: float | None)
     if dt is not None and dt > resolving_dt:
         warnings.append(f"panel {panel.name}: dt = {dt:.3g} s does not resolve mode {red.n} "
                         f"(needs <= {resolving_dt:.3g} s); rho_inf damps what it misses")
+    drawn = panel.geometry is not None
+    refine = "lower mesh.size" if drawn else "refine nx/ny"
     if panel.mesh.element == "solid" and aspect > SOLID_ASPECT_WARNING:
+        cure = (f"{refine} towards the thickness" if drawn and panel.geometry.kind == "solid"
+                else f"use element = \"sri\", or {refine}")
         warnings.append(f"panel {panel.name}: element aspect ratio {aspect:.0f} > "
                         f"{SOLID_ASPECT_WARNING:g} with element = \"solid\": the transverse "
-                        "shear locks (use element = \"sri\", or refine nx/ny)")
+                        f"shear locks ({cure})")
+    jacobian = entry["element_quality"]["min_scaled_jacobian"]
+    if jacobian < SCALED_JACOBIAN_WARNING:
+        warnings.append(f"panel {panel.name}: a cell's scaled Jacobian is {jacobian:.2g} < "
+                        f"{SCALED_JACOBIAN_WARNING:g} (a nearly flat or tangled cell, "
+                        f"{entry['element_quality']['cells']} cells): its stiffness and stresses "
+                        "are poor (change mesh.size, or the drawing's mesh options)")
     error = entry["mesh_error"]
-    if error["estimate"] > MESH_ERROR_WARNING:
+    if error["estimate"] is not None and error["estimate"] > MESH_ERROR_WARNING:
+        how = "mesh.size is halved" if drawn else "nx, ny are doubled"
         warnings.append(f"panel {panel.name}: the lowest frequencies (at rest and spun with "
-                        f"K_G) change by up to {100 * error['estimate']:.2g} % when nx, ny are "
-                        "doubled: the mesh is far from converged (refine it, raise mesh.order, "
-                        "or see flexdyn converge)")
+                        f"K_G) change by up to {100 * error['estimate']:.2g} % when {how}: the "
+                        "mesh is far from converged (refine it, raise mesh.order, or see "
+                        "flexdyn converge)")
     if entry["modal_residual_max"] > 1e-4:
         warnings.append(f"panel {panel.name}: modal residual {entry['modal_residual_max']:.2g} "
                         "(ill-conditioned stiffness: very thin panel)")
@@ -186,6 +211,13 @@ def _nl_line(v: dict) -> str:
     return f"at most {v['size_at_most']} vectors ({parts}; built by the first nl run)"
 
 
+def _error_text(e: dict) -> str:
+    err = e["mesh_error"]
+    if err["estimate"] is None:
+        return f"not estimated: {err['reason']}"
+    return f"{100 * err['estimate']:.2g} % (against {err['refined_text']})"
+
+
 def format_report(report: dict) -> str:
     lines = [f"check {report['scene']} over 0..{report['t_end']:.4g} s"]
     for name, e in report["panels"].items():
@@ -199,9 +231,11 @@ def format_report(report: dict) -> str:
             f"  step resolving the retained modes      {e['dt_resolving_modes']:.3g} s",
             f"  element aspect ratio                   {e['element_aspect_ratio']:.3g} "
             f"({e['mesh']})",
-            f"  mesh error (frequencies at rest and spun, 1 refinement) "
-            f"{100 * e['mesh_error']['estimate']:.2g} % "
-            f"(against {e['mesh_error']['refined_mesh'][0]} x {e['mesh_error']['refined_mesh'][1]})",
+            f"  smallest scaled Jacobian               "
+            f"{e['element_quality']['min_scaled_jacobian']:.2g} "
+            f"({e['element_quality']['cells']} cells, from the "
+            f"{e['element_quality']['measured']})",
+            "  mesh error (frequencies at rest and spun, 1 refinement) " + _error_text(e),
             f"  residuals: modal {e['modal_residual_max']:.2g}, static "
             + (", ".join(f"{k} {v:.2g}" for k, v in e["static_residuals"].items()) or "-"),
             "  nl basis                               " + _nl_line(e["nl"]),
