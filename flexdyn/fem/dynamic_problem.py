@@ -43,8 +43,8 @@ def newmark_update(c: GeneralizedAlpha, um, u, v, a, dt):
 
 
 def motion_at(scene: Scene, panel: Panel, t) -> np.ndarray:
-    """(nt, 9): acc_origin, omega, alpha of the panel's axes at times t."""
-    return panel_motion(scene, panel, np.atleast_1d(np.asarray(t, dtype=float))).full_vector()
+    """(nt, 9): the motion of the panel's axes at times t (``MotionScalars.VECTOR``)."""
+    return panel_motion(scene, panel, np.atleast_1d(np.asarray(t, dtype=float))).vector()
 
 
 class GeneralizedAlphaProblem:
@@ -85,12 +85,12 @@ class GeneralizedAlphaProblem:
     # --- the step's data ------------------------------------------------------------------
 
     def set_step(self, motion: np.ndarray, dt: float) -> None:
-        """The motion (acc_origin, omega, alpha) at t_{n+1-af} and the step dt."""
+        """The motion (``MotionScalars.VECTOR``) at t_{n+1-af} and the step dt."""
         self.set_motion(motion)
         self.dt_c.value = dt
 
     def set_motion(self, m: np.ndarray) -> None:
-        self.motion.set(**MotionScalars.full_parts(m))
+        self.motion.set(**MotionScalars.parts(m))
 
     def predict(self, dt: float) -> None:
         """u_m from the constant-acceleration predictor u_{n+1} = u_n + dt v_n + dt^2/2 a_n."""

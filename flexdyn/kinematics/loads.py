@@ -135,7 +135,7 @@ class LoadKinematics:
     bodies' loads (for the drive torques)."""
 
     t: np.ndarray
-    panels: dict      # panel -> (nt, 9): acc_origin, omega, alpha
+    panels: dict      # panel -> (nt, 9): MotionScalars.VECTOR (a_O, alpha, omega)
     rotations: dict   # frame (with a parent frame) -> (nt, 3, 3)
     rigid: dict       # frame with a rigid body -> (nt, 6)
 
@@ -146,8 +146,7 @@ class LoadKinematics:
         with np.errstate(all="ignore"):  # a motion that is not finite is reported by the run
             if with_panels:
                 for name, panel in scene.panels.items():
-                    m = panel_motion(scene, panel, t)
-                    panels[name] = np.hstack([m.acc_origin, m.omega, m.alpha])
+                    panels[name] = panel_motion(scene, panel, t).vector()
             rotations = {name: relative_rotation(f.rotation, f.hinge, t)
                          for name, f in scene.frames.items() if f.parent != GROUND}
             rigid = {name: rigid_body_load(f, frame_motion(scene, name, t))
@@ -258,10 +257,10 @@ class ClampReaction:
 
     def loads(self, motion: np.ndarray) -> np.ndarray:
         """(6,) clamp loads about the panel's origin, panel components, for the panel's
-        motion (acc_origin, omega, alpha) at the stepper's time."""
+        motion (``MotionScalars.VECTOR``) at the stepper's time."""
         from flexdyn.fem import compat
 
-        self.forms.motion.set(**MotionScalars.full_parts(motion))
+        self.forms.motion.set(**MotionScalars.parts(motion))
         compat.assemble_vector(self.r0_form, [], b=self.r0)
         self.r0.copy(self.b)
         self.b.scale(-1.0)

@@ -39,15 +39,18 @@ class MotionScalars:
     a_O (3), alpha (3) and the omega-pair products w_k w_l (6), in this one order.
 
     Every reduced operator is a fixed matrix per scalar; the reduced models' stiffness
-    takes the alpha and the pair columns (:meth:`stiffness_coefficients`), the full
-    model the 9-vector (a_O, omega, alpha) (:meth:`full_vector`), the nl model's compiled
-    loop the 9 columns (a_O, alpha, omega) it rebuilds the products from.
+    takes the alpha and the pair columns (:meth:`stiffness_coefficients`). The full model
+    and the nl model's compiled loop read the one 9-vector (a_O, alpha, omega)
+    (``VECTOR``, :meth:`FrameMotion.vector`, slices ``ACC``, ``ALPHA``, ``OMEGA``), from
+    which the loop rebuilds the products in ``PAIRS`` order.
     """
 
     NAMES = ("a1", "a2", "a3", "alpha1", "alpha2", "alpha3",
              "w11", "w22", "w33", "w12", "w13", "w23")
     PAIRS = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
     ACC, ALPHA, PRODUCTS = slice(0, 3), slice(3, 6), slice(6, 12)
+    VECTOR = ("a1", "a2", "a3", "alpha1", "alpha2", "alpha3", "omega1", "omega2", "omega3")
+    OMEGA = slice(6, 9)     # of VECTOR (ACC and ALPHA are the same in both)
 
     @classmethod
     def products(cls, omega: np.ndarray) -> np.ndarray:
@@ -66,11 +69,11 @@ class MotionScalars:
         """(nt, 15): the coefficients of the reduced stiffness stack [S_k (3); W_c (12)]."""
         return np.concatenate([s[:, cls.ALPHA], s], axis=1)
 
-    @staticmethod
-    def full_parts(vector: np.ndarray) -> dict:
-        """The full model's 9-vector (``FrameMotion.full_vector``) as the keyword
-        arguments of ``forms`` motion constants."""
-        return {"acc_origin": vector[0:3], "omega": vector[3:6], "alpha": vector[6:9]}
+    @classmethod
+    def parts(cls, vector: np.ndarray) -> dict:
+        """The 9-vector (``VECTOR``) as the keyword arguments of ``forms`` motion constants."""
+        return {"acc_origin": vector[cls.ACC], "alpha": vector[cls.ALPHA],
+                "omega": vector[cls.OMEGA]}
 
 
 SCALARS, PAIRS = MotionScalars.NAMES, MotionScalars.PAIRS
@@ -92,12 +95,8 @@ class FrameMotion:
         """The 12 motion scalars (nt, 12) in :class:`MotionScalars` order."""
         return MotionScalars.of(self.acc_origin, self.alpha, self.omega)
 
-    def full_vector(self) -> np.ndarray:
-        """(nt, 9): (a_O, omega, alpha), the full model's motion constants."""
-        return np.hstack([self.acc_origin, self.omega, self.alpha])
-
-    def nl_vector(self) -> np.ndarray:
-        """(nt, 9): (a_O, alpha, omega), the nl model's compiled loop's motion columns."""
+    def vector(self) -> np.ndarray:
+        """(nt, 9): (a_O, alpha, omega) in ``MotionScalars.VECTOR`` order."""
         return np.hstack([self.acc_origin, self.alpha, self.omega])
 
 

@@ -70,7 +70,7 @@ class PanelStepper:
         return self.newton.jac_dt
 
     def initial_acceleration(self, motion0: np.ndarray) -> None:
-        """u = v = 0 and the consistent a0 at the motion (acc_origin, omega, alpha) of t = 0."""
+        """u = v = 0 and the consistent a0 at the motion (``MotionScalars.VECTOR``) of t = 0."""
         self.problem.initial_acceleration(motion0)
 
     # --- stepping -----------------------------------------------------------------------

@@ -129,7 +129,7 @@ class NonlinearPanel:
     def _sample(self, t: np.ndarray) -> np.ndarray:
         with np.errstate(all="ignore"):
             mo = panel_motion(self.scene, self.panel, t)
-        return mo.nl_vector()
+        return mo.vector()
 
     def motion_grid(self, t_end: float, h_min: float, tol: float = 1e-6,
                     coarse: int = 500) -> tuple[np.ndarray, float]:

@@ -24,7 +24,13 @@ from flexdyn.timestep.control import (GROWTH, error_ratio, local_error, next_fac
                                       tolerance)
 from flexdyn.timestep.hermite import hermite_into
 from flexdyn.timestep.jit import JIT, fast_kernel, kernel
+from flexdyn.kinematics.motion import MotionScalars
 from flexdyn.timestep.table import interpolate_row_into
+
+# the one order of the motion (MotionScalars), as constants of the compiled loop
+_OMEGA0 = MotionScalars.OMEGA.start
+_PAIRS = np.array(MotionScalars.PAIRS, dtype=np.int64)
+assert MotionScalars.ALPHA.stop == _OMEGA0 and MotionScalars.PRODUCTS.start == _OMEGA0
 
 
 # --- the loop ------------------------------------------------------------------------
@@ -47,11 +53,11 @@ def _linear_operators(mo, K, G, S, W, Qc, D, Cg, Kl, Q):  # pragma: no cover - c
     quasi-static stress (the centrifugal tension), which does not damp (``_newton``)."""
     m = K.shape[0]
     s = np.empty(12)
-    for c in range(6):
+    for c in range(_OMEGA0):                    # a_O and alpha: the same columns
         s[c] = mo[c]
-    w = mo[6:9]
-    s[6], s[7], s[8] = w[0] * w[0], w[1] * w[1], w[2] * w[2]
-    s[9], s[10], s[11] = w[0] * w[1], w[0] * w[2], w[1] * w[2]
+    for p in range(6):                          # the omega-pair products, PAIRS order
+        s[_OMEGA0 + p] = mo[_OMEGA0 + _PAIRS[p, 0]] * mo[_OMEGA0 + _PAIRS[p, 1]]
+    w = mo[_OMEGA0:_OMEGA0 + 3]
     for i in range(m):
         acc = 0.0
         for c in range(12):
