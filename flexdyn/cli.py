@@ -185,11 +185,13 @@ def _compare_and_check(command) -> None:
     p.add_argument("--rtol", default=None, metavar="R1,R2,...",
                    help="tolerances of error-controlled steps, comma-separated (e.g. "
                    "1e-3,1e-4,1e-5): every model at each; the reference runs tighter than any")
-    p.add_argument("--meshes", default=None, metavar="NXxNY,...",
-                   help="meshes, each every panel's nx x ny, refining in order (e.g. "
-                   "10x6,20x12,40x24): every model and full on each, full's discretization "
-                   "error and each model's error against the extrapolated value beside the "
-                   "model error")
+    p.add_argument("--meshes", default=None, metavar="NXxNY,...|size=S,...|factor=F,...",
+                   help="meshes refining in order: NXxNY,... sets every box's nx x ny (e.g. "
+                   "10x6,20x12,40x24), size=S1,S2,... every drawn panel's mesh.size (e.g. "
+                   "size=0.1,0.05), factor=F1,F2,... refines every panel's own mesh F times (a "
+                   "box's nx, ny times F, a drawing's size over F; e.g. factor=1,2,4); every "
+                   "model and full on each, full's discretization error and each model's error "
+                   "against the extrapolated value beside the model error")
     p.add_argument("--out", type=Path, default=None, help="report directory (default results/SCENE-compare)")
     p.add_argument("--no-cache", action="store_true")
     _solver_argument(p)
@@ -208,7 +210,8 @@ def _compare_and_check(command) -> None:
 def _converge_arguments(command) -> None:
     from flexdyn import models
 
-    p = command("converge", "one model on meshes refined by 2 (every panel's nx and ny): "
+    p = command("converge", "one model on meshes refined by 2 (every box's nx and ny times "
+                "2, every drawn panel's mesh.size over 2): "
                 "observed order, Richardson-extrapolated value and each level's estimated "
                 "discretization error of every monitored peak and history norm")
     p.add_argument("--model", default=None,
@@ -332,7 +335,7 @@ def cmd_compare(args, scene) -> int:
         elif _rank() == 0:
             say((out / "report.md").read_text())
         say(f"report in {out}/ (report.md, report.json, error_vs_runtime.png, "
-            + ("mesh-NXxNY/)" if args.meshes else "overlays/)"))
+            + ("mesh-LABEL/)" if args.meshes else "overlays/)"))
     return 0
 
 

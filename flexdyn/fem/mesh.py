@@ -54,7 +54,7 @@ def mesh_directory() -> Path:
     env = os.environ.get(MESH_DIR_ENV)
     if env:
         return Path(env)
-    return Path(__file__).resolve().parent.parent / "meshes"
+    return Path(__file__).resolve().parents[2] / "meshes"      # flexdyn/fem/mesh.py -> ./meshes
 
 
 def mesh_parameters(panel: Panel) -> dict:

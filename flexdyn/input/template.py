@@ -3,7 +3,9 @@
 Every key of every table is written with its meaning, type and default taken from the
 schema's :class:`~flexdyn.input.schema.Key` docs, so the template cannot drift from what the
 loader accepts. Keys that exclude the example's choice (a frame's ``omega``/``velocity``
-next to its ``hinge``, a hinge's ``angle`` next to its ``rate``) are written commented out.
+next to its ``hinge``, a hinge's ``angle`` next to its ``rate``, a panel drawn in gmsh,
+``geometry``, ``clamp`` and ``mesh.size``, next to the box) are written commented out, with
+a line saying what to swap (:data:`ALTERNATIVES`).
 The example is a hub (a 20 kg disc, whose inertia counts in the drive torque) spun up
 about its z axis with one lightly damped blade clamped at radius 0.2 m, set on edge (its
 thin direction along the hub's y, so the spin-up bends it the soft way); it runs in seconds.
@@ -38,11 +40,22 @@ def example(name: str) -> dict:
                              "angle": (None, "0.5*t**2")},
         "panels.blade": {"frame": "hub", "origin": [0.2, 0.0, 0.0], "rotation": on_edge,
                          "length": 1.0, "width": 0.1, "thickness": 0.005,
-                         "material": "aluminium", "n_modes": 6},
-        "panels.blade.mesh": {"nx": 8, "ny": 2, "layers": 1, "order": 2},
+                         "material": "aluminium", "n_modes": 6,
+                         "geometry": (None, "blade.geo"), "clamp": (None, "root")},
+        "panels.blade.mesh": {"nx": 8, "ny": 2, "layers": 1, "order": 2, "size": (None, 0.05)},
         "panels.blade.damping": {"alpha": 0.0, "beta": 0.001},
         "panels.blade.monitors": {"tip": [1.0, 0.0, 0.0], "mid": [0.5, 0.0, 0.0]},
     }
+
+
+# (table path, key) -> the line written above a commented-out alternative
+ALTERNATIVES = {
+    ("panels.blade", "geometry"): "a panel drawn in gmsh instead of the box: uncomment geometry "
+    "and clamp, delete length and width, keep the monitors in the drawing (README, \"Panels "
+    "drawn in gmsh\")",
+    ("panels.blade.mesh", "size"): "a drawn panel's mesh: size instead of nx, ny and grading "
+    "(check and converge refine it by halving size; compare --meshes size=S1,S2 sets it)",
+}
 
 
 def _toml(value) -> str:
@@ -74,6 +87,8 @@ def _table_lines(table: Table, path: str, examples: dict) -> list[str]:
             subtables.append(key)
             continue
         value = values.get(key.name)
+        if (path, key.name) in ALTERNATIVES:
+            lines.append(f"# {ALTERNATIVES[path, key.name]}:")
         if isinstance(value, tuple):  # commented out: an alternative to the example's choice
             lines.append(f"# {key.name} = {_toml(value[1])}    # {_key_comment(key)}")
         elif value is None:           # no example value: the default stands, documented

@@ -97,6 +97,13 @@ def mesh_error_estimate(scene, panel, red, cases: tuple, t_peak: float | None,
     except ValueError as err:
         return {"refined_mesh": None, "refined_text": None, "modes": k,
                 "estimate": None, "reason": str(err)}
+    if panel.geometry is not None:
+        cells = (element_quality(panel).cells, element_quality(refined(panel)).cells)
+        if cells[0] == cells[1]:
+            return {"refined_mesh": keys, "refined_text": refinement_text(keys), "modes": k,
+                    "estimate": None, "reason": f"{refinement_text(keys)} gives the same mesh "
+                    f"({cells[0]} cells: the drawing fixes its node counts, e.g. transfinite "
+                    "curves); refine the drawing itself"}
     fine = reduced_operators(refined(panel), red.n, cases, use_cache=use_cache, solver=solver)
     f0, f1 = red.frequencies_hz[:k], fine.frequencies_hz[:k]
     change = np.abs(f0 - f1) / f1

@@ -1,8 +1,12 @@
 """``flexdyn converge``: one model on a sequence of meshes refined by 2, and the
 discretization error each level's results carry (FORMULATION.md section 11).
 
-Level 0 is the scene's own mesh; level k has every panel's ``mesh.nx`` and ``mesh.ny``
-times 2^k (layers and order kept), through the scene loader's overrides. Every level runs
+Level 0 is the scene's own mesh; level k has every box's ``mesh.nx`` and ``mesh.ny`` times
+2^k and every drawing's ``mesh.size`` over 2^k (layers and order kept;
+``fem.mesh.refinement``), through the scene loader's overrides. A drawing is meshed afresh
+at each size, so its refinement ratio is nominal: each level's cells and the effective
+ratio (cells_k / cells_{k-1})^(1/d) (d = 3 for a solid drawing, else 2) are reported beside
+it. Every level runs
 at level 0's time step and output grid, so that only the mesh changes. Per panel, monitor
 and displacement component, two quantities: the peak |u| over the run and the L2 norm of
 the history on the common output grid; :mod:`flexdyn.reports.convergence` turns each one's
@@ -28,7 +32,7 @@ from flexdyn.reports.compare import AT_REST, represents
 from flexdyn.reports.convergence import RATIO, estimate, l2_norm
 from flexdyn.models.driver import RunOptions
 from flexdyn.errors import InputError
-from flexdyn.fem.mesh import mesh_text
+from flexdyn.fem.mesh import element_quality, mesh_text, refinement
 from flexdyn.input.scene import Scene, load_scene
 
 QUANTITIES = (("peak", "peak of abs(u) over the run (m)"),
@@ -48,18 +52,29 @@ def parse_levels(text: str) -> int:
     return levels
 
 
-def mesh_overrides(sizes: dict) -> dict:
-    """Scene overrides that set panel NAME's ``mesh.nx`` and ``mesh.ny`` to ``sizes[NAME]``
-    = (nx, ny): the one way a mesh sequence is made (here and ``compare --meshes``)."""
-    return {f"panels.{name}.mesh.{key}": value for name, size in sizes.items()
-            for key, value in zip(("nx", "ny"), size)}
+def mesh_overrides(keys: dict) -> dict:
+    """Scene overrides that set panel NAME's mesh keys to ``keys[NAME]`` (``{"nx": 20,
+    "ny": 12}`` or ``{"size": 0.05}``): the one way a mesh sequence is made (here and
+    ``compare --meshes``)."""
+    return {f"panels.{name}.mesh.{key}": value for name, panel in keys.items()
+            for key, value in panel.items()}
+
+
+def refinement_overrides(scene: Scene, factor: int) -> dict:
+    """The scene overrides that refine every panel's mesh ``factor`` times
+    (``fem.mesh.refinement``); a drawing given as a .msh file cannot be: InputError."""
+    keys = {}
+    for name, panel in scene.panels.items():
+        try:
+            keys[name] = refinement(panel, factor)
+        except ValueError as err:
+            raise InputError(f"{panel.geometry.where}.geometry", str(err)) from None
+    return mesh_overrides(keys)
 
 
 def level_overrides(scene: Scene, level: int) -> dict:
-    """The scene overrides of ``level``: every panel's nx and ny times 2^level."""
-    factor = int(RATIO) ** level
-    return mesh_overrides({name: (p.mesh.nx * factor, p.mesh.ny * factor)
-                           for name, p in scene.panels.items()})
+    """The scene overrides of ``level``: every panel refined 2^level times."""
+    return refinement_overrides(scene, int(RATIO) ** level)
 
 
 def level_scenes(path: Path, levels: int) -> list[Scene]:
@@ -94,6 +109,7 @@ def level_entry(scene: Scene, level: int, res) -> dict:
     return {"level": level, "out": res.out.name,
             "mesh": {n: asdict(p.mesh) for n, p in scene.panels.items()},
             "mesh_text": {n: mesh_text(p.mesh) for n, p in scene.panels.items()},
+            "cells": {n: element_quality(p).cells for n, p in scene.panels.items()},
             "n_dofs": {n: (s.get("n_dofs") or {}).get(n) for n in scene.panels},
             "n_modes": s.get("n_modes", {}), "wall_time_s": s["wall_time_s"],
             "dt": s.get("dt"), "t_reached": s["t_reached"], "stable": s["stable"],
@@ -151,9 +167,22 @@ def converge(path: Path, model: str, levels: int, out: Path, t_end: float | None
               "levels_completed": len(results), "status": 3 if failure else 0,
               "reason": failure or "", "levels": entries,
               "common_grid": _grid_json(results),
+              "effective_ratios": effective_ratios(scenes[0], entries),
               "panels": monitor_estimates(scenes[0], model, results)}
     write_report(report, out)
     return report
+
+
+def effective_ratios(scene: Scene, entries: list) -> dict:
+    """Per panel, the refinement ratio each level reached, (cells_k / cells_{k-1})^(1/d)
+    (d = 3 for a solid drawing, else 2: layers are kept): a box's is exactly RATIO, a
+    drawing meshed afresh at half the size only nominally so."""
+    ratios = {}
+    for name, panel in scene.panels.items():
+        d = 3 if panel.geometry is not None and panel.geometry.kind == "solid" else 2
+        cells = [e["cells"][name] for e in entries]
+        ratios[name] = [(b / a) ** (1 / d) for a, b in zip(cells[:-1], cells[1:])]
+    return ratios
 
 
 def _output_interval(res) -> float | None:
@@ -197,7 +226,7 @@ def _number(x: float | None, fmt: str = ".5g") -> str:
 
 def _level_cells(panel: str, level: dict) -> list[str]:
     w = level["wall_time_s"]
-    return [str(level["level"]), level["mesh_text"][panel],
+    return [str(level["level"]), f"{level['mesh_text'][panel]}; {level['cells'][panel]} cells",
             _number(level["n_dofs"].get(panel), "d") if level["n_dofs"].get(panel) else "-",
             f"{_number(w['offline'], '.3g')} + {_number(w['online'], '.3g')}"]
 
@@ -242,12 +271,14 @@ def quantity_table(report: dict, panel: str, quantity: str) -> list[str]:
 def report_markdown(report: dict) -> str:
     """``converge.md``: per panel a table of each quantity over the levels."""
     lines = [f"# Mesh convergence: {report['scene']}, model {report['model']}", "",
-             f"{report['levels_completed']} of {report['levels_requested']} levels, nx and ny "
-             f"x{report['ratio']:g} per level (layers and order kept); every level on level "
+             f"{report['levels_completed']} of {report['levels_requested']} levels, a box's nx "
+             f"and ny x{report['ratio']:g} per level, a drawing's mesh.size /"
+             f"{report['ratio']:g} (layers and order kept); every level on level "
              "0's time step and output grid. Error: |v_k - v_inf| / |v_inf| with v_inf "
              "Richardson's extrapolation at the observed order of the finest three levels "
              "(FORMULATION.md section 11). Level 0's offline time includes what a cold "
              "start compiles once (forms, kernels)."]
+    lines += _ratio_lines(report)
     if report["status"]:
         lines += ["", f"**Stopped**: {report['reason']}"]
     if not report["levels_completed"]:
@@ -265,6 +296,21 @@ def report_markdown(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+RATIO_TOLERANCE = 0.25    # an effective ratio further from the nominal one is named
+
+
+def _ratio_lines(report: dict) -> list[str]:
+    """The panels whose cells did not refine by the nominal ratio (drawings)."""
+    off = {name: r for name, r in report.get("effective_ratios", {}).items()
+           if any(abs(x / report["ratio"] - 1) > RATIO_TOLERANCE for x in r)}
+    if not off:
+        return []
+    text = "; ".join(f"{name} " + ", ".join(f"{x:.2g}" for x in r) for name, r in off.items())
+    return ["", f"Effective refinement ratios (cells_k / cells_k-1)^(1/d) far from "
+            f"{report['ratio']:g}: {text}. gmsh meshes a drawing afresh at each size; the "
+            f"order and extrapolation assume {report['ratio']:g}: take them as indicative."]
+
+
 def error_series(report: dict) -> list[tuple[str, str, list[dict], list[float]]]:
     """(panel, label, levels, estimated errors) of every shown, asymptotic quantity."""
     done = [lv for lv in report["levels"] if lv["status"] == 0]
@@ -276,10 +322,6 @@ def error_series(report: dict) -> list[tuple[str, str, list[dict], list[float]]]
                 if est and est["asymptotic"] and est["errors"][0] is not None:
                     series.append((panel, f"{panel}.{m}.{c} {quantity}", done, est["errors"]))
     return series
-
-
-def _cells(mesh: dict) -> int:
-    return mesh["nx"] * mesh["ny"] * mesh["layers"]
 
 
 def plot_errors(report: dict, path: Path) -> Path:
@@ -295,7 +337,7 @@ def plot_errors(report: dict, path: Path) -> Path:
               lambda lv, panel: lv["wall_time_s"]["offline"] + lv["wall_time_s"]["online"]),
              ("finite-element dofs of the panel", lambda lv, panel: lv["n_dofs"][panel])
              if with_dofs else
-             ("cells of the panel (nx ny layers)", lambda lv, panel: _cells(lv["mesh"][panel]))]
+             ("cells of the panel", lambda lv, panel: lv["cells"][panel])]
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), squeeze=False, sharey=True)
     for ax, (xlabel, cost) in zip(axes[0], costs):
         for panel, label, levels, errors in series:

@@ -94,16 +94,34 @@ def _kept(report: dict) -> str:
     """`` (ny kept at 1)``: a direction the sequence does not refine."""
     first = report["meshes"][0]
     kept = [f"{k} kept at {first[k]}" for k in ("nx", "ny")
-            if all(m[k] == first[k] for m in report["meshes"])]
+            if k in first and all(m[k] == first[k] for m in report["meshes"])]
     return f" ({', '.join(kept)}: its error is not in the estimate)" if kept else ""
+
+
+def _nominal(report: dict) -> str:
+    """`` (nominally for the drawn panels ...)``: gmsh meshes a drawing afresh at each size."""
+    drawn = report.get("drawn_panels") or []
+    return (f" (nominally for the drawn panel(s) {', '.join(drawn)}: gmsh meshes a drawing "
+            "afresh at each size)" if drawn else "")
+
+
+def _kind(mesh: dict) -> str:
+    """What a sweep's entries set (``mesh_sweep.Grid``, ``Size``, ``Factor``)."""
+    if "size" in mesh:
+        return "sizeS: every drawn panel's mesh.size S"
+    if "factor" in mesh:
+        return ("xF: every panel's own mesh refined F times, a box's nx, ny times F, a "
+                "drawing's mesh.size over F")
+    return "every panel's nx x ny"
 
 
 def mesh_markdown(report: dict, out: Path) -> str:
     """``report.md`` of the sweep, then each mesh's own comparison below."""
     ratio = report["ratio"]
     lines = [f"# Comparison over meshes: {report['scene']}", "",
-             f"Meshes (every panel's nx x ny): {', '.join(m['mesh'] for m in report['meshes'])}"
-             + (f", refined by {ratio:g}" + _kept(report) if ratio else "")
+             f"Meshes ({_kind(report['meshes'][0])}): "
+             f"{', '.join(m['mesh'] for m in report['meshes'])}"
+             + (f", refined by {ratio:g}" + _kept(report) + _nominal(report) if ratio else "")
              + ". Every mesh runs full and every reduced configuration on the first mesh's "
              "end time and step. Errors: the "
              "largest relative L2 error over the history of the moving monitors' dominant "

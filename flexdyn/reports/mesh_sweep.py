@@ -1,14 +1,16 @@
 """``compare --meshes``: the mesh as a knob of error against run time (FORMULATION.md
 sections 6 and 11).
 
-On every mesh of the sequence (each entry sets every panel's ``mesh.nx`` and ``mesh.ny``
-through the scene loader's overrides, as ``flexdyn converge`` does), ``compare``'s runs:
+On every mesh of the sequence (each entry sets every box's ``mesh.nx`` and ``mesh.ny``, or
+every drawing's ``mesh.size``, or refines every panel's own mesh by a factor, through the
+scene loader's overrides, as ``flexdyn converge`` does), ``compare``'s runs:
 the full-order reference and every reduced configuration, each reduced run judged against
 ``full`` on its own mesh (the model error). Beside it, ``full``'s estimated discretization
 error on that mesh, from the sequence of ``full``'s results over the meshes
 (:mod:`flexdyn.reports.convergence`):
 
-- three meshes or more refined by one ratio r (nx and ny both): per monitored component
+- three meshes or more refined by one ratio r (nx and ny both; sizes; factors; a drawing's
+  ratio is nominal, gmsh meshing it afresh at each size): per monitored component
   the L2 norm of ``full``'s history gives the observed order p and whether the sequence is
   asymptotic; an asymptotic component's history is extrapolated point by point in time,
   u_inf(t) = u_K(t) + (u_K(t) - u_{K-1}(t)) / (r^p - 1) (Richardson at that order), and
@@ -19,7 +21,8 @@ error on that mesh, from the sequence of ``full``'s results over the meshes
 - a sequence that is not monotone or whose differences do not shrink: "not asymptotic".
 
 Every mesh runs on the first mesh's end time and (without error control) its time step, so
-that only the mesh changes. Writes each mesh's own comparison in ``mesh-NXxNY/`` and the
+that only the mesh changes. Writes each mesh's own comparison in ``mesh-LABEL/``
+(``mesh-10x6``, ``mesh-size0.05``, ``mesh-x2``) and the
 sweep's ``report.json``, ``report.md`` and ``error_vs_runtime.png`` in the output directory.
 """
 
@@ -27,6 +30,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -36,55 +40,139 @@ from flexdyn.reports.compare import history_errors, monitor_verdicts, run_compar
 from flexdyn.reports.converge import column_values, common_grid, mesh_overrides
 from flexdyn.reports.convergence import estimate, not_asymptotic, richardson
 from flexdyn.errors import InputError
+from flexdyn.fem.mesh import refinement
 from flexdyn.kinematics.loads import column_quantity
 from flexdyn.input.scene import Scene, load_scene
 from flexdyn.reports.sweep import main_error
 
-def parse_meshes(text: str) -> list[tuple[int, int]]:
-    """``10x6,20x12`` -> [(10, 6), (20, 12)]: at least two meshes, positive whole numbers,
-    each refining the one before (nx and ny no smaller, one of them larger); else
-    InputError naming ``--meshes``."""
+class Grid(NamedTuple):
+    """``NXxNY``: every panel's ``mesh.nx`` and ``mesh.ny`` (boxes only)."""
+
+    nx: int
+    ny: int
+
+    def label(self) -> str:
+        return f"{self.nx}x{self.ny}"
+
+    def fineness(self) -> tuple:
+        return (self.nx, self.ny)
+
+    def keys(self, panel) -> dict:
+        if panel.geometry is not None:
+            raise InputError("--meshes", f"NXxNY sets a box's nx and ny; panel {panel.name} is "
+                             "drawn (geometry): give size=S1,S2,... or factor=1,2,...")
+        return {"nx": self.nx, "ny": self.ny}
+
+
+class Size(NamedTuple):
+    """``size=S``: every drawn panel's target element size ``mesh.size`` (drawings only)."""
+
+    size: float
+
+    def label(self) -> str:
+        return f"size{self.size:g}"
+
+    def fineness(self) -> tuple:
+        return (1.0 / self.size,)
+
+    def keys(self, panel) -> dict:
+        if panel.geometry is None:
+            raise InputError("--meshes", f"size= sets a drawing's mesh.size; panel {panel.name} "
+                             "is a box: give NXxNY,... or factor=1,2,...")
+        if panel.mesh.size is None:
+            raise InputError("--meshes", f"panel {panel.name} is the mesh file "
+                             f"{panel.geometry.path.name}, meshed as given: it has no size")
+        return {"size": self.size}
+
+
+class Factor(NamedTuple):
+    """``factor=F``: every panel's own mesh refined F times (``fem.mesh.refinement``: a
+    box's nx, ny times F, a drawing's size over F)."""
+
+    factor: int
+
+    def label(self) -> str:
+        return f"x{self.factor}"
+
+    def fineness(self) -> tuple:
+        return (self.factor,)
+
+    def keys(self, panel) -> dict:
+        try:
+            return refinement(panel, self.factor)
+        except ValueError as err:
+            raise InputError("--meshes", str(err)) from None
+
+
+def _numbers(text: str, kind: type, what: str) -> list:
     try:
-        meshes = [tuple(int(v) for v in item.strip().lower().split("x"))
-                  for item in text.split(",") if item.strip()]
-        if any(len(m) != 2 or min(m) < 1 for m in meshes):
+        values = [kind(v) for v in text.split(",") if v.strip()]
+        if any(not math.isfinite(v) or v <= 0 for v in values):
             raise ValueError
     except ValueError:
-        raise InputError("--meshes", f"expected NXxNY entries (positive whole numbers), "
-                         f"comma-separated, such as 10x6,20x12, not {text!r}") from None
+        raise InputError("--meshes", f"expected {what}, comma-separated, not {text!r}") from None
+    return values
+
+
+def parse_meshes(text: str) -> list:
+    """The mesh sequence of ``--meshes``: ``10x6,20x12`` ->
+    [Grid(10, 6), Grid(20, 12)] (equal to the tuples (10, 6), (20, 12)), ``size=0.1,0.05``
+    -> [Size(0.1), Size(0.05)], ``factor=1,2`` -> [Factor(1), Factor(2)]. At least two
+    meshes, each refining the one before (nx and ny no smaller and one larger; a smaller
+    size; a larger factor); else InputError naming ``--meshes``."""
+    head, _, rest = text.strip().partition("=")
+    if rest and head.strip().lower() == "size":
+        meshes = [Size(v) for v in _numbers(rest, float, "positive sizes (m) after size=")]
+    elif rest and head.strip().lower() == "factor":
+        meshes = [Factor(v) for v in _numbers(rest, int, "positive whole factors after factor=")]
+    else:
+        try:
+            meshes = [Grid(*(int(v) for v in item.strip().lower().split("x")))
+                      for item in text.split(",") if item.strip()]
+            if any(min(m) < 1 for m in meshes):
+                raise ValueError
+        except (ValueError, TypeError):
+            raise InputError("--meshes", f"expected NXxNY entries (positive whole numbers), "
+                             f"comma-separated, such as 10x6,20x12, or size=0.1,0.05, or "
+                             f"factor=1,2,4, not {text!r}") from None
     if len(meshes) < 2:
         raise InputError("--meshes", f"give at least two meshes (a discretization error "
                          f"needs a finer one), not {text!r}")
     for a, b in zip(meshes[:-1], meshes[1:]):
-        if b[0] < a[0] or b[1] < a[1] or b == a:
+        fa, fb = a.fineness(), b.fineness()
+        if any(y < x for x, y in zip(fa, fb)) or fb == fa:
             raise InputError("--meshes", f"each mesh must refine the one before it: "
                              f"{label(b)} after {label(a)}")
     return meshes
 
 
-def label(mesh: tuple[int, int]) -> str:
-    """``10x6``."""
-    return f"{mesh[0]}x{mesh[1]}"
+def label(mesh) -> str:
+    """``10x6``, ``size0.05``, ``x2``: a mesh's name (its directory ``mesh-LABEL/``)."""
+    return mesh.label()
 
 
-def common_ratio(meshes: list[tuple[int, int]]) -> float | None:
+def common_ratio(meshes: list[tuple]) -> float | None:
     """The refinement ratio r shared by every step of the sequence, or None if there is
-    none: nx and ny each refined by r at every step, or one of them kept throughout (a
-    beam's ny = 1: then the estimate is of the other direction's error only)."""
-    kept = [all(m[k] == meshes[0][k] for m in meshes) for k in (0, 1)]
-    ratios = {b[k] / a[k] for a, b in zip(meshes[:-1], meshes[1:]) for k in (0, 1)
-              if not kept[k]}
-    return ratios.pop() if len(ratios) == 1 else None
+    none: each entry's fineness (nx, ny; 1 / size; the factor) refined by r at every step
+    (to 1e-9), or a direction kept throughout (a beam's ny = 1: then the estimate is of
+    the other direction's error only)."""
+    meshes = [tuple(m.fineness()) if hasattr(m, "fineness") else tuple(m) for m in meshes]
+    kept = [all(m[k] == meshes[0][k] for m in meshes) for k in range(len(meshes[0]))]
+    ratios = [b[k] / a[k] for a, b in zip(meshes[:-1], meshes[1:])
+              for k in range(len(a)) if not kept[k]]
+    if not ratios or any(abs(r / ratios[0] - 1) > 1e-9 for r in ratios):
+        return None
+    return float(np.mean(ratios))
 
 
-def mesh_scenes(scene: Scene, meshes: list[tuple[int, int]]) -> list[Scene]:
-    """The scene on every mesh (every panel's nx and ny), all loaded and validated before
-    anything runs."""
-    return [load_scene(scene.path, overrides=mesh_overrides({name: mesh for name in scene.panels}))
-            for mesh in meshes]
+def mesh_scenes(scene: Scene, meshes: list) -> list[Scene]:
+    """The scene on every mesh (each panel's keys from the entry), all loaded and validated
+    before anything runs."""
+    return [load_scene(scene.path, overrides=mesh_overrides(
+        {name: mesh.keys(panel) for name, panel in scene.panels.items()})) for mesh in meshes]
 
 
-def compare_meshes(scene: Scene, meshes: list[tuple[int, int]], models: list[str],
+def compare_meshes(scene: Scene, meshes: list, models: list[str],
                    mode_counts: list[int], out: Path, t_end: float | None = None,
                    dt: float | None = None, use_cache: bool = True, quiet: bool = False,
                    rtols: list[float] | None = None, solver: str = "auto") -> dict:
@@ -183,6 +271,7 @@ def mesh_sweep_report(scene: Scene, meshes: list, runs: list, out: Path) -> dict
         levels.append(level)
         entries += runs_there
     return {"scene": scene.name, "meshes": levels, "ratio": ratio,
+            "drawn_panels": [p.name for p in scene.panels.values() if p.geometry is not None],
             "method": _method(len(meshes), ratio, columns), "columns": columns,
             "extrapolated": ext_columns, "entries": entries}
 
@@ -219,7 +308,7 @@ def _method(count: int, ratio: float | None, columns: dict) -> str:
 def _mesh_level(mesh, where: str, ref, errors: dict, finest: bool) -> dict:
     """One mesh of the sweep: where its runs are, ``full``'s cost and discretization error."""
     s = ref.summary
-    return {"mesh": label(mesh), "nx": mesh[0], "ny": mesh[1], "out": where,
+    return {"mesh": label(mesh), **mesh._asdict(), "out": where,
             "report": f"{where}/report.json", "n_dofs": s.get("n_dofs"),
             "full_wall_time_s": s["wall_time_s"], "full_stable": s["stable"],
             "discretization_error": errors["vs_extrapolated"],
