@@ -131,8 +131,8 @@ def resume_options(scene: Scene, opts: RunOptions, resume: Path, comm: MPI.Comm)
                          f"{scene.name!r}")
     known = {f.name for f in fields(RunOptions)}
     saved = {k: v for k, v in meta["options"].items() if k in known}
-    new = replace(RunOptions(**saved), model="full", out=Path(resume), quiet=opts.quiet,
-                  plots=opts.plots, resume=True)
+    new = replace(RunOptions(**saved), model=meta["options"].get("model", opts.model),
+                  out=Path(resume), quiet=opts.quiet, plots=opts.plots, resume=True)
     return new, meta, path
 
 
