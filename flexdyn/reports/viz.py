@@ -142,7 +142,7 @@ def plot_campbell(speeds: np.ndarray, freqs_hz: np.ndarray, path: Path, title: s
 
 
 def plot_models(runs: dict, monitor: str, component: str, directory: Path,
-                title: str = "", reference: str | None = None) -> dict[str, Path]:
+                title: str, reference: str) -> dict[str, Path]:
     """One figure per panel: ``monitor``'s ``component`` against time, every model overlaid
     (the paper's Figs. 4-5 are the plates' centre deflections).
 
@@ -161,10 +161,6 @@ def plot_models(runs: dict, monitor: str, component: str, directory: Path,
     plt = _pyplot()
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    if reference is None:
-        from flexdyn import models
-
-        reference = models.reference().name
     panels = list(dict.fromkeys(c.split(".")[0] for cols, _, _ in runs.values() for c in cols
                                 if c.endswith(f".{monitor}.{component}")))
     written = {}
