@@ -328,7 +328,7 @@ def render(directory: Path, out: Path, t: float | None = None, scale: float | No
 def _package_env() -> dict:
     """The environment of a child ``python -m flexdyn...`` that imports this package."""
     return {**os.environ, "PYTHONPATH": os.pathsep.join(
-        [str(Path(__file__).resolve().parent.parent), os.environ.get("PYTHONPATH", "")])}
+        [str(Path(__file__).resolve().parents[2]), os.environ.get("PYTHONPATH", "")])}
 
 
 def rebuild_fields(directory: Path, scene_file: Path | None = None) -> Path:
