@@ -8,7 +8,7 @@ after the first run under $FLEXDYN_CACHE_DIR). Errors are the relative L2 error 
 centre point's deflection u3 over the history at the output times (every 0.05 s), against a
 fixed-step run at dt = 1e-4.
 
-``reduced.ReducedSystem`` provides the ``stacks()`` / ``coefficients(t)`` that the
+``modal_system.ReducedSystem`` provides the ``stacks()`` / ``coefficients(t)`` that the
 error-controlled path needs (``flexdyn run --rtol``).
 
 Run: ``python3 bench/bench_adaptive.py [n_modes]``.

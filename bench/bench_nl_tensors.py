@@ -1,5 +1,5 @@
 """Benchmark of nl's offline tensors B and C (FORMULATION.md section 5, issue 17 item 5):
-``nlbasis.internal_force_tensors`` (quadrature of the basis' strains, one BLAS product over
+``nl_basis.internal_force_tensors`` (quadrature of the basis' strains, one BLAS product over
 the pairs) against the per-pair / per-triple finite-element assembly of d2f and d3f it
 replaced (``assembled_tensors`` below, m(m+1)(m+2)/6 vector assemblies), on the same basis.
 

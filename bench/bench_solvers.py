@@ -8,7 +8,7 @@ over the ranks) is that case's alone. The time per step is the mean over ``--ste
 after a warm-up step (which makes the first factorization / multigrid setup).
 
 The solver is the run's: ``build_panel_model(panel, solver=METHOD)`` and a
-``stepper.PanelStepper``, whose Newton and initial mass solves come from
+``full_steps.PanelStepper``, whose Newton and initial mass solves come from
 ``compat.linear_solver`` (``flexdyn run --model full --solver METHOD`` does the same).
 
 What was tried on these thin panels (Newton operator at dt = 1e-3, 35k dofs, relative

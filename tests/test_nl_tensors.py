@@ -1,5 +1,5 @@
 """nl's internal-force tensors B and C (FORMULATION.md section 5) from the quadrature of the
-basis' strains (``nlbasis.internal_force_tensors``) against direct assemblies of the UFL
+basis' strains (``nl_basis.internal_force_tensors``) against direct assemblies of the UFL
 derivatives d2f, d3f of ``forms.internal_work``, written here as the independent reference:
 
     B_ijk = 1/2 V_i . d2f[V_j, V_k],   C_ijkl = 1/6 V_i . d3f[V_j, V_k, V_l].

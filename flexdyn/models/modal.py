@@ -99,7 +99,7 @@ def stepping(traj) -> dict:
 def integrate_panel(scene: Scene, panel, red, t_end: float, dt: float, rho_inf: float,
                     every: int, rtol: float | None, with_kg: bool) -> PanelTrajectory:
     """Online stage of one panel. It fails alone: with its stiffness indefinite and its
-    response out of range (:func:`reduced.out_of_range`), or not finite, its rows end
+    response out of range (:func:`modal_system.out_of_range`), or not finite, its rows end
     there (item: no meaningless result is called stable)."""
     system = ReducedSystem(red, scene, panel, with_kg=with_kg)
     check = definiteness(system, t_end)

@@ -52,7 +52,7 @@ def write_modal(out: Path, red: ReducedPanel, t: np.ndarray, q: np.ndarray,
     """Keep a panel's coordinates q (rows, m) at the output times t (rank 0 writes, through
     a temporary file and a rename). ``eigenvalues``: of the m basis vectors (default the
     modes'); ``basis``: how an enriched basis is rebuilt (the nl model: ``n_modes``,
-    ``load_cases``, ``options`` of ``nlbasis.BasisOptions``), None for the modes alone."""
+    ``load_cases``, ``options`` of ``nl_basis.BasisOptions``), None for the modes alone."""
     from flexdyn.output import atomic_write, is_root
 
     if not is_root():
@@ -207,7 +207,7 @@ def panel_field(scene: Scene, name: str, modal: dict, out: Path, t_stop: float |
 
 def enriched_vectors(model, basis: dict) -> tuple[list, list]:
     """The nl model's basis V (modes, then the M-orthonormal enrichment) rebuilt from its
-    options, as ``nlbasis.build_basis`` builds it (deterministic; no tensors), and the
+    options, as ``nl_basis.build_basis`` builds it (deterministic; no tensors), and the
     index groups [modes, enrichment] to align."""
     from flexdyn.fem.modes import solve_modes
     from flexdyn.models.nl_basis import BasisOptions, enrichment_vectors, orthonormalize
