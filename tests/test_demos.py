@@ -73,3 +73,17 @@ def test_every_demo_directory_has_a_script_or_scenes():
     for d in DEMOS.iterdir():
         if d.is_dir():
             assert (d / "run_demo.py").exists() or list(d.glob("*.toml")), d
+
+
+def test_solar_wing_demo_runs_every_model_on_its_drawn_wing(tmp_path, cache_env):
+    """The solar-array wing (a drawn yoke and three panels) on a slewing bus, coarse, 6 s:
+    every model stable, the reduced ones on full's tip deflection (the slow slew barely
+    stiffens the wing: kg and nl within 0.1 %, linear within 1 %), the figure and report."""
+    r = _run("solar_wing", tmp_path, cache_env, "--t-end", "6")
+    assert r.returncode == 0, r.stdout + r.stderr
+    report = json.loads((tmp_path / "report.json").read_text())
+    errors = {e["model"]: e["errors"]["wing.tip.u3"]["rel_l2"] for e in report["entries"]}
+    assert errors["kg"] < 1e-3 and errors["nl"] < 1e-3 and errors["linear"] < 1e-2, errors
+    assert (tmp_path / "fig_wing_tip.png").exists() and (tmp_path / "report.md").exists()
+    full = json.loads((tmp_path / "full" / "summary.json").read_text())
+    assert full["stable"] and full["peaks"]["wing.tip.u3"]["value"] > 1e-3
