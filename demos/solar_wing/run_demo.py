@@ -15,9 +15,9 @@
 # a pointing engineer reads here: the tip's peak deflection during the slew, and the
 # residual vibration once the bus holds still (after 30 s).
 #
-# Run: ``python demos/solar_wing/run_demo.py`` (about 2 minutes, the full model most of
-# it); ``--coarse`` is a quick version (larger elements, fewer modes, 12 s; the tests use
-# it). It prints one table and writes, under ``--out``: ``fig_wing_tip.png`` (every model's
+# Run: ``python demos/solar_wing/run_demo.py`` (a few minutes, the full model most of it);
+# ``--coarse`` is a quick version (larger quadratic elements, fewer modes, 12 s; the tests
+# use it). It prints one table and writes, under ``--out``: ``fig_wing_tip.png`` (every model's
 # tip deflection), ``report.md`` / ``report.json`` / ``error_vs_runtime.png`` and one run
 # directory per model.
 
@@ -52,6 +52,7 @@ def coarse_scene(directory: Path) -> Path:
     """The scene with larger elements and fewer modes (for tests), written beside the runs."""
     drawing = HERE.parent.parent / "meshes" / "solar_wing.geo"   # absolute: the copy is elsewhere
     return write_scene(HERE / "scene.toml", {"panels.wing.mesh.size": 0.5,
+                                             "panels.wing.mesh.order": 2,
                                              "panels.wing.n_modes": 4,
                                              "panels.wing.geometry": str(drawing)},
                        directory / "scene_coarse.toml")
@@ -116,7 +117,7 @@ def report(scene, results: dict, out: Path) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description="a solar-array wing on a slewing bus")
     parser.add_argument("--coarse", action="store_true",
-                        help=f"mesh size 0.5, 4 modes, {COARSE_T_END:g} s (for tests)")
+                        help=f"mesh size 0.5, Q2, 4 modes, {COARSE_T_END:g} s (for tests)")
     parser.add_argument("--out", type=Path, default=Path("results") / "solar_wing")
     parser.add_argument("--t-end", type=float, default=None, help="end time (s)")
     args = parser.parse_args(argv)

@@ -127,8 +127,24 @@ def global_size(V) -> int:
 
 
 def locate_points(mesh, points: np.ndarray) -> np.ndarray:
-    """For each point, a local cell containing it, or -1 if none on this process."""
+    """For each point, a local cell containing it, or -1 if none on this process. A point
+    on the body's boundary (a tip edge's corner) that the collision test misses by
+    round-off is looked for again nudged by 1e-9 of the mesh's extent towards its centre."""
     tree = geometry.BoundingBoxTree(mesh, mesh.topology.dim)
+    cells = _colliding(mesh, tree, points)
+    missing = cells < 0
+    if missing.any():
+        x = mesh.geometry.x
+        lo, hi = x.min(axis=0), x.max(axis=0)
+        centre = 0.5 * (lo + hi)
+        step = 1e-9 * float(np.linalg.norm(hi - lo))
+        away = centre - points[missing]
+        norm = np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-300)
+        cells[missing] = _colliding(mesh, tree, points[missing] + step * away / norm)
+    return cells
+
+
+def _colliding(mesh, tree, points: np.ndarray) -> np.ndarray:
     candidates = geometry.compute_collisions(tree, points)
     colliding = geometry.compute_colliding_cells(mesh, candidates, points)
     cells = np.full(len(points), -1, dtype=np.int32)
