@@ -26,6 +26,8 @@ import ufl
 from petsc4py import PETSc
 
 from flexdyn.fem import compat, forms
+from flexdyn.fem.attachments import FullTerms, motion_of
+from flexdyn.input.attached import unit_functions
 from flexdyn.timestep.integrate import GeneralizedAlpha
 from flexdyn.fem.modes import PanelModel
 from flexdyn.kinematics.motion import MotionScalars, panel_motion
@@ -43,8 +45,14 @@ def newmark_update(c: GeneralizedAlpha, um, u, v, a, dt):
 
 
 def motion_at(scene: Scene, panel: Panel, t) -> np.ndarray:
-    """(nt, 9): the motion of the panel's axes at times t (``MotionScalars.VECTOR``)."""
-    return panel_motion(scene, panel, np.atleast_1d(np.asarray(t, dtype=float))).vector()
+    """(nt, 9 + L): the motion of the panel's axes at times t (``MotionScalars.VECTOR``),
+    then the time functions f_l(t) of its unit applied loads (``fem.attachments``)."""
+    t = np.atleast_1d(np.asarray(t, dtype=float))
+    m = panel_motion(scene, panel, t).vector()
+    if not panel.applied:
+        return m
+    from flexdyn.fem.attachments import unit_names
+    return np.hstack([m, unit_functions(panel, unit_names(panel), t)])
 
 
 class GeneralizedAlphaProblem:
@@ -68,7 +76,11 @@ class GeneralizedAlphaProblem:
             V.mesh, model.panel.mesh.order, model.panel.mesh.element, quadrature_degree)
         self.residual_form, self.jacobian_form = self._forms(quad)
         self.R = compat.create_vector(self.residual_form)
-        self.J = compat.assemble_matrix(self.jacobian_form, self.bcs, diagonal=1.0)
+        # point masses and applied loads (FORMULATION.md section 12; fem.attachments)
+        att = getattr(model, "attachments", None)
+        self.attached = FullTerms(att, self.bcs, model.panel.damping.alpha) if att else None
+        self.loads_now = np.zeros(0)
+        self.J = self.jacobian()
 
     def _forms(self, quad):
         """R(u_m; u_n, v_n, a_n, dt) of (W) at the intermediate time, and dR/du_m."""
@@ -90,7 +102,8 @@ class GeneralizedAlphaProblem:
         self.dt_c.value = dt
 
     def set_motion(self, m: np.ndarray) -> None:
-        self.motion.set(**MotionScalars.parts(m))
+        self.motion.set(**MotionScalars.parts(m[:9]))
+        self.loads_now = np.asarray(m[9:], float)
 
     def predict(self, dt: float) -> None:
         """u_m from the constant-acceleration predictor u_{n+1} = u_n + dt v_n + dt^2/2 a_n."""
@@ -105,11 +118,29 @@ class GeneralizedAlphaProblem:
     def residual(self) -> PETSc.Vec:
         """R at the current u_m (clamped entries zero)."""
         compat.assemble_vector(self.residual_form, self.bcs, b=self.R)
+        if self.attached:
+            n = compat.owned_size(self.model.V)
+            um = self.um.x.array[:n]
+            _, v1, a1 = newmark_update(self.coeffs, um, self.u.x.array[:n], self.v.x.array[:n],
+                                       self.a.x.array[:n], self.dt_c.value)
+            c = self.coeffs
+            v_mid = (1 - c.alpha_f) * v1 + c.alpha_f * self.v.x.array[:n]
+            a_mid = (1 - c.alpha_m) * a1 + c.alpha_m * self.a.x.array[:n]
+            self.attached.add_residual(self.R, motion_of(self.motion), um, v_mid, a_mid,
+                                       self.loads_now)
         return self.R
 
     def jacobian(self) -> PETSc.Mat:
         """dR/du_m at the current u_m, assembled into ``J`` (1 on the clamped diagonal)."""
-        compat.assemble_matrix_into(self.J, self.jacobian_form, self.bcs, diagonal=1.0)
+        if getattr(self, "J", None) is None:
+            self.J = compat.assemble_matrix(self.jacobian_form, self.bcs, diagonal=1.0)
+        else:
+            compat.assemble_matrix_into(self.J, self.jacobian_form, self.bcs, diagonal=1.0)
+        if self.attached and self.attached.att.bodies:
+            c, dt = self.coeffs, float(self.dt_c.value)
+            _, v1, a1 = newmark_update(c, 1.0, 0.0, 0.0, 0.0, dt)   # d/du_m of v_mid, a_mid
+            self.attached.add_jacobian(self.J, motion_of(self.motion), (1 - c.alpha_f) * v1,
+                                       (1 - c.alpha_m) * a1)
         return self.J
 
     def unknown(self) -> PETSc.Vec:
@@ -136,6 +167,11 @@ class GeneralizedAlphaProblem:
         self.set_motion(motion0)
         M = compat.assemble_matrix(compat.compile_form(f.mass()), self.bcs, diagonal=1.0)
         b = compat.assemble_vector(compat.compile_form(f.rigid_inertia()), self.bcs)
+        if self.attached:
+            self.attached.add_mass(M)
+            zero = np.zeros(compat.owned_size(self.model.V))
+            self.attached.add_residual(b, motion_of(self.motion), zero, zero, zero,
+                                       self.loads_now)
         b.scale(-1.0)
         ksp = compat.linear_solver(M, self.model.V, self.model.solver, "mass",
                                    prefix="flexdyn_mass_")

@@ -39,6 +39,7 @@ class PanelModel:
     timings: dict = field(default_factory=dict)
     solver: str = "direct"   # its linear solves: direct or iterative (compat.linear_solver)
     basis: ThicknessBasis | None = None   # K, M in thickness coordinates (direct solver)
+    attachments: object = None            # fem.attachments.Attachments: masses, loads
 
     @property
     def comm(self) -> MPI.Comm:
@@ -54,7 +55,7 @@ def build_panel_model(panel: Panel, comm=None, solver: str = "auto") -> PanelMod
     """Mesh the panel, build its space and forms, assemble K_e and M (``comm``: default
     MPI.COMM_WORLD; ``solver``: the method of its linear solves, ``auto`` resolved here once
     by ``compat.choose_solver``)."""
-    from flexdyn.fem import compat
+    from flexdyn.fem import attachments, compat
     from flexdyn.fem.forms import PanelForms
     from flexdyn.fem.thickness import thickness_basis
 
@@ -68,14 +69,16 @@ def build_panel_model(panel: Panel, comm=None, solver: str = "auto") -> PanelMod
     bcs = [compat.clamped_bc(V, pmesh.facet_tags, CLAMPED_TAG)]
     K = compat.assemble_matrix(compat.compile_form(forms.elastic_stiffness()), bcs, diagonal=1.0)
     M = compat.assemble_matrix(compat.compile_form(forms.mass()), bcs, diagonal=0.0)
+    model = PanelModel(panel, pmesh, V, forms, bcs, K, M, solver=compat.choose_solver(V, solver))
+    model.attachments = attachments.build(model)     # point masses and applied loads
+    model.attachments.add_to_mass(M)                 # the masses count in the modes
     t2 = time.perf_counter()
-    method = compat.choose_solver(V, solver)
-    basis = thickness_basis(forms, bcs, K, M, panel.length) if method == "direct" else None
+    if model.solver == "direct":
+        model.basis = thickness_basis(forms, bcs, K, M, panel.length)
     t3 = time.perf_counter()
-    _check_finite(panel, K, M, basis)
-    return PanelModel(panel, pmesh, V, forms, bcs, K, M,
-                      timings={"mesh": t1 - t0, "assemble": t2 - t1, "thickness": t3 - t2},
-                      solver=method, basis=basis)
+    _check_finite(panel, K, M, model.basis)
+    model.timings = {"mesh": t1 - t0, "assemble": t2 - t1, "thickness": t3 - t2}
+    return model
 
 
 def _check_finite(panel: Panel, K, M, basis) -> None:

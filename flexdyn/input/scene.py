@@ -7,7 +7,6 @@ Every problem is an :class:`~flexdyn.errors.InputError` whose ``where`` is
 from __future__ import annotations
 
 import difflib
-import functools
 import json
 import math
 import re
@@ -18,10 +17,12 @@ from typing import Any, Callable
 
 import numpy as np
 
-from flexdyn.input import expr, schema
+from flexdyn.input import attached, expr, schema
 from flexdyn.errors import InputError
 from flexdyn.input.expr import Expr
 from flexdyn.input.schema import Key, Table
+from flexdyn.input.values import (Loc, _did_you_mean, _frozen, _key_text,  # noqa: F401
+                                  _one_line, check_table)
 
 GROUND = "ground"
 
@@ -157,6 +158,8 @@ class Panel:
     n_modes: int
     damping: Damping = Damping()
     geometry: Geometry | None = None
+    masses: dict = field(default_factory=dict)     # name -> attached.PointMass
+    applied: dict = field(default_factory=dict)    # name -> attached.PointLoad / FaceLoad
 
 
 @dataclass(frozen=True, eq=False)
@@ -175,255 +178,6 @@ class Scene:
     panels: dict[str, Panel]
     gravity: np.ndarray = field(default_factory=_zeros(3))
     rtol: float | None = None      # error-controlled steps (``--rtol``), None: fixed steps
-
-
-# --- locations and messages -----------------------------------------------------------
-
-
-def _one_line(text: str) -> str:
-    return text.replace("\r", "\\r").replace("\n", "\\n")
-
-
-def _key_text(name: str) -> str:
-    """A key as written in a dotted TOML path (quoted if it is not a bare key)."""
-    return name if re.fullmatch(r"[A-Za-z0-9_-]+", name) else json.dumps(name)
-
-
-@dataclass(frozen=True)
-class Loc:
-    """A place in a scene file: the file as given and a dotted key path."""
-
-    file: str
-    dotted: str = ""
-
-    def child(self, name: str) -> Loc:
-        part = _key_text(name)
-        return Loc(self.file, f"{self.dotted}.{part}" if self.dotted else part)
-
-    def index(self, i: int) -> Loc:
-        return Loc(self.file, f"{self.dotted}[{i}]")
-
-    def __str__(self) -> str:
-        return _one_line(f"{self.file}: {self.dotted}" if self.dotted else self.file)
-
-    def error(self, reason: str) -> InputError:
-        return InputError(str(self), _one_line(reason))
-
-
-def _toml_type(value: Any) -> str:
-    kinds = ((bool, "boolean"), (int, "integer"), (float, "float"), (str, "string"),
-             (list, "array"), (dict, "table"))
-    return next((name for kind, name in kinds if isinstance(value, kind)), "date/time")
-
-
-def _got(value: Any) -> str:
-    if isinstance(value, (dict, list)):
-        return f"got {_toml_type(value)}"
-    text = repr(value) if not isinstance(value, bool) else str(value).lower()
-    return f"got {_toml_type(value)} {text[:40]}"
-
-
-def _length(value: Any) -> str:
-    return f" of length {len(value)}" if isinstance(value, list) else ""
-
-
-def _did_you_mean(name: str, known: list[str]) -> str:
-    match = difflib.get_close_matches(name, known, n=1)
-    if match:
-        return f" (did you mean '{match[0]}'?)"
-    return f" (known: {', '.join(known)})" if known else " (none defined)"
-
-
-# --- conversion of single values ------------------------------------------------------
-
-
-def _frozen(array: np.ndarray) -> np.ndarray:
-    array.setflags(write=False)
-    return array
-
-
-def _string(value: Any, key: Key, loc: Loc) -> str:
-    if not isinstance(value, str):
-        raise loc.error(f"expected a string, {_got(value)}")
-    if key.choices is not None and value not in key.choices:
-        raise loc.error(f"must be one of {', '.join(key.choices)}, got {value!r}")
-    return value
-
-
-def _valid_name(value: Any, loc: Loc) -> str:
-    if not isinstance(value, str):
-        raise loc.error(f"expected a name (a string), {_got(value)}")
-    if not re.fullmatch(schema.NAME_PATTERN, value):
-        raise loc.error(f"invalid name {value!r} (letters, digits, '_', '-'; not first digit)")
-    return value
-
-
-def _name(value: Any, key: Key, loc: Loc) -> str:
-    return _valid_name(value, loc)
-
-
-def _number(value: Any, loc: Loc) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise loc.error(f"expected a number, {_got(value)}")
-    try:
-        number = float(value)
-    except OverflowError:
-        raise loc.error("number too large") from None
-    if not math.isfinite(number):
-        raise loc.error(f"expected a finite number, got {number}")
-    return number
-
-
-def _check_bounds(number: float, key: Key, loc: Loc) -> None:
-    if key.bounds is not None and not key.bounds.contains(number):
-        raise loc.error(f"must be {key.bounds}, got {number:g}")
-    if key.choices is not None and number not in key.choices:
-        raise loc.error(f"must be one of {', '.join(map(str, key.choices))}, got {number:g}")
-
-
-def _float(value: Any, key: Key, loc: Loc) -> float:
-    number = _number(value, loc)
-    _check_bounds(number, key, loc)
-    return number
-
-
-def _int(value: Any, key: Key, loc: Loc) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise loc.error(f"expected an integer, {_got(value)}")
-    _check_bounds(value, key, loc)
-    return value
-
-
-def _numbers(value: Any, count: int, loc: Loc) -> np.ndarray:
-    if not isinstance(value, list) or len(value) != count:
-        raise loc.error(f"expected an array of {count} numbers, {_got(value)}{_length(value)}")
-    return np.array([_number(x, loc.index(i)) for i, x in enumerate(value)])
-
-
-def _vec3(value: Any, key: Key, loc: Loc) -> np.ndarray:
-    return _frozen(_numbers(value, 3, loc))
-
-
-def _axis(value: Any, key: Key, loc: Loc) -> np.ndarray:
-    axis = _numbers(value, 3, loc)
-    norm = float(np.linalg.norm(axis))
-    if not (norm > 0 and math.isfinite(norm)):
-        raise loc.error("axis must be non-zero")
-    return _frozen(axis / norm)
-
-
-def _rotation(value: Any, key: Key, loc: Loc) -> np.ndarray:
-    if not isinstance(value, list) or len(value) != 3:
-        raise loc.error(f"expected a 3x3 array (3 rows of 3 numbers), {_got(value)}")
-    matrix = np.array([_numbers(row, 3, loc.index(i)) for i, row in enumerate(value)])
-    deviation = float(np.max(np.abs(matrix.T @ matrix - np.eye(3))))
-    det = float(np.linalg.det(matrix))
-    tol = schema.ROTATION_TOLERANCE
-    if deviation > tol or abs(det - 1.0) > tol:
-        raise loc.error(f"not a rotation matrix (orthonormal with det +1 within {tol:g}): "
-                        f"max |R^T R - I| = {deviation:.3g}, det = {det:.6g}")
-    return _frozen(matrix)
-
-
-def _inertia(value: Any, key: Key, loc: Loc) -> np.ndarray:
-    """A rigid body's inertia tensor: symmetric, principal moments >= 0 obeying the
-    triangle inequality I1 + I2 >= I3 (within a relative 1e-9)."""
-    if not isinstance(value, list) or len(value) != 3:
-        raise loc.error(f"expected a 3x3 array (3 rows of 3 numbers), {_got(value)}")
-    matrix = np.array([_numbers(row, 3, loc.index(i)) for i, row in enumerate(value)])
-    scale = float(np.abs(matrix).max())
-    tol = 1e-9 * scale
-    if np.abs(matrix - matrix.T).max() > tol:
-        raise loc.error("inertia tensor is not symmetric")
-    moments = np.linalg.eigvalsh(matrix)
-    if moments[0] < -tol or moments[0] + moments[1] < moments[2] - tol:
-        raise loc.error("not the inertia of a rigid body: principal moments "
-                        f"{', '.join(f'{m:.4g}' for m in moments)} must be >= 0 and satisfy "
-                        "I1 + I2 >= I3")
-    return _frozen(matrix)
-
-
-def _expr(value: Any, key: Key, loc: Loc) -> Expr:
-    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
-        raise loc.error(f"expected a number or an expression string, {_got(value)}")
-    try:
-        return expr.parse(value, str(loc))
-    except InputError as err:
-        raise loc.error(err.reason) from None
-
-
-def _expr3(value: Any, key: Key, loc: Loc) -> tuple[Expr, Expr, Expr]:
-    if not isinstance(value, list) or len(value) != 3:
-        raise loc.error(f"expected an array of 3 expressions, {_got(value)}{_length(value)}")
-    x, y, z = (_expr(v, key, loc.index(i)) for i, v in enumerate(value))
-    return x, y, z
-
-
-def _points(value: Any, key: Key, loc: Loc) -> dict[str, np.ndarray]:
-    if not isinstance(value, dict):
-        raise loc.error(f"expected a table of NAME = [x1, x2, x3], {_got(value)}")
-    if not value:
-        raise loc.error("no monitors given (omit the key for the default tip monitor)")
-    return {_valid_name(name, loc.child(name)): _vec3(point, key, loc.child(name))
-            for name, point in value.items()}
-
-
-def _names(value: Any, key: Key, loc: Loc) -> tuple[str, ...]:
-    """A string or an array of strings (physical group names), as a tuple."""
-    items = [value] if isinstance(value, str) else value
-    if not isinstance(items, list) or not all(isinstance(v, str) for v in items):
-        raise loc.error(f"expected a string or an array of strings, {_got(value)}")
-    return tuple(items)
-
-
-_CONVERTERS: dict[str, Callable[[Any, Key, Loc], Any]] = {
-    "string": _string, "name": _name, "float": _float, "int": _int, "vec3": _vec3,
-    "axis": _axis, "rotation": _rotation, "inertia": _inertia, "expr": _expr, "expr3": _expr3,
-    "points": _points, "names": _names,
-}
-
-
-# --- generic table validation ---------------------------------------------------------
-
-
-def _check_unknown(data: dict, table: Table, loc: Loc) -> None:
-    for name in data:
-        if name not in table.names():
-            hint = difflib.get_close_matches(name, table.names(), n=1)
-            more = f"did you mean '{hint[0]}'?" if hint else f"allowed: {', '.join(table.names())}"
-            raise loc.child(name).error(f"unknown key {name!r} ({more})")
-
-
-def check_table(data: Any, table: Table, loc: Loc) -> dict[str, Any]:
-    """Validate ``data`` against ``table``: converted values, defaults filled, absent is None."""
-    if not isinstance(data, dict):
-        raise loc.error(f"expected a table, {_got(data)}")
-    _check_unknown(data, table, loc)
-    values = {}
-    for key in table.keys:
-        if key.name in data:
-            values[key.name] = _convert(data[key.name], key, loc.child(key.name))
-        elif key.required:
-            raise loc.child(key.name).error(f"missing required key '{key.name}'")
-        else:
-            values[key.name] = (None if key.default is None
-                                else _convert(key.default, key, loc.child(key.name)))
-    return values
-
-
-def _check_named_tables(data: Any, table: Table, loc: Loc) -> dict[str, dict[str, Any]]:
-    if not isinstance(data, dict):
-        raise loc.error(f"expected tables [{loc.dotted}.NAME], {_got(data)}")
-    return {_valid_name(name, loc.child(name)):
-            check_table(entry, table, loc.child(name)) for name, entry in data.items()}
-
-
-def _convert(value: Any, key: Key, loc: Loc) -> Any:
-    if key.kind == "table":
-        return check_table(value, key.table, loc)
-    if key.kind == "tables":
-        return _check_named_tables(value, key.table, loc)
-    return _CONVERTERS[key.kind](value, key, loc)
 
 
 # --- frames ---------------------------------------------------------------------------
@@ -562,83 +316,28 @@ def _panel(name: str, values: dict[str, Any], materials: dict[str, Material],
     _reference(values["frame"], frames, "frame", loc.child("frame"))
     _reference(values["material"], materials, "material", loc.child("material"))
     if values["geometry"] is not None:
-        return _drawn_panel(name, values, materials, loc, base)
+        from flexdyn.input.geometry import drawn_panel
+
+        return drawn_panel(name, values, materials, loc, base)
     _only_with(values, ("clamp", "body"), loc, "without `geometry` (a box is clamped at "
                "x1 = 0)")
     for key in ("length", "width", "thickness"):
         if values[key] is None:
             raise loc.child(key).error(f"missing required key '{key}' (or draw the panel: "
                                        "`geometry`)")
+    box = (values["length"], values["width"], values["thickness"])
     return Panel(name, values["frame"], values["origin"], values["rotation"],
                  values["length"], values["width"], values["thickness"],
                  materials[values["material"]], _mesh(values["mesh"], values, loc.child("mesh")),
                  _monitors(values, loc.child("monitors")), values["n_modes"],
-                 Damping(**values["damping"]))
+                 Damping(**values["damping"]), None, *attachments(values, "box", box, loc))
 
 
-def _child(loc: Loc, dotted: str) -> Loc:
-    for part in dotted.split("."):
-        loc = loc.child(part)
-    return loc
-
-
-@functools.lru_cache(maxsize=64)
-def _inspect(path: str, digest: str, clamp: tuple, body: str | None,
-             thickness: float | None, size: float | None, points: tuple, layers: int):
-    """``mesh.inspect_geometry`` once per drawing and keys (scenes are loaded again and
-    again by sweeps); ``digest`` keys a changed file."""
-    from flexdyn.fem import mesh
-
-    return mesh.inspect_geometry(Path(path), clamp, body, thickness, size,
-                                 {k: np.array(p) for k, p in points}, layers)
-
-
-def _drawn_panel(name: str, values: dict[str, Any], materials: dict[str, Material],
-                 loc: Loc, base: Path) -> Panel:
-    """A panel drawn in gmsh: its keys checked against the drawing (``mesh.inspect_geometry``,
-    the errors naming the key at fault), its length scale and default monitor from it."""
-    from flexdyn.fem.mesh import GeometryError, file_digest
-
-    _only_with(values, ("length", "width"), loc, "with `geometry` (the drawing gives the "
-               "panel's shape; its length scale is its largest distance from the clamp)")
-    mesh_values, mesh_loc = values["mesh"], loc.child("mesh")
-    _only_with(mesh_values, ("nx", "ny", "grading"), mesh_loc,
-               "with `geometry` (give `size`, the target element size)")
-    if values["clamp"] is None:
-        raise loc.child("clamp").error("missing required key 'clamp' (the physical group(s) "
-                                       "of the drawing held by the frame)")
-    path = (base / values["geometry"]).resolve()
-    points = values["monitors"] or {}
-    try:
-        digest = file_digest(path) if path.is_file() else ""
-        info = _inspect(str(path), digest, values["clamp"], values["body"],
-                        values["thickness"], mesh_values["size"],
-                        tuple((k, tuple(map(float, p))) for k, p in points.items()),
-                        mesh_values["layers"])
-    except GeometryError as err:
-        raise _child(loc, err.key).error(err.reason) from None
-    except OSError as err:
-        raise loc.child("geometry").error(f"cannot read {path}: {err.strerror or err}") \
-            from None
-    lower, upper = np.array(info.lower), np.array(info.upper)
-    extent = upper - lower
-    width = float(extent[1])
-    thickness = values["thickness"] if info.kind == "surface" else float(extent[2])
-    order, geometry_order = _orders(mesh_values, mesh_loc)
-    size = mesh_values["size"]
-    if size is None and not info.premeshed:
-        size = schema.DRAWN_SIZE_FRACTION * float(max(extent[0], extent[1]))
-    element = mesh_values["element"] or (default_element(min(extent[0], extent[1]), thickness)
-                                         if info.kind == "surface" else "solid")
-    spec = MeshSpec(None, None, mesh_values["layers"], order, geometry_order, element, 1.0,
-                    size)
-    drawing = Geometry(path, digest, values["clamp"], values["body"], info.kind,
-                       info.premeshed, str(loc), _frozen(np.array(info.far_point)),
-                       _frozen(lower), _frozen(upper))
-    monitors = values["monitors"] or {"tip": _frozen(np.array(info.far_point))}
-    return Panel(name, values["frame"], values["origin"], values["rotation"], info.length,
-                 width, thickness, materials[values["material"]], spec, monitors,
-                 values["n_modes"], Damping(**values["damping"]), drawing)
+def attachments(values: dict[str, Any], kind: str, box: tuple | None, loc: Loc) -> tuple:
+    """(masses, applied) of a panel (:mod:`flexdyn.input.attached`); ``box`` its dimensions
+    (None for a drawing: its points are checked against the mesh)."""
+    return (attached.read_masses(values["masses"], box, loc.child("masses")),
+            attached.read_applied(values["applied"], kind, box, loc.child("applied")))
 
 
 # --- reading --------------------------------------------------------------------------
@@ -691,7 +390,7 @@ def _check_override(parts: tuple, data: dict, loc: Loc) -> None:
         node = node.get(name) if isinstance(node, dict) else None
         if not rest or (key.kind == "points" and len(rest) == 1):
             return
-        if key.kind == "tables":
+        if key.kind in ("tables", "items"):
             loc = loc.child(rest[0])
             if not isinstance(node, dict) or rest[0] not in node:
                 raise loc.error(f"override of {rest[0]!r}: the scene has no [{name}.{rest[0]}]")

@@ -45,6 +45,7 @@ KIND_DOC = {
     "names": "string or array of strings",
     "table": "inline table",
     "tables": "tables [..NAME]",
+    "items": "table of NAME = {...} (or sections [..NAME])",
 }
 
 
@@ -221,6 +222,35 @@ DAMPING = Table("[panels.NAME].damping", (
 ), doc="Rayleigh damping C = A M + B K_e, in every model; modal damping ratio "
     "zeta_i = A / (2 w_i) + B w_i / 2 (listed by `flexdyn modes --json`).")
 
+MASS = Table("[panels.NAME].masses.NAME", (
+    Key("at", "vec3", "the mass's point, panel coordinates, m (may lie outside the body: a "
+        "tip mass on a bracket)", required=True),
+    Key("mass", "float", "mass, kg", required=True, bounds=POSITIVE),
+    Key("inertia", "inertia", "inertia tensor about `at`, panel axes, kg m^2 (turns with the "
+        "region it is bonded to)", default=ZERO_MATRIX, default_doc="zero (a point mass)"),
+    Key("radius", "float", "it is bonded to the body's cells within this distance of `at`, "
+        "m (README, \"Point masses and applied loads\")", required=True, bounds=SIZE),
+), doc="A rigid point mass carried by the panel: in its modes, in the inertia (moving-frame "
+    "loads and gravity included) of every model, in the clamp loads and drive torques.",
+    rules=("at least one cell of the body lies within `radius` of `at`",))
+
+APPLIED = Table("[panels.NAME].applied.NAME", (
+    Key("at", "vec3", "a point force's point, panel coordinates, m (in the body)"),
+    Key("force", "expr3", "a point force, panel axes, N: 3 expressions of t"),
+    Key("radius", "float", "a point force is spread over the cells within this distance of "
+        "`at`, m", bounds=SIZE, default_doc="required with `at`"),
+    Key("on", "string", "a load on a facet group: `tip` (x1 = length), `top`, `bottom` "
+        "(x3 = +-thickness/2), `side_neg`, `side_pos` (x2 = -+width/2) of a box; `top`, "
+        "`bottom` of a surface drawing"),
+    Key("traction", "expr3", "force per area on `on`, panel axes, N/m^2: 3 expressions of t"),
+    Key("pressure", "expr", "pressure on `on`, N/m^2, along minus the undeformed outward "
+        "normal (positive pushes on the face)"),
+), doc="A dead applied load (fixed in the panel's axes; magnitudes functions of t), in every "
+    "model, its static correction in the bases of `nl` and `kg`.",
+    rules=("exactly one of: `at` with `force` (and `radius`); `on` with `traction`; `on` "
+           "with `pressure`",
+           "not on the clamp; `at` in the body, with a cell within `radius`"))
+
 PANEL = Table("[panels.NAME]", (
     Key("frame", "name", "the frame the panel is clamped to", required=True),
     Key("origin", "vec3", "the panel's origin in frame coordinates, m (a box's is the "
@@ -251,6 +281,9 @@ PANEL = Table("[panels.NAME]", (
     Key("n_modes", "int", "number of modes of the reduced model", default=10,
         bounds=Range(1.0, 2000.0)),
     Key("damping", "table", "Rayleigh damping", default={}, table=DAMPING),
+    Key("masses", "items", "point masses by name", default={}, table=MASS),
+    Key("applied", "items", "applied loads by name (`loads` are the clamp loads of the "
+        "outputs)", default={}, table=APPLIED),
 ), doc="A panel clamped to a frame: a rectangular box clamped at x1 = 0, or any shape "
     "drawn in gmsh (`geometry`) clamped at its `clamp` groups.", rules=(
     "a box has `length`, `width`, `thickness`; a drawing (`geometry`) has `clamp` and no "
@@ -286,7 +319,7 @@ SCENE = Table("top level", (
 
 
 def _type_doc(key: Key) -> str:
-    if key.kind == "tables":
+    if key.kind in ("tables", "items"):
         return f"tables `{key.table.title}`"
     text = KIND_DOC[key.kind]
     if key.bounds is not None:

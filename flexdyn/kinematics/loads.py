@@ -106,10 +106,13 @@ def clamp_loads(red, panel: Panel, omega: np.ndarray, s: np.ndarray, q: np.ndarr
     coordinates: y = sum_c s_c (Y_c + L_c q) + sum_k omega_k D_k q_dot
     + A (q_ddot + alpha q_dot) (``reduce`` module docstring; alpha q_dot: the
     mass-proportional damping force)."""
+    s, f = s[:, :12], s[:, 12:]           # the motion's scalars, the applied loads' f_l(t)
     with np.errstate(all="ignore"):
         y = s @ red.load_rigid + (q_ddot + panel.damping.alpha * q_dot) @ red.load_qddot.T
         for c in np.nonzero(np.any(s != 0, axis=0))[0]:      # the scalars the motion excites
             y += s[:, c:c + 1] * (q @ red.load_q[c].T)
+        for c in range(f.shape[1]):                          # applied loads (FORMULATION 12)
+            y += f[:, c:c + 1] * (red.applied_rigid[c] + q @ red.applied_q[c].T)
         for k in np.nonzero(np.any(omega != 0, axis=0))[0]:
             y += omega[:, k:k + 1] * (q_dot @ red.load_qdot[k].T)
         return panel_to_frame(panel, y)
@@ -145,8 +148,10 @@ class LoadKinematics:
         panels = {}
         with np.errstate(all="ignore"):  # a motion that is not finite is reported by the run
             if with_panels:
+                from flexdyn.fem.dynamic_problem import motion_at   # + applied loads' f_l
+
                 for name, panel in scene.panels.items():
-                    panels[name] = panel_motion(scene, panel, t).vector()
+                    panels[name] = motion_at(scene, panel, t)
             rotations = {name: relative_rotation(f.rotation, f.hinge, t)
                          for name, f in scene.frames.items() if f.parent != GROUND}
             rigid = {name: rigid_body_load(f, frame_motion(scene, name, t))
@@ -249,6 +254,15 @@ class ClampReaction:
         mass = compat.compile_form(f.mass())
         self.M_free = compat.assemble_matrix(mass, model.bcs, diagonal=1.0)
         self.M = compat.assemble_matrix(mass, [], diagonal=0.0)
+        # point masses and applied loads (FORMULATION.md section 12) in r0 and M
+        from flexdyn.fem.attachments import FullTerms
+
+        att = getattr(model, "attachments", None)
+        self.attached = FullTerms(att, model.bcs, model.panel.damping.alpha) if att else None
+        self.stepper = stepper
+        if self.attached:
+            self.attached.add_mass(self.M_free)
+            self.attached.add_mass(self.M, constrained=False)
         self.ksp = compat.linear_solver(self.M_free, model.V, model.solver, "mass",
                                         prefix="flexdyn_reaction_")
         self.r0 = compat.create_vector(self.r0_form)
@@ -260,8 +274,16 @@ class ClampReaction:
         motion (``MotionScalars.VECTOR``) at the stepper's time."""
         from flexdyn.fem import compat
 
-        self.forms.motion.set(**MotionScalars.parts(motion))
+        self.forms.motion.set(**MotionScalars.parts(motion[:9]))
         compat.assemble_vector(self.r0_form, [], b=self.r0)
+        if self.attached:
+            from flexdyn.fem.attachments import motion_of
+
+            n = compat.owned_size(self.stepper.model.V)
+            u, v = self.stepper.u.x.array[:n], self.stepper.v.x.array[:n]
+            self.attached.add_residual(self.r0, motion_of(self.forms.motion), u, v,
+                                       np.zeros(n), np.asarray(motion[9:], float),
+                                       constrained=False)
         self.r0.copy(self.b)
         self.b.scale(-1.0)
         compat.zero_constrained(self.b, self.bcs)

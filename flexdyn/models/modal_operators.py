@@ -46,7 +46,7 @@ from flexdyn.output import atomic_write, world
 from flexdyn.input.scene import Panel
 
 SCALARS, PAIRS = MotionScalars.NAMES, MotionScalars.PAIRS  # the motion's one order
-CACHE_VERSION = 6
+CACHE_VERSION = 7
 CACHE_ENV = "FLEXDYN_CACHE_DIR"
 
 
@@ -74,6 +74,18 @@ class ReducedPanel:
     static_residuals: dict
     timings: dict = field(default_factory=dict)
     from_cache: bool = False
+    applied_names: tuple = ()        # the unit applied loads (fem.attachments.UnitLoad)
+    applied_load: np.ndarray | None = None        # (L, n)    Phi^T F_l
+    applied_rigid: np.ndarray | None = None       # (L, 6)    their (F, M_O) at rest
+    applied_q: np.ndarray | None = None           # (L, 6, n) the moment arm of u
+    applied_geometric: np.ndarray | None = None   # (L, n, n) K_G of their static stress
+
+    def __post_init__(self):
+        n, L = len(self.eigenvalues), len(self.applied_names)
+        for name, shape in (("applied_load", (L, n)), ("applied_rigid", (L, 6)),
+                            ("applied_q", (L, 6, n)), ("applied_geometric", (L, n, n))):
+            if getattr(self, name) is None:
+                setattr(self, name, np.zeros(shape))
 
     @property
     def n(self) -> int:
@@ -99,7 +111,26 @@ def operator_key(panel: Panel, n: int) -> str:
             "E": mat.E, "nu": mat.nu, "rho": mat.rho, "mesh": [m.order, m.element, mesh_key(panel)],
             "monitors": {k: list(map(float, v)) for k, v in sorted(panel.monitors.items())},
             "n": n, "version": CACHE_VERSION}
+    if panel.masses or panel.applied:     # what the panel carries (issue 19)
+        blob["attached"] = attachment_key(panel)
     return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:20]
+
+
+def attachment_key(panel: Panel) -> dict:
+    """The point masses and applied loads as the operators see them (the loads' time
+    functions only through which components are zero)."""
+    from flexdyn.input.attached import PointLoad
+
+    def load(a):
+        if isinstance(a, PointLoad):
+            return {"at": list(map(float, a.at)), "r": a.radius,
+                    "zero": [f.text == "0" or f.text == "0.0" for f in a.force]}
+        return {"on": a.on, "p": a.pressure is not None,
+                "zero": [] if a.traction is None else
+                [f.text == "0" or f.text == "0.0" for f in a.traction]}
+    return {"masses": {k: [list(map(float, m.at)), m.mass, np.asarray(m.inertia).tolist(),
+                           m.radius] for k, m in sorted(panel.masses.items())},
+            "applied": {k: load(a) for k, a in sorted(panel.applied.items())}}
 
 
 def project_vector(b: PETSc.Vec, vectors: list, comm: MPI.Comm) -> np.ndarray:
@@ -181,7 +212,63 @@ def clamp_load_operators(model: PanelModel, vecs: list) -> dict:
         out["load_qddot"][j] = project_vector(asm.vector(d_utt), vecs, comm)
     forms.weights.force.value[:] = forms.weights.moment.value[:] = 0.0
     forms.motion.set()
+    for body, BV in _bodies(model, vecs):
+        _add_body_clamp_loads(out, body, BV)
     return out
+
+
+def _bodies(model: PanelModel, vecs: list) -> list:
+    att = getattr(model, "attachments", None)
+    return att.projected(vecs) if att else []
+
+
+def _affine_jacobian(fn, size: int = 12) -> np.ndarray:
+    """(rows, size) of an affine function of a 12-vector, exactly (its columns)."""
+    zero = fn(np.zeros(size))
+    return np.column_stack([fn(e) - zero for e in np.eye(size)])
+
+
+def _add_body_clamp_loads(out: dict, body, BV: np.ndarray) -> None:
+    """A rigid body's Y_c, L_c, D_k, A (``fem.attachments.RigidBody.clamp_load``) on a
+    basis whose region coordinates are BV (12, n)."""
+    from flexdyn.fem.attachments import polarized, unit_motion
+
+    z = np.zeros(12)
+    for c in range(12):
+        out["load_rigid"][c] += polarized(lambda m: body.clamp_load(m, z, z, z), c)
+        out["load_q"][c] += polarized(lambda m: _affine_jacobian(
+            lambda y: body.clamp_load(m, y, z, z)), c) @ BV
+    for k in range(3):
+        m = unit_motion(6 + k)
+        out["load_qdot"][k] += _affine_jacobian(lambda y: body.clamp_load(m, z, y, z)) @ BV
+    rest = {"acc_origin": np.zeros(3), "omega": np.zeros(3), "alpha": np.zeros(3)}
+    out["load_qddot"] += _affine_jacobian(lambda y: body.clamp_load(rest, z, z, y)) @ BV
+
+
+def _add_body_inertia(gyro, coupling, spin, body, BV) -> None:
+    """A rigid body's G_k, S_k and W_c (section 4's inertia operators) on the basis."""
+    from flexdyn.fem.attachments import polarized, unit_motion
+
+    for k in range(3):
+        gyro[k] += BV.T @ body.acceleration_matrices(np.eye(3)[k], np.zeros(3))[1] @ BV
+        coupling[k] += BV.T @ body.acceleration_matrices(np.zeros(3), np.eye(3)[k])[0] @ BV
+    for p in range(6):
+        S = polarized(lambda m: body.acceleration_matrices(m["omega"], m["alpha"])[0], 6 + p)
+        spin[p] += BV.T @ S @ BV
+
+
+def rigid_forces(model: PanelModel, rigid, asm) -> list:
+    """The 12 polarized rigid-inertia vectors int rho v . (a_O + alpha x X + omega x omega x X)
+    of the unit cases, the point masses' B^T sum_p w_p W_p^T (...) added."""
+    from flexdyn.fem.attachments import polarized
+
+    forces = [asm.polarized("vector", rigid, c) for c in range(12)]
+    att = getattr(model, "attachments", None)
+    for body in (att.bodies if att else []):
+        for c in range(12):
+            y = polarized(lambda m: body.rigid_load(**m), c)
+            forces[c].axpy(1.0, body.region.adjoint(y, forces[c]))
+    return forces
 
 
 def reduce_panel(model: PanelModel, modes: Modes, load_cases: tuple[str, ...]) -> ReducedPanel:
@@ -202,13 +289,16 @@ def reduce_panel(model: PanelModel, modes: Modes, load_cases: tuple[str, ...]) -
                          for k in range(3)])
     spin = np.array([project(asm.polarized("matrix", stiff_u, 6 + p), vecs, comm)
                      for p in range(6)])
-    forces = [asm.polarized("vector", rigid, c) for c in range(12)]
+    for body, BV in _bodies(model, vecs):
+        _add_body_inertia(gyro, coupling, spin, body, BV)
+    forces = rigid_forces(model, rigid, asm)
     load = -np.array([project_vector(b, vecs, comm) for b in forces])
     loads = clamp_load_operators(model, vecs)
     forms.motion.set()
     t1 = time.perf_counter()
     unit = {name: _negated(forces[c]) for c, name in enumerate(SCALARS) if name in load_cases}
     geometric, residuals = load_case_geometric_stiffness(model, vecs, unit)
+    applied = applied_operators(model, vecs, residuals)
     t2 = time.perf_counter()
     monitor_modes = _monitor_modes(model, vecs)
     peak = np.array([comm.allreduce(np.abs(v.array).max() if v.array.size else 0.0, op=MPI.MAX)
@@ -220,8 +310,41 @@ def reduce_panel(model: PanelModel, modes: Modes, load_cases: tuple[str, ...]) -
         load_cases=tuple(c for c in SCALARS if c in load_cases), **loads,
         monitor_modes=monitor_modes,
         mode_peak=peak, n_dofs=modes.n_dofs, modal_residuals=modes.residuals,
-        static_residuals=residuals,
+        static_residuals=residuals, **applied,
         timings={"projections": (t1 - t0) + (t3 - t2), "static_solves": t2 - t1})
+
+
+def applied_operators(model: PanelModel, vecs: list, residuals: dict,
+                      geometric: bool = True) -> dict:
+    """The applied loads on the basis: Phi^T F_l, their clamp loads at rest and the arm of
+    u, and (``geometric``) K_G of their static stress, K_e u_l = F_l (FORMULATION.md
+    sections 4, 12: kg's K_G^c machinery for a load that is not inertial)."""
+    att = getattr(model, "attachments", None)
+    units = att.loads if att else []
+    n = len(vecs)
+    out = {"applied_names": tuple(u.name for u in units),
+           "applied_load": np.array([project_vector(u.vector, vecs, model.comm) for u in units])
+           .reshape(len(units), n),
+           "applied_rigid": np.array([u.rigid for u in units]).reshape(len(units), 6),
+           "applied_q": np.array([u.arm(vecs) for u in units]).reshape(len(units), 6, n),
+           "applied_geometric": np.zeros((len(units), n, n))}
+    if units and geometric:
+        from flexdyn.fem import compat
+
+        solver = StaticSolver(model)
+        try:
+            u_c = compat.function(model.V)
+            kg_form = compat.compile_form(model.forms.geometric_stiffness(u_c))
+            for i, u in enumerate(units):
+                x = solver.solve(u.vector.copy(), f"applied {u.name}")
+                x.copy(compat.petsc_vec(u_c))
+                compat.scatter_forward(u_c)
+                out["applied_geometric"][i] = project(
+                    compat.assemble_matrix(kg_form, [], diagonal=0.0), vecs, model.comm)
+        finally:
+            solver.destroy()
+        residuals.update(solver.residuals)
+    return out
 
 
 def _negated(b: PETSc.Vec) -> PETSc.Vec:
@@ -237,9 +360,8 @@ def unit_loads(model: PanelModel, load_cases: tuple) -> dict:
     from flexdyn.fem import compat
 
     rigid = compat.compile_form(model.forms.rigid_inertia())
-    asm = _Assembler(model)
-    return {name: _negated(asm.polarized("vector", rigid, c))
-            for c, name in enumerate(SCALARS) if name in load_cases}
+    forces = rigid_forces(model, rigid, _Assembler(model))
+    return {name: _negated(forces[c]) for c, name in enumerate(SCALARS) if name in load_cases}
 
 
 class StaticSolver:
@@ -344,7 +466,8 @@ def _monitor_modes(model: PanelModel, vecs: list) -> dict:
 # --- cache -----------------------------------------------------------------------------
 
 _ARRAYS = ("eigenvalues", "gyroscopic", "coupling", "spin", "load", "geometric", "mode_peak",
-           "modal_residuals", "load_rigid", "load_q", "load_qdot", "load_qddot")
+           "modal_residuals", "load_rigid", "load_q", "load_qdot", "load_qddot",
+           "applied_load", "applied_rigid", "applied_q", "applied_geometric")
 
 
 def save_operators(obj, path: Path, arrays: tuple, meta: dict) -> None:
@@ -396,12 +519,14 @@ def save_reduced(red: ReducedPanel, path: Path) -> None:
     """Write the operators as ``.npz`` (``save_operators``)."""
     save_operators(red, path, _ARRAYS, {
         "panel": red.panel, "key": red.key, "load_cases": list(red.load_cases),
+        "applied_names": list(red.applied_names),
         "n_dofs": red.n_dofs, "static_residuals": red.static_residuals, "timings": red.timings})
 
 
 def load_reduced(path: Path) -> ReducedPanel:
     arrays, meta = load_operators(path, _ARRAYS)
     meta["load_cases"] = tuple(meta["load_cases"])
+    meta["applied_names"] = tuple(meta["applied_names"])
     return ReducedPanel(**arrays, **meta, from_cache=True)
 
 

@@ -14,6 +14,7 @@ from flexdyn.timestep.integrate import Stacks
 from flexdyn.timestep.grid import default_dt as grid_default_dt
 from flexdyn.kinematics.motion import MotionScalars, panel_motion
 from flexdyn.models.modal_operators import ReducedPanel
+from flexdyn.input.attached import unit_functions
 from flexdyn.input.scene import Panel, Scene
 
 
@@ -29,8 +30,19 @@ class ReducedSystem:
         stiff = _spin12(red)
         if with_kg:
             stiff = stiff + red.geometric
+        # applied loads f_l(t) (FORMULATION.md section 12) are scalars after the motion's 12:
+        # Q gets f_l Phi^T F_l, kg's K also f_l K_G^l (the geometric stiffness of their static
+        # stress, like K_G^c of the motion's unit loads)
+        applied = getattr(red, "applied_names", ())
+        self._loads = (np.concatenate([red.load, red.applied_load]) if len(applied)
+                       else red.load)
+        self.n_applied = len(applied)
+        kg_applied = (red.applied_geometric if with_kg else
+                      np.zeros_like(red.applied_geometric)) if len(applied) else None
+        if kg_applied is not None:
+            stiff = np.concatenate([stiff, kg_applied])
         # K(t) = diag(lambda) + sum_k alpha_k S_k + sum_c s_c (W_c + K_G^c)
-        self._k_stack = np.concatenate([red.coupling, stiff]).reshape(15, -1)
+        self._k_stack = np.concatenate([red.coupling, stiff]).reshape(15 + self.n_applied, -1)
         self._g_stack = red.gyroscopic.reshape(3, -1)
         self._k0 = np.diag(red.eigenvalues).ravel()
         # Rayleigh damping projected on the mass-normalized modes (FORMULATION.md sec. 8):
@@ -39,8 +51,13 @@ class ReducedSystem:
         self._damping = np.diag((d.alpha + d.beta * red.eigenvalues) if d else np.zeros(red.n))
 
     def motion_scalars(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """omega (nt, 3) and the scalars (nt, 12 + applied loads): the motion's 12, then
+        the applied loads' time functions."""
         m = panel_motion(self.scene, self.panel, t)
-        return m.omega, m.scalars()
+        if not self.n_applied:
+            return m.omega, m.scalars()
+        f = unit_functions(self.panel, self.red.applied_names, t)
+        return m.omega, np.hstack([m.scalars(), f])
 
     def stacks(self) -> Stacks:
         """K = diag(lambda) + sum_c kc_c K_c (the 15 stiffness matrices, coefficients
@@ -49,13 +66,13 @@ class ReducedSystem:
         n = self.n
         return Stacks(np.diag(self.red.eigenvalues), self._k_stack.reshape(-1, n, n),
                       np.concatenate([self._g_stack.reshape(3, n, n), self._damping[None]]),
-                      self.red.load)
+                      self._loads)
 
     def coefficients(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """kc (nt, 15), cc (nt, 4), qc (nt, 12) at the times t (:meth:`stacks`)."""
         omega, s = self.motion_scalars(t)
         cc = np.concatenate([omega, np.ones((len(omega), 1))], axis=1)
-        return MotionScalars.stiffness_coefficients(s), cc, s
+        return _stiffness_coefficients(s), cc, s
 
     def evaluate(self, t: np.ndarray):
         """C, K, Q at the times t; with leading dimension 1 when the motion is constant
@@ -68,21 +85,29 @@ class ReducedSystem:
     def operators(self, omega: np.ndarray, s: np.ndarray):
         """C, K, Q for panel angular velocities omega (nt, 3) and motion scalars s (nt, 12)."""
         n = self.n
-        coeff = MotionScalars.stiffness_coefficients(s)
+        s = self._padded(s)
+        coeff = _stiffness_coefficients(s)
         used = np.any(coeff != 0, axis=0)          # most scenes excite few scalars
         K = (self._k0 + coeff[:, used] @ self._k_stack[used]).reshape(-1, n, n)
         axes = np.any(omega != 0, axis=0)
         C = (omega[:, axes] @ self._g_stack[axes]).reshape(-1, n, n) + self._damping
-        Q = s @ self.red.load
+        Q = s @ self._loads
         return C, K, Q
+
+    def _padded(self, s: np.ndarray) -> np.ndarray:
+        """s with zero applied-load columns when given only the motion's 12."""
+        if s.shape[1] == 12 + self.n_applied:
+            return s
+        return np.hstack([s, np.zeros((len(s), self.n_applied))])
 
     def acceleration(self, omega: np.ndarray, s: np.ndarray, q: np.ndarray,
                      q_dot: np.ndarray) -> np.ndarray:
         """q'' = Q - C q' - K q at rows of motion (omega, s) and state (q, q'), without
         forming C and K (the clamp loads' consistent acceleration, ``loads``)."""
         n = self.n
-        coeff = MotionScalars.stiffness_coefficients(s)
-        force = s @ self.red.load - q * self.red.eigenvalues - q_dot @ self._damping.T
+        s = self._padded(s)
+        coeff = _stiffness_coefficients(s)
+        force = s @ self._loads - q * self.red.eigenvalues - q_dot @ self._damping.T
         for c in np.nonzero(np.any(coeff != 0, axis=0))[0]:
             force -= coeff[:, c:c + 1] * (q @ self._k_stack[c].reshape(n, n).T)
         for k in np.nonzero(np.any(omega != 0, axis=0))[0]:
@@ -93,6 +118,11 @@ class ReducedSystem:
         """K(t), (len(t), n, n)."""
         K = self.evaluate(t)[1]
         return np.broadcast_to(K, (len(t),) + K.shape[1:])
+
+
+def _stiffness_coefficients(s: np.ndarray) -> np.ndarray:
+    """(nt, 15 + L): the motion's stiffness coefficients, then the applied loads'."""
+    return np.concatenate([MotionScalars.stiffness_coefficients(s[:, :12]), s[:, 12:]], axis=1)
 
 
 def _spin12(red: ReducedPanel) -> np.ndarray:

@@ -129,7 +129,49 @@ class NonlinearPanel:
     def _sample(self, t: np.ndarray) -> np.ndarray:
         with np.errstate(all="ignore"):
             mo = panel_motion(self.scene, self.panel, t)
-        return mo.vector()
+            grid = mo.vector()
+            if self.load_map is not None:       # a_O's columns carry every load history
+                grid[:, :3] = self._load_histories(grid[:, :3], t) @ self.load_map.T
+        return grid
+
+    # Applied loads (FORMULATION.md section 12) enter the compiled loop through the three
+    # columns of a_O, whose loads are linear in them: Q(t) = z(t) . Z with z = (a_O, f_l(t))
+    # and Z their load vectors on the basis. With z(t) = g(t) P (P: the first 3 right
+    # singular vectors of z sampled over the run, rows orthonormal), the loop gets
+    # g(t) = z(t) P^T in a_O's columns and P Z in a_O's load rows (and damping rows).
+    load_map: np.ndarray | None = None
+
+    def _load_histories(self, acc: np.ndarray, t: np.ndarray) -> np.ndarray:
+        from flexdyn.input.attached import unit_functions
+
+        return np.hstack([acc, unit_functions(self.panel, self.basis.applied_names, t)])
+
+    def _map_loads(self, t_end: float, samples: int = 4001) -> None:
+        """Set ``load_map`` and the load and damping rows of ``ops`` for the applied loads
+        (comment above); a NumericalError when the loads have more than 3 independent
+        histories (the loop's columns)."""
+        b = self.basis
+        if not len(b.applied_names) or self.load_map is not None:
+            return
+        t = np.linspace(0.0, t_end, samples)
+        with np.errstate(all="ignore"):
+            z = self._load_histories(panel_motion(self.scene, self.panel, t).acc_origin, t)
+        _, sv, vt = np.linalg.svd(np.nan_to_num(z), full_matrices=False)
+        rank = int(np.sum(sv > 1e-12 * max(sv.max(initial=0.0), 1e-300)))
+        if rank > 3:
+            raise NumericalError(self.panel.name, None, f"nl takes at most 3 independent load "
+                                 f"histories per panel (a_O's components and the applied "
+                                 f"loads), this panel has {rank}")
+        P = np.zeros((3, z.shape[1]))
+        P[:min(rank, 3)] = vt[:min(rank, 3)]
+        K, G, S, W, Q, D = self.ops
+        Q = Q.copy()
+        Q[:3] = P @ np.concatenate([b.load[:3], b.applied_load])
+        if D.shape[0] > 1:                      # -beta K_G^c of the a_O cases, remapped
+            D = D.copy()
+            D[1:4] = np.einsum("jk,kab->jab", P[:, :3], D[1:4])
+        self.ops = tuple(np.ascontiguousarray(x) for x in (K, G, S, W, Q, D))
+        self.load_map = P
 
     def motion_grid(self, t_end: float, h_min: float, tol: float = 1e-6,
                     coarse: int = 500) -> tuple[np.ndarray, float]:
@@ -174,6 +216,7 @@ class NonlinearPanel:
         coef = GeneralizedAlpha.from_rho_inf(rho_inf)
         w_max = float(np.sqrt(max(self.basis.eigenvalues.max(), 0.0)))
         w_min = float(np.sqrt(max(self.basis.eigenvalues.min(), 1e-300)))
+        self._map_loads(t_end)
         grid, gh = self.motion_grid(t_end, 2 * np.pi / w_max / 20 if w_max > 0 else t_end)
         dt_max = control.dt_max_fraction * t_end
         step = dt if dt else min(dt_max, 2 * np.pi / w_min / 200)
@@ -386,7 +429,11 @@ def panel_clamp_loads(scene: Scene, panel: Panel, basis, traj: LoopResult) -> np
     m = panel_motion(scene, panel, traj.t) if len(traj.t) else None
     if m is None:
         return np.zeros((0, 6))
-    return loads.clamp_loads(basis, panel, m.omega, m.scalars(), traj.q, traj.v, traj.a)
+    s = m.scalars()
+    if len(basis.applied_names):                 # the applied loads' f_l(t) after the 12
+        from flexdyn.input.attached import unit_functions
+        s = np.hstack([s, unit_functions(panel, basis.applied_names, traj.t)])
+    return loads.clamp_loads(basis, panel, m.omega, s, traj.q, traj.v, traj.a)
 
 
 CUBIC_RANGE = 0.3  # deflection / length beyond which the cubic model on its basis is stretched:

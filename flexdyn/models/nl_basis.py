@@ -62,7 +62,8 @@ import numpy as np
 
 from flexdyn.fem.modes import (Modes, PanelModel, build_panel_model, fix_sign, project_stiffness,
                                solve_modes)
-from flexdyn.models.modal_operators import (SCALARS, StaticSolver, cache_directory,
+from flexdyn.models.modal_operators import (SCALARS, StaticSolver, applied_operators,
+                                            cache_directory,
                                             geometric_stiffness_of, load_operators, operator_key,
                                             read_cache, reduce_panel, save_operators, unit_loads,
                                             write_cache)
@@ -124,6 +125,17 @@ class NonlinearBasis:
     n_dofs: int
     timings: dict = field(default_factory=dict)
     from_cache: bool = False
+    applied_names: tuple = ()      # unit applied loads (reduce.applied_operators on V)
+    applied_load: np.ndarray | None = None     # (L, m)
+    applied_rigid: np.ndarray | None = None    # (L, 6)
+    applied_q: np.ndarray | None = None        # (L, 6, m)
+
+    def __post_init__(self):
+        m, L = self.stiffness.shape[0], len(self.applied_names)
+        for name, shape in (("applied_load", (L, m)), ("applied_rigid", (L, 6)),
+                            ("applied_q", (L, 6, m))):
+            if getattr(self, name) is None:
+                setattr(self, name, np.zeros(shape))
 
     @property
     def m(self) -> int:
@@ -234,6 +246,9 @@ def enrichment_vectors(model: PanelModel, modes: Modes, load_cases: tuple,
     solver = StaticSolver(model)
     try:
         loads = unit_loads(model, load_cases)
+        att = model.attachments
+        for u in (att.loads if att else []):   # applied loads: their static corrections too
+            loads[f"applied {u.name}"] = u.vector
         statics = {name: solver.solve(f.copy(), f"load case {name}") for name, f in loads.items()}
         modes = align_degenerate(modes, loads, statics)
         pairs = derivative_pairs(modes, loads, statics, options.modal_derivatives)
@@ -469,12 +484,15 @@ def build_basis(model: PanelModel, modes: Modes, load_cases: tuple,
     K = 0.5 * (K + K.T)
     t1 = time.perf_counter()
     B, C = internal_force_tensors(model, vectors)
-    statics = {name[len("static_"):]: u for name, u in candidates if name.startswith("static_")}
+    statics = {name[len("static_"):]: u for name, u in candidates
+               if name.startswith("static_") and name[len("static_"):] in SCALARS}
     prestress = geometric_stiffness_of(model, vectors, statics)   # K_G^c, no new solves
     t2 = time.perf_counter()
     m, n = len(vectors), len(modes.vectors)
     red = reduce_panel(model, Modes(panel.name, np.diag(K).copy(), vectors, np.zeros(m),
                                     modes.n_dofs, 0.0), ())
+    applied = applied_operators(model, vectors, residuals, geometric=False)
+    del applied["applied_geometric"]         # nl's stiffening of a load comes out of B
     t3 = time.perf_counter()
     report = {
         "vibration_modes": n, "size": m,
@@ -495,13 +513,14 @@ def build_basis(model: PanelModel, modes: Modes, load_cases: tuple,
         load_qddot=red.load_qddot,
         monitor_modes=red.monitor_modes, mode_peak=red.mode_peak,
         load_cases=tuple(c for c in SCALARS if c in load_cases), report=report,
-        n_dofs=modes.n_dofs,
+        n_dofs=modes.n_dofs, **applied,
         timings={"static_solves": t1 - t0, "tensors": t2 - t1, "projections": t3 - t2})
 
 
 def basis_key(panel: Panel, n: int, load_cases: tuple, options: BasisOptions) -> str:
     """``reduce.operator_key`` of the panel and n, plus the load cases and basis options."""
     blob = {"operators": operator_key(panel, n), "version": BASIS_VERSION,
+            "applied": sorted(panel.applied),
             "load_cases": sorted(load_cases, key=SCALARS.index), "options": asdict(options)}
     return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:20]
 
@@ -512,7 +531,8 @@ def basis_path(panel: Panel, key: str, cache_dir: Path | None = None) -> Path:
 
 _ARRAYS = ("eigenvalues", "stiffness", "quadratic", "cubic", "prestress", "gyroscopic",
            "coupling", "spin",
-           "load", "mode_peak", "load_rigid", "load_q", "load_qdot", "load_qddot")
+           "load", "mode_peak", "load_rigid", "load_q", "load_qdot", "load_qddot",
+           "applied_load", "applied_rigid", "applied_q")
 
 
 def save_basis(basis: NonlinearBasis, path: Path) -> None:
@@ -520,12 +540,14 @@ def save_basis(basis: NonlinearBasis, path: Path) -> None:
     save_operators(basis, path, _ARRAYS, {
         "panel": basis.panel, "key": basis.key, "n_modes": basis.n_modes,
         "load_cases": list(basis.load_cases), "n_dofs": basis.n_dofs, "report": basis.report,
+        "applied_names": list(basis.applied_names),
         "timings": basis.timings})
 
 
 def load_basis(path: Path) -> NonlinearBasis:
     arrays, meta = load_operators(path, _ARRAYS)
     meta["load_cases"] = tuple(meta["load_cases"])
+    meta["applied_names"] = tuple(meta["applied_names"])
     return NonlinearBasis(**arrays, **meta, from_cache=True)
 
 
