@@ -110,6 +110,25 @@ def test_tip_force_static_deflection(tmp_path):
         assert h["beam.clamp.M2"][-1] == pytest.approx(-P * L, rel=2e-3), model
 
 
+def test_nl_takes_many_independent_load_histories(tmp_path):
+    """Four point forces with four different ramps (four independent histories, more than
+    the motion's columns) on the strip in nl, then held: the tip deflection is the sum of
+    P x^2 (3 L - x) / (6 E I) over the loads (Euler-Bernoulli superposition)."""
+    w1 = 3.516 * np.sqrt(EI / (RHO_A * L ** 4))
+    period = 2 * np.pi / w1
+    alpha = 2 * 0.06 * w1
+    loads = ((0.4, 0.6, 10), (0.6, -0.4, 11), (0.8, 0.5, 12), (1.0, 0.3, 13))  # x, P, periods
+    items = ", ".join(f'f{i} = {{at = [{x}, 0, 0], force = [0, 0, "ramp({P}, {k * period})"], '
+                      f"radius = 0.03}}" for i, (x, P, k) in enumerate(loads))
+    path = write_scene(tmp_path, beam(f"damping = {{alpha = {alpha}}}\napplied = {{{items}}}\n",
+                                      t_end=30 * period, dt=0.005))
+    result = models.run(load_scene(path), RunOptions(model="nl", out=tmp_path / "nl",
+                                                     plots=False, quiet=True))
+    assert result.status == 0, result.summary["reason"]
+    target = sum(P * x ** 2 * (3 * L - x) / (6 * EI) for x, P, _ in loads)
+    assert history(result)["beam.tip.u3"][-1] == pytest.approx(target, rel=5e-3)
+
+
 def test_pressure_and_point_force_clamp_loads(tmp_path):
     """Rigid limit: a pressure on the top face and a point force give the clamp force and
     moment of their resultant (p A at the face's centre, P at its point)."""

@@ -116,8 +116,10 @@ class NonlinearPanel:
         prestress = -panel.damping.beta * b.prestress
         damping = (np.concatenate([rayleigh[None], prestress]) if np.any(prestress)
                    else rayleigh[None])
+        loads = (np.concatenate([b.load, b.applied_load]) if len(b.applied_names)
+                 else b.load)                    # the 12 motion scalars', then the applied
         self.ops = tuple(np.ascontiguousarray(x, dtype=float) for x in
-                         (b.stiffness, b.gyroscopic, b.coupling, b.spin, b.load, damping))
+                         (b.stiffness, b.gyroscopic, b.coupling, b.spin, loads, damping))
         self.B, self.C = b.quadratic, b.cubic
         self.packed = pack(self.B, self.C)
         self.q_scale = float(panel.length / max(b.mode_peak.max(), 1e-300))
@@ -127,51 +129,16 @@ class NonlinearPanel:
         return monitor_matrix(self.basis.monitor_modes, self.panel, self.basis.m)
 
     def _sample(self, t: np.ndarray) -> np.ndarray:
+        """The compiled loop's table rows at t: the motion (``MotionScalars.VECTOR``), then
+        the applied loads' histories f_l(t) (FORMULATION.md section 12)."""
         with np.errstate(all="ignore"):
-            mo = panel_motion(self.scene, self.panel, t)
-            grid = mo.vector()
-            if self.load_map is not None:       # a_O's columns carry every load history
-                grid[:, :3] = self._load_histories(grid[:, :3], t) @ self.load_map.T
+            grid = panel_motion(self.scene, self.panel, t).vector()
+            if len(self.basis.applied_names):
+                from flexdyn.input.attached import unit_functions
+
+                grid = np.hstack([grid, unit_functions(self.panel, self.basis.applied_names,
+                                                       t)])
         return grid
-
-    # Applied loads (FORMULATION.md section 12) enter the compiled loop through the three
-    # columns of a_O, whose loads are linear in them: Q(t) = z(t) . Z with z = (a_O, f_l(t))
-    # and Z their load vectors on the basis. With z(t) = g(t) P (P: the first 3 right
-    # singular vectors of z sampled over the run, rows orthonormal), the loop gets
-    # g(t) = z(t) P^T in a_O's columns and P Z in a_O's load rows (and damping rows).
-    load_map: np.ndarray | None = None
-
-    def _load_histories(self, acc: np.ndarray, t: np.ndarray) -> np.ndarray:
-        from flexdyn.input.attached import unit_functions
-
-        return np.hstack([acc, unit_functions(self.panel, self.basis.applied_names, t)])
-
-    def _map_loads(self, t_end: float, samples: int = 4001) -> None:
-        """Set ``load_map`` and the load and damping rows of ``ops`` for the applied loads
-        (comment above); a NumericalError when the loads have more than 3 independent
-        histories (the loop's columns)."""
-        b = self.basis
-        if not len(b.applied_names) or self.load_map is not None:
-            return
-        t = np.linspace(0.0, t_end, samples)
-        with np.errstate(all="ignore"):
-            z = self._load_histories(panel_motion(self.scene, self.panel, t).acc_origin, t)
-        _, sv, vt = np.linalg.svd(np.nan_to_num(z), full_matrices=False)
-        rank = int(np.sum(sv > 1e-12 * max(sv.max(initial=0.0), 1e-300)))
-        if rank > 3:
-            raise NumericalError(self.panel.name, None, f"nl takes at most 3 independent load "
-                                 f"histories per panel (a_O's components and the applied "
-                                 f"loads), this panel has {rank}")
-        P = np.zeros((3, z.shape[1]))
-        P[:min(rank, 3)] = vt[:min(rank, 3)]
-        K, G, S, W, Q, D = self.ops
-        Q = Q.copy()
-        Q[:3] = P @ np.concatenate([b.load[:3], b.applied_load])
-        if D.shape[0] > 1:                      # -beta K_G^c of the a_O cases, remapped
-            D = D.copy()
-            D[1:4] = np.einsum("jk,kab->jab", P[:, :3], D[1:4])
-        self.ops = tuple(np.ascontiguousarray(x) for x in (K, G, S, W, Q, D))
-        self.load_map = P
 
     def motion_grid(self, t_end: float, h_min: float, tol: float = 1e-6,
                     coarse: int = 500) -> tuple[np.ndarray, float]:
@@ -216,7 +183,6 @@ class NonlinearPanel:
         coef = GeneralizedAlpha.from_rho_inf(rho_inf)
         w_max = float(np.sqrt(max(self.basis.eigenvalues.max(), 0.0)))
         w_min = float(np.sqrt(max(self.basis.eigenvalues.min(), 1e-300)))
-        self._map_loads(t_end)
         grid, gh = self.motion_grid(t_end, 2 * np.pi / w_max / 20 if w_max > 0 else t_end)
         dt_max = control.dt_max_fraction * t_end
         step = dt if dt else min(dt_max, 2 * np.pi / w_min / 200)

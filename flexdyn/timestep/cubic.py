@@ -45,22 +45,26 @@ def _dot(a, b):  # pragma: no cover - compiled by numba
 
 @kernel
 def _linear_operators(mo, K, G, S, W, Qc, D, Cg, Kl, Q):  # pragma: no cover - compiled by numba
-    """G(t) + D(t), K + K_alpha + K_omega and Q(t) from the motion (a_O, alpha, omega) ``mo``.
+    """G(t) + D(t), K + K_alpha + K_omega and Q(t) from the motion (a_O, alpha, omega) ``mo``
+    and, after its 9 columns, the applied loads' histories f_l(t): Qc (12 + L, m) holds the
+    12 motion scalars' load vectors, then the L applied loads' (FORMULATION.md section 12).
 
     D (13 or 1, m, m): D[0] the Rayleigh damping alpha I + beta K on the basis (FORMULATION.md
     sec. 8), D[1 + c] = -beta K_G^c (only when beta K_G is not zero), so that D(t) = D[0] - beta sum_c s_c(t) K_G^c takes out
     of the Kelvin-Voigt damping beta K_t(q) q_dot the geometric stiffness of the
     quasi-static stress (the centrifugal tension), which does not damp (``_newton``)."""
     m = K.shape[0]
-    s = np.empty(12)
+    s = np.empty(Qc.shape[0])
     for c in range(_OMEGA0):                    # a_O and alpha: the same columns
         s[c] = mo[c]
     for p in range(6):                          # the omega-pair products, PAIRS order
         s[_OMEGA0 + p] = mo[_OMEGA0 + _PAIRS[p, 0]] * mo[_OMEGA0 + _PAIRS[p, 1]]
+    for c in range(12, Qc.shape[0]):            # the applied loads' histories
+        s[c] = mo[c - 3]
     w = mo[_OMEGA0:_OMEGA0 + 3]
     for i in range(m):
         acc = 0.0
-        for c in range(12):
+        for c in range(Qc.shape[0]):
             acc += s[c] * Qc[c, i]
         Q[i] = acc
         for j in range(m):
