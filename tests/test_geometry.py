@@ -386,3 +386,16 @@ def test_coarse_curved_outline_is_split_into_quadrangles(tmp_path):
         """))
     lam = panel_modes(path, "p", 3)[0]
     assert np.all(np.isfinite(lam)) and np.all(lam > 0)
+
+
+def test_write_scene_keeps_a_drawing_found_from_elsewhere(tmp_path):
+    """A scene written with overrides into another directory (demos' coarse scenes, compare's
+    runs) still finds its drawing, given relative to the original scene file."""
+    from flexdyn.input.scene import load_scene, write_scene
+
+    root = Path(__file__).resolve().parent.parent
+    out = write_scene(root / "demos" / "solar_wing" / "scene.toml",
+                      {"panels.wing.mesh.size": 0.5, "panels.wing.mesh.order": 2},
+                      tmp_path / "elsewhere.toml")
+    panel = load_scene(out).panels["wing"]
+    assert panel.mesh.size == 0.5 and panel.length > 4.0

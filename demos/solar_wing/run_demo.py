@@ -50,11 +50,9 @@ COARSE_T_END = 12.0
 
 def coarse_scene(directory: Path) -> Path:
     """The scene with larger elements and fewer modes (for tests), written beside the runs."""
-    drawing = HERE.parent.parent / "meshes" / "solar_wing.geo"   # absolute: the copy is elsewhere
     return write_scene(HERE / "scene.toml", {"panels.wing.mesh.size": 0.5,
                                              "panels.wing.mesh.order": 2,
-                                             "panels.wing.n_modes": 4,
-                                             "panels.wing.geometry": str(drawing)},
+                                             "panels.wing.n_modes": 4},
                        directory / "scene_coarse.toml")
 
 

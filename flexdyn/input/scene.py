@@ -448,6 +448,9 @@ def write_scene(path: str | Path, overrides: dict, out: str | Path) -> Path:
     """Write the scene file ``path`` with ``overrides`` merged in (``apply_overrides``) to
     ``out`` and validate it (``load_scene``): a file others (``flexdyn render``) can read."""
     data = apply_overrides(_read_toml(path), overrides, Loc(f"{path} (overrides)"))
+    for panel in data.get("panels", {}).values():   # drawings relative to the scene file:
+        if isinstance(panel, dict) and isinstance(panel.get("geometry"), str):  # kept so
+            panel["geometry"] = str((Path(path).parent / panel["geometry"]).resolve())
     Path(out).write_text(f"# {Path(path).name} with overrides {json.dumps(overrides)}\n"
                          + dump_toml(data))
     load_scene(out)
