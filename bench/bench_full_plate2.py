@@ -42,11 +42,18 @@ def worker(tree: str, nx: int, ny: int, t_end: float) -> dict:
     import numpy as np
 
     import flexdyn
-    from flexdyn.fem.dynamic_problem import motion_at
-    from flexdyn.timestep.integrate import GeneralizedAlpha
-    from flexdyn.fem.modes import MonitorProbe, build_panel_model
-    from flexdyn.input.scene import load_scene
-    from flexdyn.models.full_steps import PanelStepper
+    try:                                # this tree's layout (by layer)
+        from flexdyn.fem.dynamic_problem import motion_at
+        from flexdyn.fem.modes import MonitorProbe, build_panel_model
+        from flexdyn.input.scene import load_scene
+        from flexdyn.models.full_steps import PanelStepper
+        from flexdyn.timestep.alpha import GeneralizedAlpha
+    except ImportError:                 # an earlier commit's flat package
+        from flexdyn.fullproblem import motion_at
+        from flexdyn.integrate import GeneralizedAlpha
+        from flexdyn.modes import MonitorProbe, build_panel_model
+        from flexdyn.scene import load_scene
+        from flexdyn.stepper import PanelStepper
 
     assert Path(flexdyn.__file__).resolve().is_relative_to(Path(tree).resolve()), flexdyn.__file__
     scene = load_scene(Path(tree) / SCENE.relative_to(ROOT))   # each version's own scene

@@ -51,11 +51,10 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent.parent))
 
 from flexdyn import models  # noqa: E402
-from flexdyn.reports.compare import make_report, reduced_entry, verdict_cell, write_report  # noqa: E402
+from flexdyn.reports.compare import report_models, verdict_cell  # noqa: E402
 from flexdyn.errors import FlexdynError  # noqa: E402
 from flexdyn.models.driver import RunOptions  # noqa: E402
 from flexdyn.input.scene import load_scene, write_scene  # noqa: E402
-from flexdyn.reports.viz import plot_models  # noqa: E402
 
 MODELS = models.names()  # every registered model, in table order
 DT = 0.02               # s: every model's step (see run_model)
@@ -160,17 +159,7 @@ def table(results: dict, entries: dict, panels: list[str], converged: dict) -> s
 # %%
 def report(scene, results: dict, out: Path) -> dict:
     """report.md/json, error_vs_runtime.png, Figs. 4-5; the reduced models' entries."""
-    reference = models.reference().name
-    ref = results.get(reference)
-    entries = {m: reduced_entry(scene, r, ref) for m, r in results.items()
-               if ref is not None and m != reference}
-    if ref is not None:
-        overlays = {m: (r.columns, r.history) for m, r in results.items()
-                    if m != reference and r.summary["stable"]}
-        write_report(make_report(scene, ref, list(entries.values())), out, ref, overlays)
-    runs = {m: (r.columns, r.history, r.summary["panels"]) for m, r in results.items()}
-    figures = plot_models(runs, MONITOR, DEFLECTION, out / "figures",
-                          title=f"{scene.name}: every model", reference=reference)
+    entries, figures = report_models(scene, results, out, MONITOR, DEFLECTION)
     for i, (panel, path) in enumerate(figures.items()):
         shutil.copyfile(path, out / f"fig{4 + i}_{panel}_{MONITOR}.png")
     return entries

@@ -39,8 +39,7 @@ from flexdyn import models  # noqa: E402
 from flexdyn.errors import FlexdynError  # noqa: E402
 from flexdyn.input.scene import load_scene, write_scene  # noqa: E402
 from flexdyn.models.driver import RunOptions  # noqa: E402
-from flexdyn.reports.compare import make_report, reduced_entry, verdict_cell, write_report  # noqa: E402
-from flexdyn.reports.viz import plot_models  # noqa: E402
+from flexdyn.reports.compare import report_models, verdict_cell  # noqa: E402
 
 DT = 0.02              # s: every model's step (the first mode's period is 1.9 s)
 T_SLEW = 30.0          # s: the slew's end (scene.toml)
@@ -98,15 +97,7 @@ def table(results: dict, entries: dict) -> str:
 
 def report(scene, results: dict, out: Path) -> dict:
     """report.md/json, error_vs_runtime.png and the tip figure; the reduced entries."""
-    reference = models.reference().name
-    ref = results[reference]
-    entries = {m: reduced_entry(scene, r, ref) for m, r in results.items() if m != reference}
-    overlays = {m: (r.columns, r.history) for m, r in results.items()
-                if m != reference and r.summary["stable"]}
-    write_report(make_report(scene, ref, list(entries.values())), out, ref, overlays)
-    runs = {m: (r.columns, r.history, r.summary["panels"]) for m, r in results.items()}
-    figures = plot_models(runs, MONITOR, DEFLECTION, out / "figures",
-                          title=f"{scene.name}: every model", reference=reference)
+    entries, figures = report_models(scene, results, out, MONITOR, DEFLECTION)
     for panel, path in figures.items():
         shutil.copyfile(path, out / f"fig_{panel}_{MONITOR}.png")
     return entries

@@ -35,7 +35,7 @@ import ufl
 
 from flexdyn.errors import InputError
 from flexdyn.input.attached import FaceLoad, PointLoad, PointMass, time_functions
-from flexdyn.kinematics.motion import MotionScalars
+from flexdyn.kinematics.motion import MotionScalars, point_acceleration
 
 PAIRS = MotionScalars.PAIRS
 BOX_FACE_TAGS = {"tip": 11, "top": 12, "bottom": 13, "side_neg": 14, "side_pos": 15}
@@ -217,9 +217,7 @@ class RigidBody:
 
     def rigid_acceleration(self, acc_origin, omega, alpha) -> np.ndarray:
         """(p, 3): a_O + alpha x X_p + omega x (omega x X_p) at the points."""
-        X = self.points
-        return (np.asarray(acc_origin, float) + np.cross(alpha, X)
-                + np.cross(omega, np.cross(omega, X)))
+        return point_acceleration(acc_origin, omega, alpha, self.points)
 
     def rigid_load(self, acc_origin, omega, alpha) -> np.ndarray:
         """(12,): sum_p w_p W_p^T (a_O + alpha x X_p + omega x omega x X_p)."""
@@ -235,10 +233,9 @@ class RigidBody:
         """(6,) (F, M_O) the body puts on the panel's frame: -sum_p w_p (a_p, (X_p + u_p) x a_p)."""
         u = np.einsum("pij,j->pi", self.Ws, y)
         ut, utt = (np.einsum("pij,j->pi", self.Ws, z) for z in (y_t, y_tt))
-        om, al = np.asarray(motion["omega"], float), np.asarray(motion["alpha"], float)
         r = self.points + u
-        a = (np.asarray(motion["acc_origin"], float) + np.cross(al, r)
-             + np.cross(om, np.cross(om, r)) + 2 * np.cross(om, ut) + utt)
+        a = point_acceleration(motion["acc_origin"], np.asarray(motion["omega"], float),
+                               np.asarray(motion["alpha"], float), r, ut, utt)
         F = -self.weights @ a
         M = -self.weights @ np.cross(r, a)
         return np.concatenate([F, M])

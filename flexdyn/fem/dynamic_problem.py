@@ -28,7 +28,7 @@ from petsc4py import PETSc
 from flexdyn.fem import compat, forms
 from flexdyn.fem.attachments import FullTerms, motion_of
 from flexdyn.input.attached import unit_functions
-from flexdyn.timestep.integrate import GeneralizedAlpha
+from flexdyn.timestep.alpha import GeneralizedAlpha
 from flexdyn.fem.modes import PanelModel
 from flexdyn.kinematics.motion import MotionScalars, panel_motion
 from flexdyn.input.scene import Panel, Scene

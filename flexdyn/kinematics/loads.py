@@ -35,8 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from flexdyn.errors import NumericalError
-from flexdyn.kinematics.motion import (MotionScalars, frame_motion, not_finite_cause, panel_motion,
-                                       relative_rotation)
+from flexdyn.kinematics.motion import (MotionScalars, frame_motion, not_finite_cause,
+                                       panel_motion, point_acceleration, relative_rotation)
 from flexdyn.output import peaks
 from flexdyn.input.scene import GROUND, Panel, Scene
 
@@ -125,7 +125,7 @@ def rigid_body_load(frame, m) -> np.ndarray:
     """(nt, 6) d'Alembert load and weight of a frame's own rigid body, about its origin in its
     components (module docstring), from its motion ``m`` (``motion.FrameMotion``)."""
     c, I = frame.center, frame.inertia
-    a_c = m.acc_origin + np.cross(m.alpha, c) + np.cross(m.omega, np.cross(m.omega, c))
+    a_c = point_acceleration(m.acc_origin, m.omega, m.alpha, c)
     F = -frame.mass * a_c
     M = -(m.alpha @ I.T + np.cross(m.omega, m.omega @ I.T)) + np.cross(c, F)
     return np.hstack([F, M])

@@ -289,6 +289,18 @@ def frame_motion(scene: Scene, name: str, t: np.ndarray) -> FrameMotion:
     return motion
 
 
+def point_acceleration(acc_origin, omega, alpha, X, v=None, a=None) -> np.ndarray:
+    """Absolute acceleration, in the moving frame's components, of a point at X (FORMULATION.md
+    section 2): a_O + alpha x X + omega x (omega x X), plus 2 omega x v + a for a point moving
+    at v, a relative to the frame. Broadcasts over times (rows of the motion) or points (rows
+    of X); the continuum's is the UFL ``forms.absolute_acceleration``, this one the rigid
+    bodies' (frames', point masses')."""
+    acc = np.asarray(acc_origin, float) + np.cross(alpha, X) + np.cross(omega, np.cross(omega, X))
+    if v is not None:
+        acc = acc + 2 * np.cross(omega, v)
+    return acc if a is None else acc + a
+
+
 def not_finite_cause(t: float | None = None) -> str:
     """The one message of a prescribed motion that stops being finite (from ``t``, or at
     the time of the error when None)."""

@@ -191,6 +191,28 @@ def write_report(report: dict, out: Path, ref, overlays: dict) -> None:
                        title=f"{report['scene']}: full (solid)", overlays=overlays)
 
 
+def report_models(scene: Scene, results: dict, out: Path, monitor: str,
+                  component: str) -> tuple[dict, dict]:
+    """The demos' report of one run per model (``results``: model -> RunResult): every
+    other model's entry against the reference's, ``report.*`` and ``overlays/``
+    (:func:`write_report`; none without the reference's run), and one figure per panel of
+    ``monitor``'s ``component`` in every model (``figures/``). Returns (entries, figures)."""
+    from flexdyn.reports.viz import plot_models
+
+    reference = registry.reference().name
+    ref = results.get(reference)
+    entries = {m: reduced_entry(scene, r, ref) for m, r in results.items()
+               if ref is not None and m != reference}
+    if ref is not None:
+        overlays = {m: (r.columns, r.history) for m, r in results.items()
+                    if m != reference and r.summary["stable"]}
+        write_report(make_report(scene, ref, list(entries.values())), out, ref, overlays)
+    runs = {m: (r.columns, r.history, r.summary["panels"]) for m, r in results.items()}
+    figures = plot_models(runs, monitor, component, out / "figures",
+                          title=f"{scene.name}: every model", reference=reference)
+    return entries, figures
+
+
 def reduced_entry(scene: Scene, res, ref, n: int | None = None) -> dict:
     """A reduced run (``RunResult``) against the full reference: its errors per monitored
     component, each monitor's verdict, wall times and speed-up (FORMULATION.md section 6)."""

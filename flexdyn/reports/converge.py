@@ -328,7 +328,7 @@ def plot_errors(report: dict, path: Path) -> Path:
     """Estimated discretization error of every asymptotic quantity against the level's
     wall time (offline + online) and its panel's dofs where the model reports them (the
     full model), else its cells (log-log)."""
-    from flexdyn.reports.viz import _pyplot
+    from flexdyn.reports.viz import _pyplot, save_figure
 
     plt = _pyplot()
     series = error_series(report)
@@ -357,8 +357,4 @@ def plot_errors(report: dict, path: Path) -> Path:
         axes[0][0].text(0.5, 0.5, "no asymptotic quantity", ha="center",
                         transform=axes[0][0].transAxes)
     fig.suptitle(f"{report['scene']}, {report['model']}: discretization error against cost")
-    fig.tight_layout()
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path)

@@ -89,7 +89,7 @@ def plot_pareto(report: dict, path: Path, meshes: dict | None = None) -> Path:
     configurations are named in the legend. With ``meshes`` (``compare --meshes``'s
     report; ``report`` is then its finest mesh's), a third panel: the mesh configurations
     (:func:`_draw_mesh_axis`)."""
-    from flexdyn.reports.viz import _pyplot
+    from flexdyn.reports.viz import _pyplot, save_figure
 
     plt = _pyplot()
     entries = report["entries"]
@@ -112,8 +112,4 @@ def plot_pareto(report: dict, path: Path, meshes: dict | None = None) -> Path:
     if meshes is not None:
         _draw_mesh_axis(axes[2], meshes, styles)
     fig.suptitle(f"{report.get('scene', '')}: error against cost, every configuration{where}")
-    fig.tight_layout()
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path)

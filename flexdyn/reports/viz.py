@@ -23,6 +23,16 @@ def _pyplot():
     return plt
 
 
+
+def save_figure(fig, path: Path) -> Path:
+    """Lay out, write (its directory made) and close a figure: the one way figures end."""
+    plt = _pyplot()
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)
+
 def _by_panel(columns: list[str]) -> dict:
     from flexdyn.kinematics.loads import column_quantity
 
@@ -65,11 +75,7 @@ def plot_histories(columns: list[str], data: np.ndarray, directory: Path, title:
                 ax.legend(loc="best")
         axes[-1].set_xlabel("t (s)")
         fig.suptitle(f"{title} - panel {panel}" if title else f"panel {panel}")
-        fig.tight_layout()
-        path = directory / f"{panel}.png"
-        fig.savefig(path)
-        plt.close(fig)
-        written.append(path)
+        written.append(save_figure(fig, directory / f"{panel}.png"))
     if any(column_quantity(c) != "displacement" for c in columns):  # issue 12
         name = "loads.png" if "loads" not in _by_panel(columns) else "loads.frames.png"
         written.append(plot_loads(columns, data, directory / name, title, overlays))
@@ -113,11 +119,7 @@ def plot_loads(columns: list[str], data: np.ndarray, path: Path, title: str = ""
         ax.legend(loc="best", ncol=3)
     axes[-1, 0].set_xlabel("t (s)")
     fig.suptitle(f"{title} - loads on the frames" if title else "loads on the frames")
-    fig.tight_layout()
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path)
 
 
 def plot_campbell(speeds: np.ndarray, freqs_hz: np.ndarray, path: Path, title: str = "") -> Path:
@@ -134,11 +136,7 @@ def plot_campbell(speeds: np.ndarray, freqs_hz: np.ndarray, path: Path, title: s
     ax.set_ylim(bottom=0)
     ax.legend(loc="upper left")
     ax.set_title(title or "Campbell diagram")
-    fig.tight_layout()
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path)
 
 
 def plot_models(runs: dict, monitor: str, component: str, directory: Path,
@@ -191,9 +189,5 @@ def plot_models(runs: dict, monitor: str, component: str, directory: Path,
         ax.legend(loc="best")
         ax.set_title(f"{title} - panel {panel}, {monitor} {component}" if title
                      else f"panel {panel}, {monitor} {component}")
-        fig.tight_layout()
-        path = directory / f"{panel}_{monitor}_{component}.png"
-        fig.savefig(path)
-        plt.close(fig)
-        written[panel] = path
+        written[panel] = save_figure(fig, directory / f"{panel}_{monitor}_{component}.png")
     return written
