@@ -1,13 +1,21 @@
-"""Expressions of time ``t``: parsed into a tree, never executed.
+"""Expressions of ``t`` and a driven hinge's state: parsed into a tree, never executed.
 
 Motion profiles (hinge rates and angles, body angular velocities) are given in the scene
 file as numbers or as strings such as ``"spinup(4, 15)"`` or ``"0.1*sin(2*pi*t/40)"``.
 A string is parsed with :mod:`ast` and translated, through a strict whitelist, into a small
 tree of node objects; nothing is ever passed to ``eval``/``exec``. The tree is evaluated
-vectorized over numpy arrays of ``t`` in truncated Taylor ("jet") arithmetic, so the first
-and second time derivatives are exact (FORMULATION.md section 1: never finite differences).
+vectorized over numpy arrays in truncated Taylor ("jet") arithmetic, so derivatives are
+exact (FORMULATION.md section 1: never finite differences).
 
-Grammar: numbers, the names ``t``, ``pi``, ``e``; ``+ - * / **``; unary ``+ -``;
+Every node evaluates at a :class:`Variables`: the jets of ``t``, ``theta`` and
+``theta_dot``, whose first-derivative parts are the seed of the direction to
+differentiate in. :meth:`Expr.derivatives` seeds ``t`` (first and second time
+derivatives); :meth:`Expr.partials` seeds ``theta``, then ``theta_dot`` (exact partial
+derivatives; ``t`` held fixed).
+
+Grammar: numbers, the names ``t``, ``pi``, ``e``; in a hinge's ``torque`` (``parse(...,
+state=True)``) also ``theta`` and ``theta_dot``, the hinge's angle (rad) and rate (rad/s);
+``+ - * / **``; unary ``+ -``;
 parentheses; comparisons ``< <= > >= == !=`` (value 1.0 if true, else 0.0; chains such as
 ``0 < t < 1`` allowed); and the functions
 
@@ -38,6 +46,7 @@ from flexdyn.errors import InputError
 MAX_LENGTH = 10_000
 MAX_DEPTH = 100
 NAMES = ("t", "pi", "e")
+STATE_NAMES = ("theta", "theta_dot")
 UNARY_FUNCTIONS = ("sin", "cos", "tan", "exp", "log", "sqrt", "abs")
 FUNCTIONS = UNARY_FUNCTIONS + ("min", "max", "where", "spinup", "ramp")
 
@@ -46,11 +55,30 @@ FUNCTIONS = UNARY_FUNCTIONS + ("min", "max", "where", "spinup", "ramp")
 
 
 class Jet(NamedTuple):
-    """Value and first two derivatives with respect to ``t`` (arrays or scalars)."""
+    """Value and first two derivatives along the seeded direction (arrays or scalars)."""
 
     f: np.ndarray
     d1: np.ndarray
     d2: np.ndarray
+
+
+class Variables(NamedTuple):
+    """The jets of ``t``, ``theta``, ``theta_dot`` (None: not given) and their common shape."""
+
+    t: Jet
+    theta: Jet | None
+    theta_dot: Jet | None
+    shape: tuple[int, ...]
+
+
+def _fixed(x: np.ndarray) -> Jet:
+    """A variable held fixed: zero seed."""
+    return Jet(x, np.zeros_like(x), np.zeros_like(x))
+
+
+def _seeded(x: np.ndarray) -> Jet:
+    """The variable to differentiate with respect to: unit seed."""
+    return Jet(x, np.ones_like(x), np.zeros_like(x))
 
 
 def _times(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -158,31 +186,45 @@ _COMPARE: dict[str, Callable[[np.ndarray, np.ndarray], np.ndarray]] = {
 
 
 class Node:
-    """A node of the expression tree; ``jet(t)`` evaluates it with two derivatives."""
+    """A node of the expression tree; ``jet(at)`` evaluates it with two derivatives.
 
-    depends_on_t: bool = True
+    ``varies`` is False only for a node that involves none of ``t``, ``theta``, ``theta_dot``
+    (the builder folds such subtrees into constants).
+    """
 
-    def jet(self, t: np.ndarray) -> Jet:  # pragma: no cover - abstract
+    varies: bool = True
+
+    def jet(self, at: Variables) -> Jet:  # pragma: no cover - abstract
         raise NotImplementedError
 
 
 class Const(Node):
     """A number."""
 
-    depends_on_t = False
+    varies = False
 
     def __init__(self, value: float):
         self.value = float(value)
 
-    def jet(self, t: np.ndarray) -> Jet:
+    def jet(self, at: Variables) -> Jet:
         return _constant_jet(self.value)
 
 
 class Time(Node):
     """The variable ``t``."""
 
-    def jet(self, t: np.ndarray) -> Jet:
-        return Jet(t, np.ones_like(t), np.zeros_like(t))
+    def jet(self, at: Variables) -> Jet:
+        return at.t
+
+
+class State(Node):
+    """The driven hinge's angle ``theta`` or rate ``theta_dot``."""
+
+    def __init__(self, name: str):
+        self.name = name
+
+    def jet(self, at: Variables) -> Jet:
+        return getattr(at, self.name)
 
 
 class Chain(Node):
@@ -190,15 +232,15 @@ class Chain(Node):
 
     def __init__(self, first: Node, steps: tuple[tuple[str, Node], ...]):
         self.first, self.steps = first, steps
-        self.depends_on_t = first.depends_on_t or any(n.depends_on_t for _, n in steps)
+        self.varies = first.varies or any(n.varies for _, n in steps)
 
-    def jet(self, t: np.ndarray) -> Jet:
-        acc = self.first.jet(t)
+    def jet(self, at: Variables) -> Jet:
+        acc = self.first.jet(at)
         for op, node in self.steps:
             if op == "**" and isinstance(node, Const):
                 acc = _pow_constant(acc, node.value)
             else:
-                acc = _BINARY[op](acc, node.jet(t))
+                acc = _BINARY[op](acc, node.jet(at))
         return acc
 
 
@@ -207,10 +249,10 @@ class Negate(Node):
 
     def __init__(self, arg: Node):
         self.arg = arg
-        self.depends_on_t = arg.depends_on_t
+        self.varies = arg.varies
 
-    def jet(self, t: np.ndarray) -> Jet:
-        return Jet(*(-x for x in self.arg.jet(t)))
+    def jet(self, at: Variables) -> Jet:
+        return Jet(*(-x for x in self.arg.jet(at)))
 
 
 class Function(Node):
@@ -218,10 +260,10 @@ class Function(Node):
 
     def __init__(self, name: str, arg: Node):
         self.name, self.arg = name, arg
-        self.depends_on_t = arg.depends_on_t
+        self.varies = arg.varies
 
-    def jet(self, t: np.ndarray) -> Jet:
-        return _UNARY[self.name](self.arg.jet(t))
+    def jet(self, at: Variables) -> Jet:
+        return _UNARY[self.name](self.arg.jet(at))
 
 
 class Compare(Node):
@@ -229,11 +271,11 @@ class Compare(Node):
 
     def __init__(self, operands: tuple[Node, ...], ops: tuple[str, ...]):
         self.operands, self.ops = operands, ops
-        self.depends_on_t = any(n.depends_on_t for n in operands)
+        self.varies = any(n.varies for n in operands)
 
-    def jet(self, t: np.ndarray) -> Jet:
-        values = [n.jet(t).f for n in self.operands]
-        truth = np.ones(np.shape(t), dtype=bool)
+    def jet(self, at: Variables) -> Jet:
+        values = [n.jet(at).f for n in self.operands]
+        truth = np.ones(at.shape, dtype=bool)
         for op, left, right in zip(self.ops, values, values[1:]):
             truth = truth & _COMPARE[op](left, right)
         value = truth.astype(float)
@@ -245,10 +287,10 @@ class Where(Node):
 
     def __init__(self, cond: Node, a: Node, b: Node):
         self.cond, self.a, self.b = cond, a, b
-        self.depends_on_t = cond.depends_on_t or a.depends_on_t or b.depends_on_t
+        self.varies = cond.varies or a.varies or b.varies
 
-    def jet(self, t: np.ndarray) -> Jet:
-        return select(self.cond.jet(t).f != 0, self.a.jet(t), self.b.jet(t))
+    def jet(self, at: Variables) -> Jet:
+        return select(self.cond.jet(at).f != 0, self.a.jet(at), self.b.jet(at))
 
 
 class Extremum(Node):
@@ -256,13 +298,13 @@ class Extremum(Node):
 
     def __init__(self, name: str, args: tuple[Node, ...]):
         self.name, self.args = name, args
-        self.depends_on_t = any(n.depends_on_t for n in args)
+        self.varies = any(n.varies for n in args)
 
-    def jet(self, t: np.ndarray) -> Jet:
+    def jet(self, at: Variables) -> Jet:
         better = np.less_equal if self.name == "min" else np.greater_equal
-        acc = self.args[0].jet(t)
+        acc = self.args[0].jet(at)
         for node in self.args[1:]:
-            other = node.jet(t)
+            other = node.jet(at)
             acc = select(better(acc.f, other.f), acc, other)
         return acc
 
@@ -293,28 +335,55 @@ def ramp_node(level: Node, period: Node) -> Node:
 # --- public interface -----------------------------------------------------------------
 
 
+Arrays = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
 class Expr:
-    """A parsed expression of time ``t``.
+    """A parsed expression of time ``t`` (and of ``theta``, ``theta_dot`` if ``uses_state``).
 
     Attributes
     ----------
     text
         The source as written (numbers as ``str(x)``).
+    uses_state
+        Whether it involves the hinge state ``theta`` or ``theta_dot``.
     """
 
-    def __init__(self, text: str, root: Node):
+    def __init__(self, text: str, root: Node, uses_state: bool = False):
         self.text = text
+        self.uses_state = uses_state
         self._root = root
 
-    def derivatives(self, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def derivatives(self, t: np.ndarray | float) -> Arrays:
         """Exact ``(f, df/dt, d2f/dt2)`` at ``t``, float arrays of the shape of ``t``.
+
+        NaN or inf results are returned as they are (callers check them). An expression
+        of the hinge state has no time derivatives of its own: ValueError.
+        """
+        if self.uses_state:
+            raise ValueError(f"{self.text!r} involves theta or theta_dot: use partials()")
+        t = np.asarray(t, dtype=float)
+        return self._evaluate(Variables(_seeded(t), None, None, t.shape))
+
+    def partials(self, t: np.ndarray | float, theta: np.ndarray | float,
+                 theta_dot: np.ndarray | float) -> Arrays:
+        """Exact ``(f, df/dtheta, df/dtheta_dot)``, float arrays of the inputs' common shape.
 
         NaN or inf results are returned as they are (callers check them).
         """
-        t = np.asarray(t, dtype=float)
+        t, theta, theta_dot = np.broadcast_arrays(
+            *(np.asarray(x, dtype=float) for x in (t, theta, theta_dot)))
+        f, d_theta, _ = self._evaluate(
+            Variables(_fixed(t), _seeded(theta), _fixed(theta_dot), t.shape))
+        _, d_theta_dot, _ = self._evaluate(
+            Variables(_fixed(t), _fixed(theta), _seeded(theta_dot), t.shape))
+        return f, d_theta, d_theta_dot
+
+    def _evaluate(self, at: Variables) -> Arrays:
+        """The jet of the tree at ``at`` as float arrays of ``at.shape``."""
         with np.errstate(all="ignore"):
-            jet = self._root.jet(t)
-        f, d1, d2 = (np.array(np.broadcast_to(x, t.shape), dtype=float) for x in jet)
+            jet = self._root.jet(at)
+        f, d1, d2 = (np.array(np.broadcast_to(x, at.shape), dtype=float) for x in jet)
         return f, d1, d2
 
     def value(self, t: np.ndarray | float) -> np.ndarray:
@@ -322,8 +391,8 @@ class Expr:
         return self.derivatives(t)[0]
 
     def is_constant(self) -> bool:
-        """True if the expression does not involve ``t``."""
-        return not self._root.depends_on_t
+        """True if the expression involves none of ``t``, ``theta``, ``theta_dot``."""
+        return not self._root.varies
 
     def is_identically_zero(self, t0: float, t1: float) -> bool:
         """True if ``|f| < 1e-300`` on ``[t0, t1]`` (2001 samples incl. ends, unless constant)."""
@@ -339,7 +408,7 @@ def constant(x: float) -> Expr:
     return Expr(str(x), Const(x))
 
 
-def parse(source: str | int | float, where: str) -> Expr:
+def parse(source: str | int | float, where: str, state: bool = False) -> Expr:
     """Parse a number or an expression string of ``t``.
 
     Parameters
@@ -348,6 +417,8 @@ def parse(source: str | int | float, where: str) -> Expr:
         A TOML number, or a string in the grammar of this module's docstring.
     where
         ``"FILE: KEY"`` for error messages.
+    state
+        Whether ``theta`` and ``theta_dot`` may be used (a hinge's ``torque`` only).
 
     Raises
     ------
@@ -360,7 +431,9 @@ def parse(source: str | int | float, where: str) -> Expr:
     if not isinstance(source, str):
         return Expr(str(source), Const(_finite_number(source, where)))
     tree = _parse_ast(source, where)
-    return Expr(source.strip(), _Builder(where).build(tree.body))
+    builder = _Builder(where, state)
+    root = builder.build(tree.body)
+    return Expr(source.strip(), root, builder.uses_state)
 
 
 def _finite_number(x: int | float, where: str) -> float:
@@ -429,14 +502,16 @@ _FORBIDDEN = {
     ast.FormattedValue: "f-strings", ast.Await: "await", ast.Yield: "yield",
     ast.YieldFrom: "yield",
 }
-_ALLOWED = "allowed: " + ", ".join(NAMES + FUNCTIONS)
+_AT_ZERO = Variables(_seeded(np.float64(0.0)), None, None, ())
 
 
 class _Builder:
     """Translates a whitelisted :mod:`ast` tree into :class:`Node` objects."""
 
-    def __init__(self, where: str):
+    def __init__(self, where: str, state: bool):
         self.where = where
+        self.names = NAMES + STATE_NAMES if state else NAMES
+        self.uses_state = False
         self.depth = 0
         self.handlers: dict[type, Callable[[ast.AST], Node]] = {
             ast.Constant: self._constant, ast.Name: self._name, ast.BinOp: self._binop,
@@ -447,7 +522,7 @@ class _Builder:
         return InputError(self.where, reason)
 
     def build(self, node: ast.AST) -> Node:
-        """Build one node, folding subtrees that do not involve ``t`` into constants."""
+        """Build one node, folding subtrees that involve no variable into constants."""
         self.depth += 1
         if self.depth > MAX_DEPTH:
             raise self.fail(f"expression nested deeper than {MAX_DEPTH} levels")
@@ -456,10 +531,10 @@ class _Builder:
             raise self.fail(f"forbidden syntax: {_FORBIDDEN.get(type(node), type(node).__name__)}")
         built = handler(node)
         self.depth -= 1
-        if built.depends_on_t or isinstance(built, Const):
+        if built.varies or isinstance(built, Const):
             return built
         with np.errstate(all="ignore"):
-            return Const(float(built.jet(np.float64(0.0)).f))
+            return Const(float(built.jet(_AT_ZERO).f))
 
     def _operator(self, op: ast.AST) -> str:
         if type(op) in _OPERATORS:
@@ -479,9 +554,26 @@ class _Builder:
             return Time()
         if node.id in ("pi", "e"):
             return Const(math.pi if node.id == "pi" else math.e)
+        if node.id in STATE_NAMES:
+            return self._state(node.id)
         if node.id in FUNCTIONS:
             raise self.fail(f"'{node.id}' is a function: call it as {node.id}(...)")
-        raise self.fail(f"unknown name {node.id!r} in expression{_suggest(node.id)} ({_ALLOWED})")
+        raise self.fail(f"unknown name {node.id!r} in expression{self._suggest(node.id)} "
+                        f"({self._allowed()})")
+
+    def _state(self, name: str) -> Node:
+        if name not in self.names:
+            raise self.fail(f"'{name}' may be used only in a hinge's `torque` (the state of "
+                            "a torque-driven hinge)")
+        self.uses_state = True
+        return State(name)
+
+    def _allowed(self) -> str:
+        return "allowed: " + ", ".join(self.names + FUNCTIONS)
+
+    def _suggest(self, name: str) -> str:
+        match = difflib.get_close_matches(name, self.names + FUNCTIONS, n=1)
+        return f" (did you mean '{match[0]}'?)" if match else ""
 
     def _binop(self, node: ast.BinOp) -> Node:
         steps = []
@@ -527,9 +619,10 @@ class _Builder:
             reason = _FORBIDDEN.get(type(func), "calls of anything but a named function")
             raise self.fail(f"forbidden syntax: {reason}")
         if func.id not in FUNCTIONS:
-            if func.id in NAMES:
+            if func.id in NAMES + STATE_NAMES:
                 raise self.fail(f"'{func.id}' is not a function")
-            raise self.fail(f"unknown function {func.id!r}{_suggest(func.id)} ({_ALLOWED})")
+            raise self.fail(f"unknown function {func.id!r}{self._suggest(func.id)} "
+                            f"({self._allowed()})")
         return func.id
 
     def _check_arity(self, name: str, count: int) -> None:
@@ -543,7 +636,3 @@ class _Builder:
         if isinstance(period, Const) and not (math.isfinite(period.value) and period.value > 0):
             raise self.fail(f"{name}(..., T) needs a finite T > 0, got T = {period.value:g}")
 
-
-def _suggest(name: str) -> str:
-    match = difflib.get_close_matches(name, NAMES + FUNCTIONS, n=1)
-    return f" (did you mean '{match[0]}'?)" if match else ""

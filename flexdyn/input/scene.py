@@ -42,11 +42,20 @@ class Material:
 
 @dataclass(frozen=True, eq=False)
 class Hinge:
-    """Rotation about a fixed unit ``axis`` (child coordinates); one of angle/rate is set."""
+    """Rotation about a fixed unit ``axis`` (child coordinates); exactly one of ``angle``,
+    ``rate`` (prescribed) and ``torque`` (driven, from ``theta0``, ``theta_dot0``) is set."""
 
     axis: np.ndarray
     angle: Expr | None
     rate: Expr | None
+    torque: Expr | None = None
+    theta0: float = 0.0
+    theta_dot0: float = 0.0
+
+    @property
+    def driven(self) -> bool:
+        """True if the hinge's motion follows from dynamics under ``torque``."""
+        return self.torque is not None
 
 
 def _zeros(*shape):
@@ -62,6 +71,8 @@ class Frame:
     or both set (a missing one is zero); they occur only on root frames. ``mass``,
     ``center`` (frame coordinates) and ``inertia`` (about the centre, frame components)
     describe the frame's own rigid body (FORMULATION.md section 7); zero by default.
+    A frame with a driven hinge is dynamic: its body has ``mass`` > 0 and a
+    positive-definite ``inertia``.
     """
 
     name: str
@@ -78,6 +89,11 @@ class Frame:
     @property
     def is_rigid_body(self) -> bool:
         return self.mass > 0 or bool(np.any(self.inertia))
+
+    @property
+    def is_dynamic(self) -> bool:
+        """True if the frame turns about a torque-driven hinge."""
+        return self.hinge is not None and self.hinge.driven
 
 
 @dataclass(frozen=True, eq=False)
@@ -179,6 +195,11 @@ class Scene:
     gravity: np.ndarray = field(default_factory=_zeros(3))
     rtol: float | None = None      # error-controlled steps (``--rtol``), None: fixed steps
 
+    @property
+    def dynamic_frames(self) -> tuple[str, ...]:
+        """Names of the frames with a torque-driven hinge, in the order of ``frames``."""
+        return tuple(name for name, frame in self.frames.items() if frame.is_dynamic)
+
 
 # --- frames ---------------------------------------------------------------------------
 
@@ -211,12 +232,39 @@ def _parents_first(raw: dict[str, dict], loc: Loc) -> list[str]:
     return order
 
 
+def _check_hinge_form(values: dict[str, Any], loc: Loc) -> None:
+    """Exactly one of rate, angle and torque; initial values only with torque."""
+    if values["torque"] is not None:
+        for given in ("rate", "angle"):
+            if values[given] is not None:
+                raise loc.child("torque").error(f"'torque' cannot be combined with '{given}' "
+                                                "(a driven hinge's motion follows from dynamics)")
+        return
+    if (values["rate"] is None) == (values["angle"] is None):
+        raise loc.error("give exactly one of 'rate' and 'angle' (a prescribed hinge) or "
+                        "'torque' (a driven one)")
+    _only_with(values, ("theta0", "theta_dot0"), loc, "without 'torque' (the initial state "
+               "of a driven hinge)")
+
+
 def _hinge(values: dict[str, Any] | None, loc: Loc) -> Hinge | None:
     if values is None:
         return None
-    if (values["rate"] is None) == (values["angle"] is None):
-        raise loc.error("give exactly one of 'rate' and 'angle'")
-    return Hinge(values["axis"], values["angle"], values["rate"])
+    _check_hinge_form(values, loc)
+    return Hinge(values["axis"], values["angle"], values["rate"], values["torque"],
+                 values["theta0"] or 0.0, values["theta_dot0"] or 0.0)
+
+
+def _check_dynamic_body(values: dict[str, Any], loc: Loc) -> None:
+    """A frame about a driven hinge has a body: mass > 0, a positive-definite inertia."""
+    if not values["mass"] > 0:
+        raise loc.child("mass").error("a frame with a torque-driven hinge needs mass > 0, "
+                                      f"got {values['mass']:g}")
+    moments = np.linalg.eigvalsh(values["inertia"])
+    if not moments[0] > 0:
+        raise loc.child("inertia").error(
+            "a frame with a torque-driven hinge needs a positive-definite inertia, principal "
+            f"moments {', '.join(f'{m:.4g}' for m in moments)}")
 
 
 _ZERO3 = (expr.constant(0.0), expr.constant(0.0), expr.constant(0.0))
@@ -233,15 +281,40 @@ def _frame(name: str, values: dict[str, Any], loc: Loc) -> Frame:
                 f"'{given}' is allowed only when parent = \"ground\" (parent is "
                 f"{values['parent']!r}); use a hinge")
         omega, velocity = omega or _ZERO3, velocity or _ZERO3
-    return Frame(name, values["parent"], values["origin"], values["rotation"],
-                 _hinge(values["hinge"], loc.child("hinge")), omega, velocity,
-                 values["mass"], values["center"], values["inertia"])
+    hinge = _hinge(values["hinge"], loc.child("hinge"))
+    if hinge is not None and hinge.driven:
+        _check_dynamic_body(values, loc)
+    return Frame(name, values["parent"], values["origin"], values["rotation"], hinge,
+                 omega, velocity, values["mass"], values["center"], values["inertia"])
+
+
+def _root(frames: dict[str, Frame], name: str) -> str:
+    """The root frame (child of ground) of the tree that holds frame ``name``."""
+    while frames[name].parent != GROUND:
+        name = frames[name].parent
+    return name
+
+
+def _check_one_dynamic_per_tree(frames: dict[str, Frame], loc: Loc) -> None:
+    """At most one frame with a torque-driven hinge below each root frame."""
+    dynamic: dict[str, str] = {}      # root -> its tree's dynamic frame
+    for name, frame in frames.items():
+        if not frame.is_dynamic:
+            continue
+        root = _root(frames, name)
+        if root in dynamic:
+            raise loc.child(name).child("hinge").error(
+                f"frames {dynamic[root]!r} and {name!r} both have a torque-driven hinge in "
+                f"the frame tree of {root!r} (one dynamic frame per frame tree)")
+        dynamic[root] = name
 
 
 def _frames(raw: dict[str, dict], loc: Loc) -> dict[str, Frame]:
     _check_parents(raw, loc)
-    return {name: _frame(name, raw[name], loc.child(name))
-            for name in _parents_first(raw, loc)}
+    frames = {name: _frame(name, raw[name], loc.child(name))
+              for name in _parents_first(raw, loc)}
+    _check_one_dynamic_per_tree(frames, loc)
+    return frames
 
 
 # --- panels ---------------------------------------------------------------------------

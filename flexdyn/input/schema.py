@@ -41,6 +41,7 @@ KIND_DOC = {
     "inertia": "3x3 numbers (symmetric)",
     "expr": "expression",
     "expr3": "3 expressions",
+    "state_expr": "expression (also of `theta`, `theta_dot`)",
     "points": "table of NAME = [x1, x2, x3]",
     "names": "string or array of strings",
     "table": "inline table",
@@ -153,15 +154,22 @@ HINGE = Table("[frames.NAME].hinge", (
         required=True),
     Key("rate", "expr", "hinge rate theta_dot(t), rad/s (theta(0) = 0)"),
     Key("angle", "expr", "hinge angle theta(t), rad"),
-), doc="Rotation Rot(axis, theta(t)) after the fixed `rotation`.",
-    rules=("exactly one of `rate` and `angle`",))
+    Key("torque", "state_expr", "applied drive torque tau(t, theta, theta_dot), N m, about "
+        "the axis; makes the hinge's motion follow from dynamics"),
+    Key("theta0", "float", "initial angle, rad (torque hinges only)", default_doc="0"),
+    Key("theta_dot0", "float", "initial rate, rad/s (torque hinges only)", default_doc="0"),
+), doc="Rotation Rot(axis, theta(t)) after the fixed `rotation`: theta(t) prescribed "
+    "(`rate`, `angle`), or following from the frame's dynamics under a drive `torque`.",
+    rules=("exactly one of `rate`, `angle` and `torque`",
+           "`theta0` and `theta_dot0` only with `torque`"))
 
 FRAME = Table("[frames.NAME]", (
     Key("parent", "name", "parent frame: \"ground\" or the name of a frame", default="ground"),
     Key("origin", "vec3", "origin in parent coordinates, m", default=ZEROS),
     Key("rotation", "rotation",
         "child-to-parent rotation at zero hinge angle (orthonormal, det +1)", default=IDENTITY),
-    Key("hinge", "table", "prescribed rotation about a fixed axis", table=HINGE),
+    Key("hinge", "table", "rotation about a fixed axis, prescribed or torque-driven",
+        table=HINGE),
     Key("omega", "expr3", "angular velocity, body components, rad/s (root frames only)"),
     Key("velocity", "expr3", "origin velocity, body components, m/s (root frames only)",
         default_doc="[0, 0, 0]"),
@@ -170,7 +178,8 @@ FRAME = Table("[frames.NAME]", (
     Key("center", "vec3", "its centre of mass, frame coordinates, m", default=ZEROS),
     Key("inertia", "inertia", "its inertia tensor about the centre of mass, frame components, "
         "kg m^2", default=ZERO_MATRIX, default_doc="zero"),
-), doc="A body frame whose motion relative to its parent is prescribed.", rules=(
+), doc="A body frame whose motion relative to its parent is prescribed, or, about a "
+    "torque-driven hinge, follows from dynamics (a dynamic frame).", rules=(
     "at most one motion form: `hinge`, or `omega`/`velocity`; with neither the frame "
     "is fixed to its parent",
     "`omega` and `velocity` only when `parent = \"ground\"`; either may be given alone "
@@ -179,6 +188,8 @@ FRAME = Table("[frames.NAME]", (
     "`mass`, `center` and `inertia` make the frame a rigid body: its inertia (and weight) "
     "count in the drive torques; `inertia` is symmetric with principal moments >= 0 that "
     "satisfy the triangle inequality",
+    "a dynamic frame (`hinge.torque`) needs `mass` > 0 and a positive-definite `inertia`; "
+    "one dynamic frame per frame tree (the frames below one root frame)",
 ))
 
 # a box panel's mesh when nx, ny are not given
@@ -381,6 +392,9 @@ def _expression_markdown() -> list[str]:
             f"`{f}`" for f in expr.FUNCTIONS) + ". `where(c, a, b)` is `a` where `c` is "
         "non-zero, else `b`; `spinup(Omega, T)` is (Omega/T)(t - T/(2 pi) sin(2 pi t/T)) "
         "for t < T and Omega afterwards; `ramp(a, T)` is a t/T for t < T and a afterwards. "
+        "A hinge's `torque` may also use " + " and ".join(
+            f"`{n}`" for n in expr.STATE_NAMES) + ", the hinge's angle (rad) and rate "
+        "(rad/s), e.g. `\"-400*(theta - ramp(0.5, 20)) - 900*theta_dot\"`. "
         "Expressions are parsed, never executed; their derivatives are exact.", "",
     ]
 

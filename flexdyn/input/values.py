@@ -187,13 +187,18 @@ def _inertia(value: Any, key: Key, loc: Loc) -> np.ndarray:
     return _frozen(matrix)
 
 
-def _expr(value: Any, key: Key, loc: Loc) -> Expr:
+def _expr(value: Any, key: Key, loc: Loc, state: bool = False) -> Expr:
     if isinstance(value, bool) or not isinstance(value, (int, float, str)):
         raise loc.error(f"expected a number or an expression string, {_got(value)}")
     try:
-        return expr.parse(value, str(loc))
+        return expr.parse(value, str(loc), state)
     except InputError as err:
         raise loc.error(err.reason) from None
+
+
+def _state_expr(value: Any, key: Key, loc: Loc) -> Expr:
+    """An expression that may also use the hinge state ``theta``, ``theta_dot``."""
+    return _expr(value, key, loc, state=True)
 
 
 def _expr3(value: Any, key: Key, loc: Loc) -> tuple[Expr, Expr, Expr]:
@@ -223,7 +228,7 @@ def _names(value: Any, key: Key, loc: Loc) -> tuple[str, ...]:
 _CONVERTERS: dict[str, Callable[[Any, Key, Loc], Any]] = {
     "string": _string, "name": _name, "float": _float, "int": _int, "vec3": _vec3,
     "axis": _axis, "rotation": _rotation, "inertia": _inertia, "expr": _expr, "expr3": _expr3,
-    "points": _points, "names": _names,
+    "state_expr": _state_expr, "points": _points, "names": _names,
 }
 
 
