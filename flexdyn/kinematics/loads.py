@@ -75,6 +75,24 @@ def transported(R: np.ndarray, offset: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.hstack([F, M])
 
 
+def transport_matrix(R: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """(6, 6) :func:`transported` as a matrix: [[R, 0], [p x R, R]]."""
+    P = np.array([[0, -offset[2], offset[1]], [offset[2], 0, -offset[0]],
+                  [-offset[1], offset[0], 0]])
+    return np.block([[R, np.zeros((3, 3))], [P @ R, R]])
+
+
+def torque_weights(scene: Scene, kin: "LoadKinematics", frame: str, panel: Panel) -> np.ndarray:
+    """(6,) w with the drive torque of ``frame``'s hinge tau = w . y + (the rest) for a panel
+    load y about the panel's origin in panel components (at kin's single time)."""
+    T = transport_matrix(panel.rotation, panel.origin)
+    name = panel.frame
+    while name != frame:
+        T = transport_matrix(kin.rotations[name][0], scene.frames[name].origin) @ T
+        name = scene.frames[name].parent
+    return -T[3:].T @ scene.frames[frame].hinge.axis
+
+
 def panel_to_frame(panel: Panel, y: np.ndarray) -> np.ndarray:
     """Loads about the panel's origin in panel components -> about its frame's origin."""
     R = np.broadcast_to(panel.rotation, (len(y), 3, 3))
@@ -118,6 +136,16 @@ def clamp_loads(red, panel: Panel, omega: np.ndarray, s: np.ndarray, q: np.ndarr
         return panel_to_frame(panel, y)
 
 
+def clamp_load_gradients(red, panel: Panel, omega: np.ndarray, s: np.ndarray) -> tuple:
+    """(dy/dq, dy/dq_dot, dy/dq_ddot), each (6, n), of :func:`clamp_loads` at one row of
+    motion (omega (3,), s (12 + applied loads,)), in panel components."""
+    dq = np.tensordot(s[:12], red.load_q, axes=1)
+    for c, f in enumerate(s[12:]):
+        dq = dq + f * red.applied_q[c]
+    dqd = np.tensordot(omega, red.load_qdot, axes=1) + panel.damping.alpha * red.load_qddot
+    return dq, dqd, red.load_qddot
+
+
 # --- frames and drive torques ------------------------------------------------------------------
 
 
@@ -143,8 +171,11 @@ class LoadKinematics:
     rigid: dict       # frame with a rigid body -> (nt, 6)
 
     @classmethod
-    def create(cls, scene: Scene, t: np.ndarray, with_panels: bool = False) -> "LoadKinematics":
+    def create(cls, scene: Scene, t: np.ndarray, with_panels: bool = False,
+               states: dict | None = None) -> "LoadKinematics":
+        """``states``: ``motion.frame_motion``'s, for hinges that follow from dynamics."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
+        states = states or {}
         panels = {}
         with np.errstate(all="ignore"):  # a motion that is not finite is reported by the run
             if with_panels:
@@ -152,9 +183,9 @@ class LoadKinematics:
 
                 for name, panel in scene.panels.items():
                     panels[name] = motion_at(scene, panel, t)
-            rotations = {name: relative_rotation(f.rotation, f.hinge, t)
+            rotations = {name: relative_rotation(f.rotation, f.hinge, t, states.get(name))
                          for name, f in scene.frames.items() if f.parent != GROUND}
-            rigid = {name: rigid_body_load(f, frame_motion(scene, name, t))
+            rigid = {name: rigid_body_load(f, frame_motion(scene, name, t, states))
                      for name, f in scene.frames.items() if f.is_rigid_body}
         return cls(t, panels, rotations, rigid)
 

@@ -90,6 +90,7 @@ class FrameMotion:
     rotation: np.ndarray   # (nt, 3, 3) frame-to-ground
     position: np.ndarray   # (nt, 3) origin in ground (for pictures)
     gravity: np.ndarray | None = None  # (nt, 3) g_B, frame components (None: no gravity)
+    velocity: np.ndarray | None = None  # (nt, 3) origin's absolute velocity, frame components
 
     def scalars(self) -> np.ndarray:
         """The 12 motion scalars (nt, 12) in :class:`MotionScalars` order."""
@@ -172,9 +173,11 @@ def _body_rates(exprs, t: np.ndarray, order: int = 2) -> tuple[np.ndarray, ...]:
     return tuple(out)
 
 
-def _root_motion(frame: Frame, t: np.ndarray, gravity: np.ndarray) -> FrameMotion:
+def _root_motion(frame: Frame, t: np.ndarray, gravity: np.ndarray,
+                 angles: tuple | None = None) -> FrameMotion:
     """A root frame: body rates (with attitude from :func:`attitude`), or a hinge on
-    ground. ``gravity`` (ground coordinates) enters as the origin acceleration -g."""
+    ground (``angles``: its theta, theta_dot, theta_ddot when they are not prescribed).
+    ``gravity`` (ground coordinates) enters as the origin acceleration -g."""
     nt = len(t)
     g = np.broadcast_to(np.asarray(gravity, dtype=float), (nt, 3))
     if frame.omega is not None:
@@ -183,30 +186,35 @@ def _root_motion(frame: Frame, t: np.ndarray, gravity: np.ndarray) -> FrameMotio
         rotation, position = attitude(frame, t)
         g_b = np.einsum("tji,tj->ti", rotation, g)
         return FrameMotion(t, omega, alpha, acc + np.cross(omega, vel) - g_b, rotation,
-                           position, g_b)
+                           position, g_b, vel)
     zeros = np.zeros((nt, 3))
     ground = FrameMotion(t, zeros, zeros, -g, np.broadcast_to(np.eye(3), (nt, 3, 3)), zeros,
-                         g)
-    return child_motion(ground, frame.origin, frame.rotation, frame.hinge, t)
+                         g, zeros)
+    return child_motion(ground, frame.origin, frame.rotation, frame.hinge, t, angles)
 
 
-def relative_rotation(rotation0: np.ndarray, hinge, t: np.ndarray) -> np.ndarray:
-    """R = C0 Rot(n, theta(t)), child-to-parent (nt, 3, 3); C0 alone without a hinge."""
+def relative_rotation(rotation0: np.ndarray, hinge, t: np.ndarray,
+                      angles: tuple | None = None) -> np.ndarray:
+    """R = C0 Rot(n, theta(t)), child-to-parent (nt, 3, 3); C0 alone without a hinge
+    (``angles``: theta, theta_dot, theta_ddot of a hinge whose motion is not prescribed)."""
     if hinge is None:
         return np.broadcast_to(rotation0, (len(t), 3, 3))
-    return rotation0 @ rotation_about(hinge.axis, hinge_angle(hinge, t)[0])
+    theta = hinge_angle(hinge, t)[0] if angles is None else angles[0]
+    return rotation0 @ rotation_about(hinge.axis, np.broadcast_to(theta, np.shape(t)))
 
 
 def child_motion(parent: FrameMotion, offset: np.ndarray, rotation0: np.ndarray, hinge,
-                 t: np.ndarray) -> FrameMotion:
-    """Motion of a child frame from its parent's (the three formulas above)."""
+                 t: np.ndarray, angles: tuple | None = None) -> FrameMotion:
+    """Motion of a child frame from its parent's (the three formulas above); ``angles``
+    gives theta, theta_dot, theta_ddot of a hinge whose motion follows from dynamics."""
     nt = len(t)
     if hinge is None:
         R = relative_rotation(rotation0, None, t)
         th_d = th_dd = np.zeros(nt)
         n = np.zeros(3)
     else:
-        theta, th_d, th_dd = hinge_angle(hinge, t)
+        theta, th_d, th_dd = (hinge_angle(hinge, t) if angles is None else
+                              (np.broadcast_to(x, (nt,)) for x in angles))
         n = hinge.axis
         R = rotation0 @ rotation_about(n, theta)
     RT = np.swapaxes(R, 1, 2)
@@ -221,7 +229,9 @@ def child_motion(parent: FrameMotion, offset: np.ndarray, rotation0: np.ndarray,
     rot_g = parent.rotation @ R
     pos_g = parent.position + np.einsum("tij,tj->ti", parent.rotation, p)
     gravity = None if parent.gravity is None else np.einsum("tij,tj->ti", RT, parent.gravity)
-    return FrameMotion(t, omega, alpha, acc, rot_g, pos_g, gravity)
+    velocity = None if parent.velocity is None else np.einsum(
+        "tij,tj->ti", RT, parent.velocity + np.cross(w_p, p))
+    return FrameMotion(t, omega, alpha, acc, rot_g, pos_g, gravity, velocity)
 
 
 # --- attitude of root frames given by body rates ---------------------------------------------
@@ -279,13 +289,17 @@ def attitude(frame: Frame, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return R_grid[k] @ steps, x_grid[k] + np.einsum("tij,tj->ti", R_grid[k], shifts)
 
 
-def frame_motion(scene: Scene, name: str, t: np.ndarray) -> FrameMotion:
-    """Motion of frame ``name`` (through its chain of parents) at times t."""
+def frame_motion(scene: Scene, name: str, t: np.ndarray,
+                 states: dict | None = None) -> FrameMotion:
+    """Motion of frame ``name`` (through its chain of parents) at times t; ``states`` maps
+    a frame whose hinge follows from dynamics to its (theta, theta_dot, theta_ddot)."""
     t = np.atleast_1d(np.asarray(t, dtype=float))
+    states = states or {}
     chain = frame_chain(scene, name)
-    motion = _root_motion(chain[0], t, scene.gravity)
+    motion = _root_motion(chain[0], t, scene.gravity, states.get(chain[0].name))
     for frame in chain[1:]:
-        motion = child_motion(motion, frame.origin, frame.rotation, frame.hinge, t)
+        motion = child_motion(motion, frame.origin, frame.rotation, frame.hinge, t,
+                              states.get(frame.name))
     return motion
 
 
@@ -316,26 +330,41 @@ def check_finite_motion(scene: Scene) -> None:
     up to it kept)."""
     from flexdyn.errors import InputError
 
+    states = {name: (np.array([f.hinge.theta0]), np.array([f.hinge.theta_dot0]), np.zeros(1))
+              for name, f in scene.frames.items() if f.is_dynamic}
     for name in scene.frames:
         with np.errstate(all="ignore"):
-            m = frame_motion(scene, name, np.zeros(1))
+            m = frame_motion(scene, name, np.zeros(1), states)
             values = np.hstack([m.omega, m.alpha, m.acc_origin, m.scalars()])
         if not np.isfinite(values).all():
             raise InputError(f"{scene.path}: frames.{name}",
                              "its motion is not finite at t = 0 (NaN, Inf or overflow)")
 
 
-def panel_motion(scene: Scene, panel: Panel, t: np.ndarray) -> FrameMotion:
-    """Motion of a panel's own axes (a fixed child of its frame) at times t."""
+def panel_motion(scene: Scene, panel: Panel, t: np.ndarray,
+                 states: dict | None = None) -> FrameMotion:
+    """Motion of a panel's own axes (a fixed child of its frame) at times t (``states``:
+    :func:`frame_motion`)."""
     t = np.atleast_1d(np.asarray(t, dtype=float))
-    return child_motion(frame_motion(scene, panel.frame, t), panel.origin, panel.rotation,
-                        None, t)
+    return child_motion(frame_motion(scene, panel.frame, t, states), panel.origin,
+                        panel.rotation, None, t)
+
+
+def sampled_states(scene: Scene, samples: int) -> dict:
+    """States (theta, theta_dot, theta_ddot) of every torque-driven hinge that sample its
+    freedom (any angle, rates of both signs; fixed pseudo-random values): the motion
+    scalars a driven hinge can excite are those that are non-zero for some of them."""
+    rng = np.random.default_rng(20)
+    return {name: (rng.uniform(0, 2 * np.pi, samples), rng.uniform(-1, 1, samples),
+                   rng.uniform(-1, 1, samples))
+            for name, f in scene.frames.items() if f.is_dynamic}
 
 
 def active_scalars(scene: Scene, panel: Panel, t_end: float, samples: int = 4001) -> tuple:
-    """Names of the motion scalars not identically zero on [0, t_end] (dense sampling)."""
+    """Names of the motion scalars not identically zero on [0, t_end] (dense sampling; a
+    torque-driven hinge's by :func:`sampled_states`)."""
     t = np.linspace(0.0, t_end, samples)
-    s = np.abs(panel_motion(scene, panel, t).scalars())
+    s = np.abs(panel_motion(scene, panel, t, sampled_states(scene, samples)).scalars())
     groups = [MotionScalars.ACC, MotionScalars.ALPHA, MotionScalars.PRODUCTS]
     active = np.zeros(12, dtype=bool)
     for g in groups:

@@ -220,6 +220,7 @@ class PanelTrajectory:
     stepping: dict = field(default_factory=dict)   # steps, rejected_steps, smallest, largest
     details: dict = field(default_factory=dict)    # the model's own per-panel statistics
     stopped_at: float | None = None   # where a failed run stopped, if not at its last row
+    carrier: dict | None = None   # torque-driven hinges' recorded motion (kinematics.carrier)
 
     @property
     def t_reached(self) -> float:
@@ -243,11 +244,19 @@ def history_rows(scene: Scene, runs: list) -> np.ndarray:
                                                r.clamp) for r in runs])
 
 
+def recorded_carriers(runs: dict) -> dict:
+    """The torque-driven hinges' recorded motion (frame -> samples) of a run's panels."""
+    recorded = {}
+    for r in runs.values():
+        recorded.update(r.carrier or {})
+    return recorded
+
+
 def run_model(model, scene: Scene, opts: RunOptions) -> RunResult:
     """The sequence of a run of ``model`` (``models.Model``; module docstring)."""
     import time
 
-    from flexdyn.kinematics import loads
+    from flexdyn.kinematics import carrier, loads
 
     setup = begin(scene, opts)
     t0 = time.perf_counter()
@@ -255,8 +264,13 @@ def run_model(model, scene: Scene, opts: RunOptions) -> RunResult:
     t1 = time.perf_counter()
     runs = model.online(scene, opts, setup, offline)
     wall = (offline.wall or t1 - t0, time.perf_counter() - t1)
+    recorded = recorded_carriers(runs)
+    scene = carrier.recorded_scene(scene, recorded)     # the motion actually run
     data = history_rows(scene, list(runs.values()))
     columns = output.monitor_columns(scene.panels.values()) + loads.load_columns(scene)
+    if recorded:
+        data = np.hstack([data, carrier.state_block(recorded, data[:, 0])])
+        columns += carrier.state_columns(recorded)
     write_history(setup.out, columns, data)
     t_stop = float(data[-1, 0]) if len(data) else 0.0
     warnings = offline.warnings + [w for r in runs.values() for w in r.warnings]

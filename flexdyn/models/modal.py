@@ -23,6 +23,8 @@ from flexdyn.models.modal_operators import reduced_operators
 from flexdyn.models.modal_system import (ReducedSystem, default_dt, definiteness, monitor_matrix,
                                          out_of_range, range_warning, response_bound)
 from flexdyn.input.scene import Scene
+from flexdyn.kinematics.carrier import carrier_groups
+from flexdyn.timestep.grid import step_count
 from flexdyn.timestep.control import default_atol
 from flexdyn.timestep.linear import prepare as prepare_integrator
 
@@ -46,14 +48,73 @@ def offline(scene: Scene, opts: RunOptions, setup: Setup, with_kg: bool) -> Offl
 
 def online(scene: Scene, opts: RunOptions, setup: Setup, off: Offline,
            with_kg: bool) -> dict:
-    """Every panel's trajectory (:func:`integrate_panel`)."""
+    """Every panel's trajectory: alone under prescribed motion (:func:`integrate_panel`),
+    with the others its torque-driven hinge carries (:func:`integrate_group`)."""
     t_end = setup.t_end
     dt = opts.dt or scene.dt or default_dt(list(off.panels.values()), t_end)
     check_step_count(scene, t_end, dt, "t_end")
     every = output_every(dt, t_end, opts.output_dt or scene.output_dt)
-    return {p.name: integrate_panel(scene, p, off.panels[p.name], t_end, dt, setup.rho_inf,
-                                    every, setup.rtol, with_kg)
-            for p in scene.panels.values()}
+    runs = {}
+    for group in carrier_groups(scene):
+        runs.update(integrate_group(scene, group, off, t_end, dt, setup.rho_inf, every,
+                                    setup.rtol, with_kg))
+    for p in scene.panels.values():
+        if p.name not in runs:
+            runs[p.name] = integrate_panel(scene, p, off.panels[p.name], t_end, dt,
+                                           setup.rho_inf, every, setup.rtol, with_kg)
+    return {p: runs[p] for p in scene.panels}
+
+
+def integrate_group(scene: Scene, group, off: Offline, t_end: float, dt: float,
+                    rho_inf: float, every: int, rtol: float | None, with_kg: bool) -> dict:
+    """Online stage of the panels one torque-driven hinge carries, coupled to its angle
+    (``modal_coupled``); a failure stops them all at its time (the rows before it kept)."""
+    from flexdyn.kinematics.carrier import recorded_scene
+    from flexdyn.models.modal_coupled import CoupledModalSystem, initial_state, recorded_motion
+    from flexdyn.timestep.coupled import StepFailure, integrate_coupled
+
+    systems = {p: ReducedSystem(off.panels[p], scene, scene.panels[p], with_kg)
+               for p in group.panels}
+    coupled = CoupledModalSystem(scene, group, systems)
+    d0, v0 = initial_state(scene, group, coupled.size)
+    atol = None
+    if rtol:
+        reds = [off.panels[p] for p in group.panels]
+        length = max(scene.panels[p].length for p in group.panels)
+        atol = [default_atol(rtol, length, max(r.mode_peak.max() for r in reds)),
+                rtol * 1e-3 * coupled.scale[-1]]
+    traj = integrate_coupled(coupled, t_end, dt, d0, v0, rho_inf=rho_inf,
+                             output_every=every, rtol=rtol, atol=atol)
+    reason = str(coupled.failure(traj.failure)) if traj.failure else ""
+    try:
+        motion, _ = recorded_motion(coupled, traj)
+    except StepFailure as exc:
+        raise coupled.failure(exc) from None
+    recorded = {group.frame: motion}
+    replay = recorded_scene(scene, recorded)
+    steps = np.round(traj.t / (t_end / step_count(t_end, dt))).astype(int)
+    out = {}
+    for p in group.panels:
+        sl = coupled.slices[p]
+        system = ReducedSystem(off.panels[p], replay, replay.panels[p], with_kg)
+        out[p] = panel_rows(system, off.panels[p], steps, traj.t, traj.d[:, sl],
+                            traj.v[:, sl], traj.completed, reason, dt, traj.stats)
+        out[p].carrier = recorded
+    return out
+
+
+def panel_rows(system: ReducedSystem, red, steps, t, q, q_dot, completed: bool, reason: str,
+               dt: float, stats: dict) -> PanelTrajectory:
+    """A panel's trajectory from its output rows: monitors, clamp loads, range warning."""
+    panel = system.panel
+    block = q @ monitor_matrix(red.monitor_modes, panel, red.n).T
+    warnings = []
+    if completed and block.size and np.isfinite(block).all():
+        warnings += range_warning(panel, float(np.abs(block).max()))
+    clamp = loads.reduced_clamp_loads(system, t, q, q_dot)
+    return PanelTrajectory(panel.name, steps, t, q, block, clamp, completed, reason, warnings,
+                           dt, {k: stats[k] for k in ("steps", "rejected_steps",
+                                                      "smallest_step", "largest_step")})
 
 
 def write_coordinates(scene: Scene, opts: RunOptions, out, off: Offline, runs: dict,

@@ -1,0 +1,184 @@
+"""Generalized-alpha with Newton for a small nonlinear system R(t, d, v, a) = 0: the carrier
+that answers back (FORMULATION.md section 10), whose coordinates (a hinge angle, say) join
+the panels' in one implicit system.
+
+The balance holds at t_{k+1-alpha_f} with d, v weighted by alpha_f and a by alpha_m
+(:mod:`flexdyn.timestep.alpha`); each step solves for a_{k+1} by Newton with the Jacobian
+(1 - alpha_m) R_a + (1 - alpha_f) (gamma h R_v + beta h^2 R_d), refreshed when an iteration
+contracts slowly. Error-controlled steps use the one error control of
+:mod:`flexdyn.timestep.control`, applied to each block of coordinates (the panels' modal
+coordinates, the carrier's angle) against its own peak, so that a large rigid rotation does
+not loosen the control of the panels' vibration. Outputs between step ends are Hermite
+interpolants (:mod:`flexdyn.timestep.hermite`); the model computes their consistent
+accelerations.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from flexdyn.timestep.alpha import GeneralizedAlpha
+from flexdyn.timestep.control import (GROWTH, error_ratio, local_error, next_factor,
+                                      retry_factor, tolerance)
+from flexdyn.timestep.grid import step_count
+from flexdyn.timestep.hermite import hermite_into
+
+
+class ImplicitSystem(Protocol):
+    """R(t, d, v, a) = 0 of N coordinates, with its partial Jacobians."""
+
+    size: int
+    scale: np.ndarray      # (N,) weights that make the coordinates comparable (Newton's norm)
+    blocks: list           # index arrays measured alone by the error control
+
+    def residual(self, t: float, d: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        ...
+
+    def jacobians(self, t: float, d: np.ndarray, v: np.ndarray, a: np.ndarray) -> tuple:
+        """(R_a, R_v, R_d), each (N, N)."""
+        ...
+
+
+class StepFailure(Exception):
+    """Newton did not converge (or left the finite numbers) on a step: ``t``, ``cause``."""
+
+    def __init__(self, t: float, cause: str):
+        self.t, self.cause = t, cause
+        super().__init__(cause)
+
+
+NEWTON_RTOL = 1e-10
+MAX_ITERATIONS = 30
+REFRESH_RATE = 0.2      # an iteration contracting more slowly than this refreshes J
+
+
+def consistent_acceleration(system: ImplicitSystem, t: float, d: np.ndarray, v: np.ndarray,
+                            a: np.ndarray | None = None) -> np.ndarray:
+    """a with R(t, d, v, a) = 0 (Newton on R_a)."""
+    a = np.zeros(system.size) if a is None else a.copy()
+    for _ in range(MAX_ITERATIONS):
+        r = system.residual(t, d, v, a)
+        da = np.linalg.solve(system.jacobians(t, d, v, a)[0], -r)
+        a += da
+        if not np.isfinite(a).all():
+            raise StepFailure(t, "the accelerations are not finite")
+        if np.linalg.norm(da) <= NEWTON_RTOL * max(np.linalg.norm(a), 1e-300):
+            return a
+    raise StepFailure(t, "no consistent acceleration (Newton did not converge)")
+
+
+@dataclass
+class Stepper:
+    """Generalized-alpha steps of an :class:`ImplicitSystem` (module docstring)."""
+
+    system: ImplicitSystem
+    coef: GeneralizedAlpha
+    iterations: int = 0
+    factorizations: int = 0
+    _J: np.ndarray | None = field(default=None, repr=False)
+    _h: float | None = field(default=None, repr=False)
+
+    def step(self, t: float, h: float, d, v, a) -> tuple:
+        """(d1, v1, a1) after the step t -> t + h."""
+        c, sys = self.coef, self.system
+        am, af, beta, gamma = c.alpha_m, c.alpha_f, c.beta, c.gamma
+        dp = d + h * v + h * h * (0.5 - beta) * a
+        vp = v + h * (1.0 - gamma) * a
+        tm = t + (1.0 - af) * h
+        a1 = a.copy()
+        previous = math.inf
+        for it in range(MAX_ITERATIONS):
+            d1, v1 = dp + h * h * beta * a1, vp + h * gamma * a1
+            args = (tm, (1 - af) * d1 + af * d, (1 - af) * v1 + af * v, (1 - am) * a1 + am * a)
+            if self._J is None or self._h != h:
+                Ra, Rv, Rd = sys.jacobians(*args)
+                self._J = (1 - am) * Ra + (1 - af) * (gamma * h * Rv + beta * h * h * Rd)
+                self._h = h
+                self.factorizations += 1
+            r = sys.residual(*args)
+            da = np.linalg.solve(self._J, -r)
+            a1 = a1 + da
+            self.iterations += 1
+            size = np.linalg.norm(da * sys.scale) * beta * h * h
+            if not (np.isfinite(size) and np.isfinite(a1).all()):
+                raise StepFailure(tm, "Newton's iterates are not finite")
+            if size <= NEWTON_RTOL * (np.linalg.norm(d1 * sys.scale) + 1e-300):
+                return dp + h * h * beta * a1, vp + h * gamma * a1, a1
+            if size > REFRESH_RATE * previous:
+                self._J = None
+            previous = size
+        raise StepFailure(tm, f"Newton did not converge in {MAX_ITERATIONS} iterations")
+
+
+@dataclass
+class CoupledTrajectory:
+    """Outputs (on the output grid) and statistics of :func:`integrate_coupled`."""
+
+    t: np.ndarray
+    d: np.ndarray
+    v: np.ndarray
+    completed: bool
+    failure: StepFailure | None
+    stats: dict
+
+
+def _step_ratio(system, coef, h, a, a1, d1, peaks, rtol, atol, span) -> float:
+    """The largest ratio of local error to tolerance over the error control's blocks."""
+    ratios = []
+    for k, idx in enumerate(system.blocks):
+        err = local_error(h, coef.beta, float(np.linalg.norm(a1[idx] - a[idx])))
+        peaks[k] = max(peaks[k], float(np.linalg.norm(d1[idx])))
+        ratios.append(error_ratio(err, tolerance(rtol, atol[k], peaks[k], h, span)))
+    return max(ratios)
+
+
+def integrate_coupled(system: ImplicitSystem, t_end: float, dt: float, d0, v0, *,
+                      rho_inf: float, output_every: int, rtol: float | None = None,
+                      atol: list | None = None) -> CoupledTrajectory:
+    """Steps from t = 0 to t_end: fixed steps dt, or error-controlled ones (``rtol``; dt then
+    sets the first step and the output grid, every ``output_every`` steps of dt)."""
+    coef = GeneralizedAlpha.from_rho_inf(rho_inf)
+    stepper = Stepper(system, coef)
+    n_steps = step_count(t_end, dt)
+    h_grid = t_end / n_steps
+    out_times = np.unique(np.append(np.arange(0, n_steps + 1, output_every), n_steps)) * h_grid
+    d, v = np.asarray(d0, float).copy(), np.asarray(v0, float).copy()
+    T, D, V = [0.0], [d.copy()], [v.copy()]
+    stats = {"steps": 0, "rejected_steps": 0, "smallest_step": math.inf, "largest_step": 0.0}
+    peaks = [0.0] * len(system.blocks)
+    atol = atol or [0.0] * len(system.blocks)
+    t, h, r_prev, k_out = 0.0, h_grid, 1.0, 1
+    try:
+        a = consistent_acceleration(system, 0.0, d, v)
+        while k_out < len(out_times):
+            h = h_grid if rtol is None else min(h, t_end - t)
+            d1, v1, a1 = stepper.step(t, h, d, v, a)
+            if rtol is not None:
+                r = _step_ratio(system, coef, h, a, a1, d1, peaks, rtol, atol, t_end)
+                if r > 1.0 and h > 1e-12 * t_end:
+                    stats["rejected_steps"] += 1
+                    h *= retry_factor(r)
+                    continue
+            while k_out < len(out_times) and out_times[k_out] <= t + h * (1 + 1e-12):
+                s = (out_times[k_out] - t) / h
+                od, ov, oa = np.empty_like(d), np.empty_like(d), np.empty_like(d)
+                hermite_into(min(s, 1.0), h, d, v, a, d1, v1, a1, od, ov, oa)
+                T.append(out_times[k_out]), D.append(od), V.append(ov)
+                k_out += 1
+            stats["steps"] += 1
+            stats["smallest_step"] = min(stats["smallest_step"], h)
+            stats["largest_step"] = max(stats["largest_step"], h)
+            t, d, v, a = (stats["steps"] * h_grid if rtol is None else t + h), d1, v1, a1
+            if rtol is not None:
+                h *= next_factor(max(r, 1e-10), r_prev, GROWTH)
+                r_prev = max(r, 1e-10)
+        failure = None
+    except StepFailure as exc:
+        failure = exc
+    stats.update(newton_iterations=stepper.iterations, jacobians=stepper.factorizations)
+    return CoupledTrajectory(np.array(T), np.array(D), np.array(V), failure is None, failure,
+                             stats)
