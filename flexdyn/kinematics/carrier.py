@@ -97,6 +97,13 @@ class RecordedAngle:
         return False
 
 
+def applied_torques(scene: Scene, recorded: dict) -> np.ndarray:
+    """(rows, frames) the applied torques tau(t, theta, theta_dot) along the recorded motion
+    (the scene's driven hinges, before :func:`recorded_scene`)."""
+    return np.column_stack([scene.frames[f].hinge.torque.partials(t, th, thd)[0]
+                            for f, (t, th, thd, _) in recorded.items()]) if recorded else None
+
+
 def recorded_scene(scene: Scene, recorded: dict) -> Scene:
     """The scene with each driven hinge in ``recorded`` (frame -> (t, theta, theta_dot,
     theta_ddot)) prescribed by its :class:`RecordedAngle`."""
@@ -126,3 +133,44 @@ def state_block(recorded: dict, t: np.ndarray) -> np.ndarray:
         values[np.asarray(t) > tr[-1] * (1 + 1e-12)] = np.nan
         blocks.append(values)
     return np.hstack(blocks) if blocks else np.zeros((len(t), 0))
+
+
+def recorded_from_history(scene: Scene, columns: list, data: np.ndarray) -> dict:
+    """The driven hinges' recorded motion (frame -> samples) from a run's ``history.csv``
+    (its ``FRAME.theta...`` columns, rows where they are finite)."""
+    from flexdyn.errors import InputError
+
+    recorded = {}
+    for frame in scene.dynamic_frames:
+        names = [f"{frame}.{c}" for c in STATE_COLUMNS]
+        if not set(names) <= set(columns):
+            raise InputError(f"{frame}.theta", "the run's history has no recorded motion of "
+                             "this torque-driven hinge (a run of another scene?)")
+        block = data[:, [0] + [columns.index(c) + 1 for c in names]]   # data[:, 0] is t
+        block = block[np.isfinite(block).all(axis=1)]
+        recorded[frame] = tuple(block.T)
+    return recorded
+
+
+def replayed_scene(scene: Scene, directory) -> Scene:
+    """The scene of a run directory with its driven hinges as they were run."""
+    if not scene.dynamic_frames:
+        return scene
+    from pathlib import Path
+
+    from flexdyn.output import read_history
+
+    columns, data = read_history(Path(directory) / "history.csv")
+    return recorded_scene(scene, recorded_from_history(scene, list(columns), data))
+
+
+def initial_scene(scene: Scene, t_end: float) -> Scene:
+    """The scene with each driven hinge turning steadily at its initial rate from theta0:
+    the motion a report made before any run (``flexdyn check``) can assume."""
+    recorded = {}
+    for frame in scene.dynamic_frames:
+        h = scene.frames[frame].hinge
+        t = np.array([0.0, max(t_end, 1e-9)])
+        recorded[frame] = (t, h.theta0 + h.theta_dot0 * t, np.full(2, h.theta_dot0),
+                           np.zeros(2))
+    return recorded_scene(scene, recorded)

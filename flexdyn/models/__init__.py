@@ -52,6 +52,8 @@ class Capabilities:
     campbell
         Its frequencies at steady spin are those of fixed matrices (``flexdyn campbell``):
         the models linear in q.
+    carrier
+        It couples the panels to a torque-driven hinge (FORMULATION.md section 10).
     """
 
     axial_shortening: bool = False
@@ -59,6 +61,7 @@ class Capabilities:
     adaptive: bool = True
     reference: bool = False
     campbell: bool = True
+    carrier: bool = False
 
 
 @dataclass(frozen=True)
@@ -153,6 +156,10 @@ def run(scene: Scene, opts: RunOptions, resume=None) -> RunResult:
     if resume is not None and not model.capabilities.resume:
         raise InputError("--resume", f"the {model.name} model cannot resume a run "
                          f"(models that can: {', '.join(names('resume'))})")
+    if scene.dynamic_frames and not model.capabilities.carrier:
+        raise InputError(f"{scene.path}: frames.{scene.dynamic_frames[0]}.hinge.torque",
+                         f"the {model.name} model does not yet couple panels to a "
+                         f"torque-driven hinge (models that do: {', '.join(names('carrier'))})")
     try:
         return model.run(scene, opts, resume)
     except NumericalError as exc:
@@ -187,10 +194,11 @@ def _derivatives(text: str) -> int:
 MODAL_FIELDS = ("rtol", "time_steps", "frequencies_hz", "operators_from_cache", "peaks",
                 "load_peaks")
 
-register(Model("linear", "modal model without the geometric stiffness K_G", Capabilities(),
+register(Model("linear", "modal model without the geometric stiffness K_G",
+               Capabilities(carrier=True),
                **stages("models.modal", with_kg=False), summary_fields=MODAL_FIELDS))
 register(Model("kg", "modal model with the motion-induced geometric stiffness K_G (default)",
-               Capabilities(), **stages("models.modal", with_kg=True), summary_fields=MODAL_FIELDS))
+               Capabilities(carrier=True), **stages("models.modal", with_kg=True), summary_fields=MODAL_FIELDS))
 register(Model("nl", "nonlinear reduced model: modes, static corrections and modal "
                "derivatives, cubic St Venant-Kirchhoff force",
                Capabilities(axial_shortening=True, campbell=False), **stages("models.nl"),

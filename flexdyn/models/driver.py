@@ -221,6 +221,7 @@ class PanelTrajectory:
     details: dict = field(default_factory=dict)    # the model's own per-panel statistics
     stopped_at: float | None = None   # where a failed run stopped, if not at its last row
     carrier: dict | None = None   # torque-driven hinges' recorded motion (kinematics.carrier)
+    q_dot: np.ndarray | None = None   # (rows, m) the coordinates' rates, where the model gives them
 
     @property
     def t_reached(self) -> float:
@@ -252,6 +253,24 @@ def recorded_carriers(runs: dict) -> dict:
     return recorded
 
 
+def carrier_columns(scene: Scene, offline: Offline, runs: dict, recorded: dict,
+                    applied: np.ndarray, data: np.ndarray, columns: list) -> tuple:
+    """History columns of a run with torque-driven hinges: their recorded states and, where
+    the model gives the coordinates' rates, the system's angular momentum (with its drift
+    over the rows no torque acts on, for ``summary.json``)."""
+    from flexdyn.kinematics import carrier, momentum
+
+    data = np.hstack([data, carrier.state_block(recorded, data[:, 0])])
+    columns = columns + carrier.state_columns(recorded)
+    if any(r.q_dot is None for r in runs.values()) or len(runs) and any(
+            len(r.t) != len(data) for r in runs.values()):
+        return data, columns, {}
+    H = momentum.system_momentum(scene, data[:, 0], {
+        n: (offline.panels[n], r.q, r.q_dot) for n, r in runs.items()})
+    extra = {"angular_momentum": momentum.drift(H, momentum.free_rows(applied))}
+    return np.hstack([data, H]), columns + list(momentum.COLUMNS), extra
+
+
 def run_model(model, scene: Scene, opts: RunOptions) -> RunResult:
     """The sequence of a run of ``model`` (``models.Model``; module docstring)."""
     import time
@@ -265,12 +284,14 @@ def run_model(model, scene: Scene, opts: RunOptions) -> RunResult:
     runs = model.online(scene, opts, setup, offline)
     wall = (offline.wall or t1 - t0, time.perf_counter() - t1)
     recorded = recorded_carriers(runs)
+    applied = carrier.applied_torques(scene, recorded)
     scene = carrier.recorded_scene(scene, recorded)     # the motion actually run
     data = history_rows(scene, list(runs.values()))
     columns = output.monitor_columns(scene.panels.values()) + loads.load_columns(scene)
+    extra = {}
     if recorded:
-        data = np.hstack([data, carrier.state_block(recorded, data[:, 0])])
-        columns += carrier.state_columns(recorded)
+        data, columns, extra = carrier_columns(scene, offline, runs, recorded, applied, data,
+                                               columns)
     write_history(setup.out, columns, data)
     t_stop = float(data[-1, 0]) if len(data) else 0.0
     warnings = offline.warnings + [w for r in runs.values() for w in r.warnings]
@@ -284,4 +305,5 @@ def run_model(model, scene: Scene, opts: RunOptions) -> RunResult:
                     "time_steps": {n: r.stepping for n, r in runs.items()},
                     **loads.summary_peaks(scene, columns, data)})
     summary.update(model.summary(scene, opts, setup, offline, runs))
+    summary.update(extra)
     return finish(scene, opts, setup.out, summary, columns, data)

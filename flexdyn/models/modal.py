@@ -114,7 +114,8 @@ def panel_rows(system: ReducedSystem, red, steps, t, q, q_dot, completed: bool, 
     clamp = loads.reduced_clamp_loads(system, t, q, q_dot)
     return PanelTrajectory(panel.name, steps, t, q, block, clamp, completed, reason, warnings,
                            dt, {k: stats[k] for k in ("steps", "rejected_steps",
-                                                      "smallest_step", "largest_step")})
+                                                      "smallest_step", "largest_step")},
+                           q_dot=q_dot)
 
 
 def write_coordinates(scene: Scene, opts: RunOptions, out, off: Offline, runs: dict,

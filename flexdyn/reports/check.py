@@ -18,6 +18,7 @@ from dataclasses import asdict
 
 from flexdyn.fem import mesh as fem_mesh
 from flexdyn.fem.mesh import element_quality, mesh_text, refinement, refinement_text
+from flexdyn.kinematics.carrier import initial_scene
 from flexdyn.kinematics.motion import MotionScalars, active_scalars, panel_motion
 from flexdyn.models.modal_operators import reduced_operators
 from flexdyn.models.modal_system import ReducedSystem, definiteness
@@ -45,8 +46,14 @@ def check_scene(scene: Scene, n: int | None = None, use_cache: bool = True,
     (:func:`nl_view`); the warnings they give."""
     t_end = scene.t_end
     report = {"scene": scene.name, "t_end": t_end, "panels": {}, "warnings": []}
+    report["warnings"] += [f"frames.{f}: its hinge is driven by a torque, so its motion is "
+                           "known only after a run; the stiffness is checked at its initial "
+                           "state (theta0, theta_dot0, turning steadily), the K_G load cases "
+                           "cover every motion the hinge allows" for f in scene.dynamic_frames]
+    cases_of = {p.name: active_scalars(scene, p, t_end) for p in scene.panels.values()}
+    scene = initial_scene(scene, t_end)
     for panel in scene.panels.values():
-        cases = active_scalars(scene, panel, t_end)
+        cases = cases_of[panel.name]
         red = reduced_operators(panel, n or panel.n_modes, cases, use_cache=use_cache,
                                 solver=solver)
         with_kg = definiteness(ReducedSystem(red, scene, panel, True), t_end)

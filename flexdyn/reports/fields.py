@@ -258,13 +258,14 @@ def reconstruct_fields(run_dir: Path, directory: Path | None = None,
     of a reduced run whose field file is missing or older than its modal coordinates."""
     from flexdyn.errors import InputError
     from flexdyn.input.scene import load_scene
+    from flexdyn.kinematics.carrier import replayed_scene
 
     run_dir = Path(run_dir)
     try:
         summary = json.loads((run_dir / "summary.json").read_text())
     except (OSError, ValueError) as exc:
         raise InputError(str(run_dir), f"not a run directory ({exc})") from None
-    scene = load_scene(scene_file or summary["scene_path"])
+    scene = replayed_scene(load_scene(scene_file or summary["scene_path"]), run_dir)
     out = Path(directory or run_dir)
     out.mkdir(parents=True, exist_ok=True)
     return [w for w in (panel_field(scene, n, read_modal(modal_path(run_dir, n)), out)

@@ -27,6 +27,7 @@ import numpy as np
 
 from flexdyn.errors import InputError
 from flexdyn.reports.fields import field_path, modal_path, stale_fields
+from flexdyn.kinematics.carrier import replayed_scene
 from flexdyn.kinematics.motion import frame_motion, panel_motion
 from flexdyn.input.scene import Scene, load_scene
 
@@ -122,7 +123,7 @@ def load_run(directory: Path, scene_file: Path | None = None,
             raise InputError(f"{summary_path}: scene_path",
                              "the run does not record its scene file: give --scene FILE")
         scene_file = Path(summary["scene_path"])
-    scene = load_scene(scene_file)
+    scene = replayed_scene(load_scene(scene_file), directory)   # the motion actually run
     fields = {}
     for name in scene.panels:
         path = field_path(fields_dir or directory, name)
