@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flexdyn.errors import NumericalError
-from flexdyn.kinematics.motion import (MotionScalars, frame_motion, not_finite_cause,
+from flexdyn.kinematics.motion import (MotionScalars, cross, frame_motion, not_finite_cause,
                                        panel_motion, point_acceleration, relative_rotation)
 from flexdyn.output import peaks
 from flexdyn.input.scene import GROUND, Panel, Scene
@@ -71,7 +71,7 @@ def transported(R: np.ndarray, offset: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Loads y = (F, M) (nt, 6) about a child's origin in its components, expressed in the
     parent's components about the parent's origin: R F and R M + p x R F."""
     F = np.einsum("tij,tj->ti", R, y[:, :3])
-    M = np.einsum("tij,tj->ti", R, y[:, 3:]) + np.cross(offset, F)
+    M = np.einsum("tij,tj->ti", R, y[:, 3:]) + cross(offset, F)
     return np.hstack([F, M])
 
 
@@ -155,7 +155,7 @@ def rigid_body_load(frame, m) -> np.ndarray:
     c, I = frame.center, frame.inertia
     a_c = point_acceleration(m.acc_origin, m.omega, m.alpha, c)
     F = -frame.mass * a_c
-    M = -(m.alpha @ I.T + np.cross(m.omega, m.omega @ I.T)) + np.cross(c, F)
+    M = -(m.alpha @ I.T + cross(m.omega, m.omega @ I.T)) + cross(c, F)
     return np.hstack([F, M])
 
 
@@ -333,7 +333,7 @@ def _clamped_rigid_vector(model, j: int):
     if j < 3:
         compat.interpolate(w, lambda x: np.outer(e, np.ones(x.shape[1])))
     else:
-        compat.interpolate(w, lambda x: np.cross(e, x.T).T)
+        compat.interpolate(w, lambda x: cross(e, x.T).T)
     vec = compat.petsc_vec(w).copy()
     free = vec.copy()
     compat.zero_constrained(free, model.bcs)

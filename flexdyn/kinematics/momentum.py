@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexdyn.kinematics.motion import frame_motion, panel_motion
+from flexdyn.kinematics.motion import cross, frame_motion, panel_motion
 
 COLUMNS = ("system.H1", "system.H2", "system.H3")
 
@@ -42,20 +42,20 @@ def panel_momentum(red, motion, q: np.ndarray, q_dot: np.ndarray) -> np.ndarray:
     S = S0 + q @ (-A[:3]).T                            # first moment (nt, 3)
     w, v = motion.omega, motion.velocity
     J1w = -sum(w[:, k:k + 1] * (q @ red.load_q[3 + k, 3:].T) for k in range(3))
-    P = m * v + np.cross(w, S) + q_dot @ (-A[:3]).T
-    H_O = np.cross(S, v) + w @ J0.T + J1w - q_dot @ A[3:].T
+    P = m * v + cross(w, S) + q_dot @ (-A[:3]).T
+    H_O = cross(S, v) + w @ J0.T + J1w - q_dot @ A[3:].T
     R = motion.rotation
-    return np.einsum("tij,tj->ti", R, H_O) + np.cross(motion.position,
+    return np.einsum("tij,tj->ti", R, H_O) + cross(motion.position,
                                                       np.einsum("tij,tj->ti", R, P))
 
 
 def frame_momentum(frame, motion) -> np.ndarray:
     """(nt, 3) a frame's rigid body's angular momentum about the ground origin."""
     R, c = motion.rotation, frame.center
-    v_c = motion.velocity + np.cross(motion.omega, c)
+    v_c = motion.velocity + cross(motion.omega, c)
     r_c = motion.position + np.einsum("tij,j->ti", R, c)
     return (np.einsum("tij,tj->ti", R, motion.omega @ frame.inertia.T)
-            + frame.mass * np.cross(r_c, np.einsum("tij,tj->ti", R, v_c)))
+            + frame.mass * cross(r_c, np.einsum("tij,tj->ti", R, v_c)))
 
 
 def system_momentum(scene, t: np.ndarray, panels: dict) -> np.ndarray:

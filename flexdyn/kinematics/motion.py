@@ -101,6 +101,17 @@ class FrameMotion:
         return np.hstack([self.acc_origin, self.alpha, self.omega])
 
 
+def cross(a, b) -> np.ndarray:
+    """a x b over the last axis (broadcast): np.cross without its general-axis overhead,
+    which dominates the motion of one time (the coupled models' Newton steps)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
+
+
 def rotation_about(axis: np.ndarray, theta: np.ndarray) -> np.ndarray:
     """Rodrigues: rotation matrices (nt, 3, 3) by angles theta about the unit axis."""
     n = np.asarray(axis, dtype=float)
@@ -185,7 +196,7 @@ def _root_motion(frame: Frame, t: np.ndarray, gravity: np.ndarray,
         vel, acc = _body_rates(frame.velocity, t)
         rotation, position = attitude(frame, t)
         g_b = np.einsum("tji,tj->ti", rotation, g)
-        return FrameMotion(t, omega, alpha, acc + np.cross(omega, vel) - g_b, rotation,
+        return FrameMotion(t, omega, alpha, acc + cross(omega, vel) - g_b, rotation,
                            position, g_b, vel)
     zeros = np.zeros((nt, 3))
     ground = FrameMotion(t, zeros, zeros, -g, np.broadcast_to(np.eye(3), (nt, 3, 3)), zeros,
@@ -223,14 +234,14 @@ def child_motion(parent: FrameMotion, offset: np.ndarray, rotation0: np.ndarray,
     w_in = np.einsum("tij,tj->ti", RT, w_p)
     omega = w_in + th_d[:, None] * n
     alpha = (np.einsum("tij,tj->ti", RT, al_p) + th_dd[:, None] * n
-             + np.cross(w_in, th_d[:, None] * n))
-    a_abs = a_p + np.cross(al_p, p) + np.cross(w_p, np.cross(w_p, p))
+             + cross(w_in, th_d[:, None] * n))
+    a_abs = a_p + cross(al_p, p) + cross(w_p, cross(w_p, p))
     acc = np.einsum("tij,tj->ti", RT, a_abs)
     rot_g = parent.rotation @ R
     pos_g = parent.position + np.einsum("tij,tj->ti", parent.rotation, p)
     gravity = None if parent.gravity is None else np.einsum("tij,tj->ti", RT, parent.gravity)
     velocity = None if parent.velocity is None else np.einsum(
-        "tij,tj->ti", RT, parent.velocity + np.cross(w_p, p))
+        "tij,tj->ti", RT, parent.velocity + cross(w_p, p))
     return FrameMotion(t, omega, alpha, acc, rot_g, pos_g, gravity, velocity)
 
 
@@ -251,7 +262,7 @@ def _magnus_steps(frame: Frame, t0: np.ndarray, tau: np.ndarray):
     h = tau[:, None]
     w1, w2 = (_body_rates(frame.omega, t0 + c * tau, 1)[0] for c in _GAUSS)
     v1, v2 = (_body_rates(frame.velocity, t0 + c * tau, 1)[0] for c in _GAUSS)
-    phi = h / 2 * (w1 + w2) + np.sqrt(3) / 12 * h ** 2 * np.cross(w1, w2)
+    phi = h / 2 * (w1 + w2) + np.sqrt(3) / 12 * h ** 2 * cross(w1, w2)
     slope = (w2 - w1) / (c2 - c1)
     R1, R2 = (rotation_vector(h * (c * w1 + slope * (c * c / 2 - c1 * c))) for c in _GAUSS)
     shift = h / 2 * (np.einsum("tij,tj->ti", R1, v1) + np.einsum("tij,tj->ti", R2, v2))
@@ -309,9 +320,9 @@ def point_acceleration(acc_origin, omega, alpha, X, v=None, a=None) -> np.ndarra
     at v, a relative to the frame. Broadcasts over times (rows of the motion) or points (rows
     of X); the continuum's is the UFL ``forms.absolute_acceleration``, this one the rigid
     bodies' (frames', point masses')."""
-    acc = np.asarray(acc_origin, float) + np.cross(alpha, X) + np.cross(omega, np.cross(omega, X))
+    acc = np.asarray(acc_origin, float) + cross(alpha, X) + cross(omega, cross(omega, X))
     if v is not None:
-        acc = acc + 2 * np.cross(omega, v)
+        acc = acc + 2 * cross(omega, v)
     return acc if a is None else acc + a
 
 

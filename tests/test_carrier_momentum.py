@@ -1,0 +1,72 @@
+"""A hub on a torque-driven hinge to ground (FORMULATION.md section 10): set turning by a short
+torque pulse, then free, undamped, rho_inf = 1, its flexible beam vibrating and exchanging
+momentum with it. The angular momentum about the hinge axis (``system.H3``, computed from
+the panels' and bodies' momenta, not from the torque) must equal the pulse's impulse
+int tau dt and stay constant afterwards, in both modal models and at two steps."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import write_scene
+from flexdyn import models
+from flexdyn.input.scene import load_scene
+from flexdyn.models.driver import RunOptions
+
+PULSE = """
+name = "pulse"
+t_end = 1.2
+dt = {dt}
+output_dt = 0.01
+rho_inf = 1.0
+[materials.al]
+E = 7e10
+nu = 0.3
+rho = 2700.0
+[frames.hub]
+mass = 5.0
+inertia = [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 0.05]]
+hinge = {{axis = [0, 0, 1], torque = "{A}*where(t < {T}, sin(pi*t/{T})**2, 0)"}}
+[frames.arm]
+parent = "hub"
+origin = [0.1, 0, 0]
+rotation = [[1, 0, 0], [0, 0, -1], [0, 1, 0]]
+mass = 0.5
+center = [0.02, 0, 0]
+inertia = [[1e-4, 0, 0], [0, 1e-4, 0], [0, 0, 1e-4]]
+[panels.beam]
+frame = "arm"
+length = 0.8
+width = 0.03
+thickness = 0.01
+material = "al"
+mesh = {{nx = 10, ny = 1, layers = 1, order = 2}}
+monitors = {{tip = [0.8, 0.0, 0.0]}}
+n_modes = 6
+"""
+A, T = 25.0, 0.04
+IMPULSE = A * T / 2          # int_0^T A sin^2(pi t / T) dt
+
+
+@pytest.mark.parametrize("model", ("linear", "kg"))
+def test_momentum_after_pulse(model, tmp_path):
+    drifts = []
+    for dt in (2e-3, 1e-3):
+        path = write_scene(tmp_path, PULSE.format(dt=dt, A=A, T=T), name=f"pulse{dt}.toml")
+        opts = RunOptions(model=model, out=tmp_path / f"{model}{dt}", plots=False, quiet=True)
+        result = models.run(load_scene(path), opts)
+        assert result.status == 0, result.summary["reason"]
+        cols, data = result.columns, result.history
+        t = data[:, 0]
+        after = t >= T
+        H3 = data[after, 1 + cols.index("system.H3")]
+        rate = data[after, 1 + cols.index("hub.theta_dot")]
+        assert rate.max() - rate.min() > 0.01 * rate.mean(), "no momentum exchange to test"
+        np.testing.assert_allclose(H3, IMPULSE, rtol=1e-6)
+        record = result.summary["angular_momentum"]
+        assert record["max_relative_change"] < 1e-6
+        assert t[record["from_row"]] == pytest.approx(T, abs=0.011)
+        drifts.append(float(np.abs(H3 - H3[0]).max()) / IMPULSE)
+    # the drift falls with the step (dt^2) or is at round-off already
+    assert drifts[1] < max(0.4 * drifts[0], 1e-10), drifts
