@@ -201,7 +201,8 @@ register(Model("kg", "modal model with the motion-induced geometric stiffness K_
                Capabilities(carrier=True), **stages("models.modal", with_kg=True), summary_fields=MODAL_FIELDS))
 register(Model("nl", "nonlinear reduced model: modes, static corrections and modal "
                "derivatives, cubic St Venant-Kirchhoff force",
-               Capabilities(axial_shortening=True, campbell=False), **stages("models.nl"),
+               Capabilities(axial_shortening=True, campbell=False, carrier=True),
+               **stages("models.nl"),
                summary_fields=MODAL_FIELDS + ("basis", "basis_options", "integration"),
                options=(ModelOption("modal_derivatives", "--modal-derivatives", _derivatives,
                                     "K", "nl: modal derivatives in the basis (default "

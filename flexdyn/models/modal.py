@@ -68,38 +68,23 @@ def online(scene: Scene, opts: RunOptions, setup: Setup, off: Offline,
 def integrate_group(scene: Scene, group, off: Offline, t_end: float, dt: float,
                     rho_inf: float, every: int, rtol: float | None, with_kg: bool) -> dict:
     """Online stage of the panels one torque-driven hinge carries, coupled to its angle
-    (``modal_coupled``); a failure stops them all at its time (the rows before it kept)."""
-    from flexdyn.kinematics.carrier import recorded_scene
-    from flexdyn.models.modal_coupled import CoupledModalSystem, initial_state, recorded_motion
-    from flexdyn.timestep.coupled import StepFailure, integrate_coupled
+    (``models.coupled``); their rows read the recorded motion."""
+    from flexdyn.models.coupled import run_group
 
-    systems = {p: ReducedSystem(off.panels[p], scene, scene.panels[p], with_kg)
-               for p in group.panels}
-    coupled = CoupledModalSystem(scene, group, systems)
-    d0, v0 = initial_state(scene, group, coupled.size)
+    reds = {p: off.panels[p] for p in group.panels}
+    systems = {p: ReducedSystem(reds[p], scene, scene.panels[p], with_kg) for p in reds}
     atol = None
     if rtol:
-        reds = [off.panels[p] for p in group.panels]
-        length = max(scene.panels[p].length for p in group.panels)
-        atol = [default_atol(rtol, length, max(r.mode_peak.max() for r in reds)),
-                rtol * 1e-3 * coupled.scale[-1]]
-    traj = integrate_coupled(coupled, t_end, dt, d0, v0, rho_inf=rho_inf,
-                             output_every=every, rtol=rtol, atol=atol)
-    reason = str(coupled.failure(traj.failure)) if traj.failure else ""
-    try:
-        motion, _ = recorded_motion(coupled, traj)
-    except StepFailure as exc:
-        raise coupled.failure(exc) from None
-    recorded = {group.frame: motion}
-    replay = recorded_scene(scene, recorded)
-    steps = np.round(traj.t / (t_end / step_count(t_end, dt))).astype(int)
+        length = max(scene.panels[p].length for p in reds)
+        atol = default_atol(rtol, length, max(r.mode_peak.max() for r in reds.values()))
+    run = run_group(scene, group, systems, t_end, dt, rho_inf, every, rtol, atol)
+    steps = np.round(run.t / (t_end / step_count(t_end, dt))).astype(int)
     out = {}
-    for p in group.panels:
-        sl = coupled.slices[p]
-        system = ReducedSystem(off.panels[p], replay, replay.panels[p], with_kg)
-        out[p] = panel_rows(system, off.panels[p], steps, traj.t, traj.d[:, sl],
-                            traj.v[:, sl], traj.completed, reason, dt, traj.stats)
-        out[p].carrier = recorded
+    for p, (q, q_dot, _) in run.coordinates.items():
+        system = ReducedSystem(reds[p], run.replay, run.replay.panels[p], with_kg)
+        out[p] = panel_rows(system, reds[p], steps, run.t, q, q_dot, run.completed,
+                            run.reason, dt, run.stats)
+        out[p].carrier = run.recorded
     return out
 
 

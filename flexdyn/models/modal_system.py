@@ -94,6 +94,12 @@ class ReducedSystem:
         Q = s @ self._loads
         return C, K, Q
 
+    def balance(self, omega: np.ndarray, s: np.ndarray, q: np.ndarray, q_dot: np.ndarray,
+                q_ddot: np.ndarray) -> tuple:
+        """(q'' + C q' + K q - Q, C, K) at one row of motion (``coupled.PanelEquations``)."""
+        C, K, Q = self.operators(omega[None], s[None])
+        return q_ddot + C[0] @ q_dot + K[0] @ q - Q[0], C[0], K[0]
+
     def _padded(self, s: np.ndarray) -> np.ndarray:
         """s with zero applied-load columns when given only the motion's 12."""
         if s.shape[1] == 12 + self.n_applied:

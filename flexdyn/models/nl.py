@@ -42,6 +42,7 @@ from flexdyn.kinematics.motion import MotionScalars, active_scalars, not_finite_
 from flexdyn.models.nl_basis import BasisOptions, NonlinearBasis, nonlinear_operators
 from flexdyn.models.modal_system import RUNAWAY, monitor_matrix, range_warning
 from flexdyn.input.scene import Panel, Scene
+from flexdyn.kinematics.carrier import carrier_groups
 from flexdyn.timestep.alpha import GeneralizedAlpha
 from flexdyn.timestep.control import default_atol
 from flexdyn.timestep.cubic import CFG, N_STATS, pack, prepare, run_panel
@@ -164,6 +165,32 @@ class NonlinearPanel:
             finer = np.empty((2 * count + 7, grid.shape[1]))
             finer[0::2], finer[1::2] = grid, mid
             grid, count = finer[:2 * count + 4], 2 * count
+
+    def balance(self, omega: np.ndarray, s: np.ndarray, q: np.ndarray, q_dot: np.ndarray,
+                q_ddot: np.ndarray) -> tuple:
+        """(E, dE/dq_dot, dE/dq) of the equations (module docstring) at one row of motion
+        (``coupled.PanelEquations``), as the compiled loop forms them: the Kelvin-Voigt
+        damping beta K_t(q) q_dot with the tangent's q-derivative left out of dE/dq."""
+        K, G, S, W, Qc, D = self.ops
+        Kl = (K + np.tensordot(s[MotionScalars.ALPHA], S, axes=1)
+              + np.tensordot(s[MotionScalars.PRODUCTS], W, axes=1))
+        Cg = np.tensordot(omega, G, axes=1) + D[0]
+        if len(D) > 1:
+            Cg = Cg + np.tensordot(s[:len(D) - 1], D[1:], axes=1)
+        Bq = self.B @ q
+        Cqq = (self.C @ q) @ q
+        Kt = 2.0 * Bq + 3.0 * Cqq
+        damping = Cg + self.panel.damping.beta * Kt
+        E = q_ddot + damping @ q_dot + Kl @ q + (Bq + Cqq) @ q - s @ Qc
+        return E, damping, Kl + Kt
+
+    @property
+    def n(self) -> int:
+        return self.basis.m
+
+    @property
+    def red(self):
+        return self.basis
 
     def effective_stiffness(self, t: float, q: np.ndarray) -> np.ndarray:
         """Symmetric part of K + K_alpha + K_omega + 2 B(q, .) + 3 C(q, q, .) at time t."""
@@ -333,8 +360,47 @@ def online(scene: Scene, opts: RunOptions, setup: Setup, off: Offline) -> dict:
     control = StepControl() if setup.rtol is None else StepControl(tolerance=setup.rtol)
     dt = _fixed_dt(scene, opts, setup)
     times = output_times(setup.t_end, dt, opts.output_dt or scene.output_dt)
-    return {panel.name: _panel_run(scene, panel, off.panels[panel.name], setup, times, dt,
-                                   control) for panel in scene.panels.values()}
+    runs = {}
+    for group in carrier_groups(scene):
+        runs.update(_group_run(scene, group, off, setup, opts, dt, control))
+    for panel in scene.panels.values():
+        if panel.name not in runs:
+            runs[panel.name] = _panel_run(scene, panel, off.panels[panel.name], setup, times,
+                                          dt, control)
+    return {p: runs[p] for p in scene.panels}
+
+
+def _group_run(scene, group, off: Offline, setup: Setup, opts: RunOptions, dt, control) -> dict:
+    """The panels one torque-driven hinge carries, coupled to its angle (``models.coupled``);
+    fixed steps (dt, or the default of the basis's fastest mode) unless adaptive."""
+    from flexdyn.models.coupled import run_group
+    from flexdyn.timestep.grid import default_dt
+
+    bases = {p: off.panels[p] for p in group.panels}
+    systems = {p: NonlinearPanel(b, scene, scene.panels[p]) for p, b in bases.items()}
+    w_max = max(float(np.sqrt(max(b.eigenvalues.max(), 0.0))) for b in bases.values())
+    step = dt or opts.dt or scene.dt or default_dt(w_max, setup.t_end)
+    every = output_every(step, setup.t_end, opts.output_dt or scene.output_dt)
+    rtol = None if dt else control.tolerance
+    atol = (default_atol(rtol, max(scene.panels[p].length for p in bases),
+                         max(float(b.mode_peak.max()) for b in bases.values()))
+            if rtol else None)
+    run = run_group(scene, group, systems, setup.t_end, step, setup.rho_inf, every, rtol, atol)
+    out = {}
+    for p, (q, q_dot, q_ddot) in run.coordinates.items():
+        panel = run.replay.panels[p]
+        block = q @ systems[p].monitor_matrix().T
+        warnings = []
+        if block.size and np.isfinite(block).all():
+            warnings += range_warning(panel, float(np.abs(block).max()), CUBIC_RANGE, CUBIC_WHY)
+        rows = LoopResult(run.t, q, run.completed, float(run.t[-1]), None, [], {}, q_dot, q_ddot)
+        stepping = {k: run.stats[k] for k in ("steps", "rejected_steps", "smallest_step",
+                                              "largest_step")}
+        out[p] = PanelTrajectory(p, np.arange(len(run.t)), run.t, q, block,
+                                 panel_clamp_loads(run.replay, panel, bases[p], rows),
+                                 run.completed, run.reason, warnings, step, stepping,
+                                 details=run.stats, carrier=run.recorded, q_dot=q_dot)
+    return out
 
 
 def _panel_run(scene, panel, basis, setup: Setup, times, dt, control) -> PanelTrajectory:
