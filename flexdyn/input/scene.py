@@ -58,6 +58,21 @@ class Hinge:
         return self.torque is not None
 
 
+@dataclass(frozen=True, eq=False)
+class FreeBody:
+    """A free-floating root body's initial velocities and applied loads (body components).
+
+    ``omega0`` (rad/s) and ``velocity0`` (the frame origin's, m/s) start it from the pose
+    ``Frame.origin``, ``Frame.rotation``; ``torque`` (about the centre of mass, N m) and
+    ``force`` (at the centre of mass, N) are expressions of t.
+    """
+
+    omega0: np.ndarray
+    velocity0: np.ndarray
+    torque: tuple[Expr, Expr, Expr]
+    force: tuple[Expr, Expr, Expr]
+
+
 def _zeros(*shape):
     return lambda: _frozen(np.zeros(shape))
 
@@ -71,7 +86,8 @@ class Frame:
     or both set (a missing one is zero); they occur only on root frames. ``mass``,
     ``center`` (frame coordinates) and ``inertia`` (about the centre, frame components)
     describe the frame's own rigid body (FORMULATION.md section 7); zero by default.
-    A frame with a driven hinge is dynamic: its body has ``mass`` > 0 and a
+    A frame with a driven hinge or a ``free`` body (root frames only; then ``hinge``,
+    ``omega`` and ``velocity`` are None) is dynamic: its body has ``mass`` > 0 and a
     positive-definite ``inertia``.
     """
 
@@ -85,15 +101,22 @@ class Frame:
     mass: float = 0.0
     center: np.ndarray = field(default_factory=_zeros(3))
     inertia: np.ndarray = field(default_factory=_zeros(3, 3))
+    free: FreeBody | None = None
 
     @property
     def is_rigid_body(self) -> bool:
         return self.mass > 0 or bool(np.any(self.inertia))
 
     @property
+    def is_free(self) -> bool:
+        """True if the frame is a free-floating root body."""
+        return self.free is not None
+
+    @property
     def is_dynamic(self) -> bool:
-        """True if the frame turns about a torque-driven hinge."""
-        return self.hinge is not None and self.hinge.driven
+        """True if the frame's motion follows from dynamics: a torque-driven hinge or a
+        free body."""
+        return self.is_free or (self.hinge is not None and self.hinge.driven)
 
 
 @dataclass(frozen=True, eq=False)
@@ -197,7 +220,8 @@ class Scene:
 
     @property
     def dynamic_frames(self) -> tuple[str, ...]:
-        """Names of the frames with a torque-driven hinge, in the order of ``frames``."""
+        """Names of the dynamic frames (a torque-driven hinge or a free body), in the order
+        of ``frames``."""
         return tuple(name for name, frame in self.frames.items() if frame.is_dynamic)
 
 
@@ -255,22 +279,40 @@ def _hinge(values: dict[str, Any] | None, loc: Loc) -> Hinge | None:
                  values["theta0"] or 0.0, values["theta_dot0"] or 0.0)
 
 
-def _check_dynamic_body(values: dict[str, Any], loc: Loc) -> None:
-    """A frame about a driven hinge has a body: mass > 0, a positive-definite inertia."""
+def _check_dynamic_body(values: dict[str, Any], loc: Loc, what: str) -> None:
+    """A dynamic frame (``what``: the words for it) has a body: mass > 0, a
+    positive-definite inertia."""
     if not values["mass"] > 0:
-        raise loc.child("mass").error("a frame with a torque-driven hinge needs mass > 0, "
-                                      f"got {values['mass']:g}")
+        raise loc.child("mass").error(f"{what} needs mass > 0, got {values['mass']:g}")
     moments = np.linalg.eigvalsh(values["inertia"])
     if not moments[0] > 0:
         raise loc.child("inertia").error(
-            "a frame with a torque-driven hinge needs a positive-definite inertia, principal "
-            f"moments {', '.join(f'{m:.4g}' for m in moments)}")
+            f"{what} needs a positive-definite inertia, principal moments "
+            f"{', '.join(f'{m:.4g}' for m in moments)}")
+
+
+def _free(values: dict[str, Any], loc: Loc) -> FreeBody | None:
+    """The frame's free body: a root frame's only motion form, with a dynamic body."""
+    free = values["free"]
+    if free is None:
+        return None
+    for given in ("hinge", "omega", "velocity"):
+        if values[given] is not None:
+            raise loc.child("free").error(f"'free' cannot be combined with '{given}' (a free "
+                                          "body's motion follows from dynamics)")
+    if values["parent"] != GROUND:
+        raise loc.child("free").error(
+            f"'free' is allowed only on root frames (parent = \"ground\"), parent is "
+            f"{values['parent']!r} (a frame below a free body rides on it)")
+    _check_dynamic_body(values, loc, "a free body")
+    return FreeBody(free["omega0"], free["velocity0"], free["torque"], free["force"])
 
 
 _ZERO3 = (expr.constant(0.0), expr.constant(0.0), expr.constant(0.0))
 
 
 def _frame(name: str, values: dict[str, Any], loc: Loc) -> Frame:
+    free = _free(values, loc)
     omega, velocity = values["omega"], values["velocity"]
     if omega is not None or velocity is not None:
         given = "omega" if omega is not None else "velocity"
@@ -283,9 +325,9 @@ def _frame(name: str, values: dict[str, Any], loc: Loc) -> Frame:
         omega, velocity = omega or _ZERO3, velocity or _ZERO3
     hinge = _hinge(values["hinge"], loc.child("hinge"))
     if hinge is not None and hinge.driven:
-        _check_dynamic_body(values, loc)
+        _check_dynamic_body(values, loc, "a frame with a torque-driven hinge")
     return Frame(name, values["parent"], values["origin"], values["rotation"], hinge,
-                 omega, velocity, values["mass"], values["center"], values["inertia"])
+                 omega, velocity, values["mass"], values["center"], values["inertia"], free)
 
 
 def _root(frames: dict[str, Frame], name: str) -> str:
@@ -296,16 +338,20 @@ def _root(frames: dict[str, Frame], name: str) -> str:
 
 
 def _check_one_dynamic_per_tree(frames: dict[str, Frame], loc: Loc) -> None:
-    """At most one frame with a torque-driven hinge below each root frame."""
+    """At most one dynamic frame (a torque-driven hinge or a free body) below each root
+    frame; ``frames`` parents first, so a free root comes before its tree's hinges."""
     dynamic: dict[str, str] = {}      # root -> its tree's dynamic frame
     for name, frame in frames.items():
         if not frame.is_dynamic:
             continue
         root = _root(frames, name)
         if root in dynamic:
+            first = dynamic[root]
+            both = (f"frame {first!r} is a free body and {name!r} has a torque-driven hinge"
+                    if frames[first].is_free else
+                    f"frames {first!r} and {name!r} both have a torque-driven hinge")
             raise loc.child(name).child("hinge").error(
-                f"frames {dynamic[root]!r} and {name!r} both have a torque-driven hinge in "
-                f"the frame tree of {root!r} (one dynamic frame per frame tree)")
+                f"{both} in the frame tree of {root!r} (one dynamic frame per frame tree)")
         dynamic[root] = name
 
 

@@ -163,6 +163,19 @@ HINGE = Table("[frames.NAME].hinge", (
     rules=("exactly one of `rate`, `angle` and `torque`",
            "`theta0` and `theta_dot0` only with `torque`"))
 
+FREE = Table("[frames.NAME].free", (
+    Key("omega0", "vec3", "initial angular velocity, body components, rad/s", default=ZEROS),
+    Key("velocity0", "vec3", "initial velocity of the frame's origin, body components, m/s",
+        default=ZEROS),
+    Key("torque", "expr3", "applied torque about the body's centre of mass, body components, "
+        "N m", default=ZEROS),
+    Key("force", "expr3", "applied force at the centre of mass, body components, N",
+        default=ZEROS),
+), doc="A free-floating root body: its six degrees of freedom (the origin's position and the "
+    "attitude) follow from its dynamics under the applied `torque` and `force`, expressions "
+    "of t, from the pose `origin`, `rotation` and the initial velocities `omega0`, "
+    "`velocity0`.")
+
 FRAME = Table("[frames.NAME]", (
     Key("parent", "name", "parent frame: \"ground\" or the name of a frame", default="ground"),
     Key("origin", "vec3", "origin in parent coordinates, m", default=ZEROS),
@@ -178,9 +191,12 @@ FRAME = Table("[frames.NAME]", (
     Key("center", "vec3", "its centre of mass, frame coordinates, m", default=ZEROS),
     Key("inertia", "inertia", "its inertia tensor about the centre of mass, frame components, "
         "kg m^2", default=ZERO_MATRIX, default_doc="zero"),
-), doc="A body frame whose motion relative to its parent is prescribed, or, about a "
-    "torque-driven hinge, follows from dynamics (a dynamic frame).", rules=(
-    "at most one motion form: `hinge`, or `omega`/`velocity`; with neither the frame "
+    Key("free", "table", "a free-floating body: its motion follows from dynamics (root "
+        "frames only)", table=FREE),
+), doc="A body frame whose motion relative to its parent is prescribed, or follows from "
+    "dynamics (a dynamic frame): about a torque-driven hinge, or as a free-floating root "
+    "body.", rules=(
+    "at most one motion form: `hinge`, `omega`/`velocity`, or `free`; with none the frame "
     "is fixed to its parent",
     "`omega` and `velocity` only when `parent = \"ground\"`; either may be given alone "
     "(the other is then zero)",
@@ -188,8 +204,10 @@ FRAME = Table("[frames.NAME]", (
     "`mass`, `center` and `inertia` make the frame a rigid body: its inertia (and weight) "
     "count in the drive torques; `inertia` is symmetric with principal moments >= 0 that "
     "satisfy the triangle inequality",
-    "a dynamic frame (`hinge.torque`) needs `mass` > 0 and a positive-definite `inertia`; "
-    "one dynamic frame per frame tree (the frames below one root frame)",
+    "`free` only when `parent = \"ground\"`, and not with `hinge`, `omega` or `velocity`; "
+    "the frames below a free frame ride on it",
+    "a dynamic frame (`hinge.torque` or `free`) needs `mass` > 0 and a positive-definite "
+    "`inertia`; one dynamic frame per frame tree (the frames below one root frame)",
 ))
 
 # a box panel's mesh when nx, ny are not given
