@@ -203,14 +203,10 @@ def test_torque_turning_nan_within_a_step_stops_with_status_3(tmp_path, cache_en
     check_stopped_at_one_second(*singular_run(tmp_path, cache_env, "sqrt(1 - t)"))
 
 
-@pytest.mark.xfail(reason=(
-    "1/(1 - t) is finite at every time the stepper evaluates (t_k + (1 - alpha_f) dt); it is "
-    "infinite only at the output time t = 1, where the consistent acceleration of the "
-    "recorded motion (recorded_motion) raises after the whole run: exit 3 and one line naming "
-    "the panel and t = 1 s, but no history.csv at all (the rows before t = 1 are lost), and "
-    "the console says 't = 0..0 s, offline nan s' yet lists history.csv"))
 def test_torque_infinite_at_an_output_time_stops_with_status_3(tmp_path, cache_env):
     """1/(1 - t) is infinite at t = 1, an output time: the run stops there with status 3 and
     keeps the rows before it (an infinity between the times the stepper evaluates goes
-    unseen: with output_dt = 0.03 this run ends at t = 2 with status 0)."""
+    unseen: with output_dt = 0.03 this run ends at t = 2 with status 0). Before d947e8c the
+    failure surfaced only after the whole run, in the recorded motion's consistent
+    accelerations, and no history.csv was written at all."""
     check_stopped_at_one_second(*singular_run(tmp_path, cache_env, "1/(1 - t)"))
