@@ -44,11 +44,12 @@ def newmark_update(c: GeneralizedAlpha, um, u, v, a, dt):
     return u1, v1, a1
 
 
-def motion_at(scene: Scene, panel: Panel, t) -> np.ndarray:
-    """(nt, 9 + L): the motion of the panel's axes at times t (``MotionScalars.VECTOR``),
-    then the time functions f_l(t) of its unit applied loads (``fem.attachments``)."""
+def motion_at(scene: Scene, panel: Panel, t, states: dict | None = None) -> np.ndarray:
+    """(nt, 9 + L): the motion of the panel's axes at times t (``MotionScalars.VECTOR``;
+    ``states``: ``motion.frame_motion``'s), then the time functions f_l(t) of its unit
+    applied loads (``fem.attachments``)."""
     t = np.atleast_1d(np.asarray(t, dtype=float))
-    m = panel_motion(scene, panel, t).vector()
+    m = panel_motion(scene, panel, t, states).vector()
     if not panel.applied:
         return m
     from flexdyn.fem.attachments import unit_names

@@ -116,7 +116,8 @@ class ModifiedNewton:
         self.jac_dt: float | None = None
         self.last_increment = 0.0  # ||du|| of the last iteration: about the error left in u
 
-    def _factorize(self, motion: np.ndarray, dt: float) -> None:
+    def factorize(self, motion: np.ndarray, dt: float) -> None:
+        """Assemble and factorize the Jacobian at the current unknown for (motion, dt)."""
         self.ksp.setOperators(self.problem.jacobian())
         self.problem.unknown().copy(self.jac_u)
         self.jac_motion, self.jac_dt = np.array(motion, dtype=float), float(dt)
@@ -148,7 +149,7 @@ class ModifiedNewton:
         for _ in range(s.max_iterations):
             R = p.residual()
             if refresh:
-                self._factorize(motion, dt)
+                self.factorize(motion, dt)
                 on_this_jacobian, previous, refresh = 0, None, False
                 mixer.reset()
             self._solve_linear(R)
@@ -185,7 +186,7 @@ class ModifiedNewton:
         self.jac_u.copy(x)
         p.update_ghosts()
         p.set_step(self.jac_motion, self.jac_dt)
-        self._factorize(self.jac_motion, self.jac_dt)
+        self.factorize(self.jac_motion, self.jac_dt)
         self.stats.jacobian_factorizations -= 1  # counted where it was first made
         saved.copy(x)
         p.update_ghosts()

@@ -182,7 +182,7 @@ class LoadKinematics:
                 from flexdyn.fem.dynamic_problem import motion_at   # + applied loads' f_l
 
                 for name, panel in scene.panels.items():
-                    panels[name] = motion_at(scene, panel, t)
+                    panels[name] = motion_at(scene, panel, t, states)
             rotations = {name: relative_rotation(f.rotation, f.hinge, t, states.get(name))
                          for name, f in scene.frames.items() if f.parent != GROUND}
             rigid = {name: rigid_body_load(f, frame_motion(scene, name, t, states))
@@ -352,8 +352,14 @@ class FullLoads:
         self.scene, self.interval = scene, float(interval)
         self.reactions = {name: ClampReaction(st) for name, st in steppers.items()}
         self.block: LoadKinematics | None = None
+        self.carriers: list = []   # ``full_carrier.CarrierStepper``: the driven hinges' state
+        self.carrier_states: dict = {}
 
     def _kinematics(self, t: float) -> LoadKinematics:
+        if self.carriers:            # the motion is known only now: one time at once
+            self.carrier_states = {c.frame: c.consistent_state(t) for c in self.carriers}
+            states = {f: tuple(np.array([x]) for x in s) for f, s in self.carrier_states.items()}
+            return LoadKinematics.create(self.scene, np.array([t]), True, states)
         h = self.interval
         if self.block is not None:
             i = int(round((t - self.block.t[0]) / h))

@@ -208,7 +208,8 @@ register(Model("nl", "nonlinear reduced model: modes, static corrections and mod
                                     "K", "nl: modal derivatives in the basis (default "
                                     "nlbasis.BasisOptions.modal_derivatives, 10)"),)))
 register(Model("full", "full-order nonlinear finite elements (the reference)",
-               Capabilities(axial_shortening=True, resume=True, reference=True, campbell=False),
+               Capabilities(axial_shortening=True, resume=True, reference=True, campbell=False,
+                            carrier=True),
                summary_fields=("rtol", "time_steps", "n_dofs", "peaks", "load_peaks", "newton",
                                "linear_solver", "mpi_processes", "resumed", "field_every"),
                own_run=lazy("models.full", "run_full")))

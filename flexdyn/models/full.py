@@ -37,7 +37,7 @@ from flexdyn import output
 from flexdyn.models.checkpoint import (CHECKPOINT, CHECKPOINT_SECONDS, CHECKPOINT_STEPS,
                                        InterruptFlag, load_checkpoint_state, resume_options,
                                        trim_xdmf, write_checkpoint)
-from flexdyn.errors import NumericalError
+from flexdyn.errors import InputError, NumericalError
 from flexdyn.fem.dynamic_problem import motion_at
 from flexdyn.timestep.alpha import GeneralizedAlpha
 from flexdyn.timestep.grid import default_dt, step_count
@@ -46,6 +46,7 @@ from flexdyn.fem.newton import NewtonSettings, NewtonStats
 from flexdyn.models import driver
 from flexdyn.models.driver import RunOptions, RunResult, check_step_count, output_every
 from flexdyn.input.scene import Scene
+from flexdyn.kinematics.carrier import carrier_groups, state_columns
 from flexdyn.progress import TimeProgress
 from flexdyn.models.full_steps import AdaptivePanelStepper, LevelControl, PanelStepper
 
@@ -81,6 +82,12 @@ class FullRun:
     prior: dict = field(default_factory=dict)
     control: LevelControl | None = None   # error-controlled: dt is the output interval
     dt0: float = 0.0                      # the nominal (fixed) or first (rtol) step
+    carriers: list = field(default_factory=list)   # full_carrier.CarrierStepper per group
+
+    @property
+    def coupled(self) -> set:
+        """The panels a torque-driven hinge carries (they step with it)."""
+        return {p for c in self.carriers for p in c.steppers}
 
     @property
     def checkpoint_path(self) -> Path:
@@ -91,6 +98,7 @@ def _setup(scene: Scene, opts: RunOptions, meta: dict | None, comm: MPI.Comm) ->
     """Options resolved, panel models and steppers built (the offline stage)."""
     setup = driver.begin(scene, replace(opts, model="full"))
     t_end, rtol, out, rho_inf = setup.t_end, setup.rtol, setup.out, setup.rho_inf
+    _check_carrier_run(scene, opts, rtol, meta is not None)
     coeffs = GeneralizedAlpha.from_rho_inf(rho_inf)
     t0 = time.perf_counter()
     models = {p.name: build_panel_model(p, comm, opts.solver) for p in scene.panels.values()}
@@ -108,9 +116,41 @@ def _setup(scene: Scene, opts: RunOptions, meta: dict | None, comm: MPI.Comm) ->
     probes = {name: MonitorProbe(m) for name, m in models.items()}
     clamp = loads.FullLoads(scene, steppers, grid[2] * grid[0])  # clamp loads (issue 12)
     columns = output.monitor_columns(scene.panels.values()) + loads.load_columns(scene)
+    carriers = _carriers(scene, steppers, coeffs, clamp)
+    columns += state_columns(scene.dynamic_frames)
     return FullRun(scene, opts, comm, out, coeffs, t_end, grid[0], grid[1], grid[2], models,
                    steppers, probes, clamp, columns, time.perf_counter() - t0, meta,
-                   control=grid[3], dt0=dt)
+                   control=grid[3], dt0=dt, carriers=carriers)
+
+
+def _check_carrier_run(scene: Scene, opts: RunOptions, rtol, resume: bool) -> None:
+    """What the full model cannot yet do with a torque-driven hinge: exit 2, one line."""
+    if not scene.dynamic_frames:
+        return
+    where = f"{scene.path}: frames.{scene.dynamic_frames[0]}.hinge.torque"
+    if rtol is not None:
+        raise InputError(where, "the full model steps a torque-driven hinge at fixed steps "
+                         "only (give dt, not rtol)")
+    if resume:
+        raise InputError(where, "a full run with a torque-driven hinge cannot be resumed yet")
+    for g in carrier_groups(scene):
+        for p in g.panels:
+            if scene.panels[p].masses or scene.panels[p].applied:
+                raise InputError(f"{scene.path}: panels.{p}", "the full model does not yet "
+                                 "couple point masses or applied loads to a torque-driven hinge")
+
+
+def _carriers(scene: Scene, steppers: dict, coeffs, clamp: loads.FullLoads) -> list:
+    """One bordered stepper per torque-driven hinge (``full_carrier``)."""
+    if not scene.dynamic_frames:
+        return []
+    from flexdyn.models.full_carrier import CarrierStepper
+
+    carriers = [CarrierStepper(scene, g, steppers, coeffs) for g in carrier_groups(scene)]
+    for c in carriers:
+        c.attach_reactions(clamp.reactions)
+    clamp.carriers = carriers
+    return carriers
 
 
 def _adaptive_grid(rtol: float, t_end: float, dt: float, n_steps: int, every: int):
@@ -144,8 +184,11 @@ def _start(run: FullRun) -> int:
     """The first step: 0 from rest (consistent accelerations), or the checkpoint's (its
     state and statistics loaded, the history and fields cut back to its time)."""
     if run.meta is None:
-        for st in run.steppers.values():
-            st.initial_acceleration(motion_at(run.scene, st.panel, 0.0)[0])
+        for name, st in run.steppers.items():
+            if name not in run.coupled:
+                st.initial_acceleration(motion_at(run.scene, st.panel, 0.0)[0])
+        for c in run.carriers:
+            c.initial_acceleration()
         return 0
     meta, comm = run.meta, run.comm
     load_checkpoint_state(run.checkpoint_path, comm, meta, run.steppers)
@@ -216,13 +259,20 @@ class _Recorder:
         steppers, probes = self.run.steppers, self.run.probes
         row = np.concatenate([np.full(3 * len(st.panel.monitors), np.nan) if n in self.failed
                               else probes[n].values(st.u) for n, st in steppers.items()]
-                             + [loads_row])
+                             + [loads_row, self._carrier_row()])
         self.writer.append(np.array([t]), row[None, :])
         for name in steppers.keys() - self.failed.keys():
             self.last_row[name] = t
         row_index = int(round(t / (self.run.dt * self.run.every)))
         if row_index % self.field_every == 0 or row_index == self.n_rows:
             self._write_fields(t)
+
+    def _carrier_row(self) -> np.ndarray:
+        """theta, theta_dot, theta_ddot of every driven hinge at the row's time (those
+        ``loads.FullLoads`` used for the row's loads)."""
+        states = self.run.clamp.carrier_states
+        return np.array([x for f in self.run.scene.dynamic_frames
+                         for x in states.get(f, (np.nan,) * 3)], dtype=float)
 
     def _write_fields(self, t: float) -> None:
         """A field step at t of every panel still running."""
@@ -269,14 +319,22 @@ def _checkpoint(run: FullRun, rec: _Recorder, clock: _Clock, step: int, t: float
 
 
 def _step_all(run: FullRun, rec: _Recorder, k: int, motions: dict, k0: int) -> None:
-    """Step k of every panel still running; a panel whose step fails stops alone."""
+    """Step k of every panel still running; a panel whose step fails stops alone, the
+    panels a torque-driven hinge carries all together."""
     for name, st in run.steppers.items():
-        if name in rec.failed:
+        if name in rec.failed or name in run.coupled:
             continue
         try:
             st.advance(k * run.dt, run.dt, motions[name][k - k0], run.scene)
         except NumericalError as exc:
             rec.failed[name] = str(exc)
+    for c in run.carriers:
+        if c.group.panels[0] in rec.failed:
+            continue
+        try:
+            c.advance(k * run.dt, run.dt)
+        except NumericalError as exc:
+            rec.failed.update({p: str(exc) for p in c.group.panels})
 
 
 def _march(run: FullRun, rec: _Recorder, clock: _Clock, step: int, flag: InterruptFlag,
@@ -287,7 +345,8 @@ def _march(run: FullRun, rec: _Recorder, clock: _Clock, step: int, flag: Interru
     while step < n_steps and not rec.all_failed():
         k0, k1 = step, min(n_steps, step + chunk)
         t_mid = (np.arange(k0, k1) + (1 - run.coeffs.alpha_f)) * dt
-        motions = {n: motion_at(run.scene, st.panel, t_mid) for n, st in run.steppers.items()}
+        motions = {n: motion_at(run.scene, st.panel, t_mid) for n, st in run.steppers.items()
+                   if n not in run.coupled}
         for k in range(step, k1):
             _step_all(run, rec, k, motions, k0)
             step = k + 1
