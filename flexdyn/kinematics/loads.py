@@ -82,15 +82,16 @@ def transport_matrix(R: np.ndarray, offset: np.ndarray) -> np.ndarray:
     return np.block([[R, np.zeros((3, 3))], [P @ R, R]])
 
 
-def torque_weights(scene: Scene, kin: "LoadKinematics", frame: str, panel: Panel) -> np.ndarray:
-    """(6,) w with the drive torque of ``frame``'s hinge tau = w . y + (the rest) for a panel
-    load y about the panel's origin in panel components (at kin's single time)."""
+def load_transport(scene: Scene, kin: "LoadKinematics", frame: str, panel: Panel) -> np.ndarray:
+    """(6, 6) T with a panel's share of the total load on ``frame`` (about its origin, its
+    components) T y for the panel's load y about the panel's origin in panel components
+    (at kin's single time; ``frame`` is the panel's frame or one of its ancestors)."""
     T = transport_matrix(panel.rotation, panel.origin)
     name = panel.frame
     while name != frame:
         T = transport_matrix(kin.rotations[name][0], scene.frames[name].origin) @ T
         name = scene.frames[name].parent
-    return -T[3:].T @ scene.frames[frame].hinge.axis
+    return T
 
 
 def panel_to_frame(panel: Panel, y: np.ndarray) -> np.ndarray:
@@ -352,13 +353,15 @@ class FullLoads:
         self.scene, self.interval = scene, float(interval)
         self.reactions = {name: ClampReaction(st) for name, st in steppers.items()}
         self.block: LoadKinematics | None = None
-        self.carriers: list = []   # ``full_carrier.CarrierStepper``: the driven hinges' state
-        self.carrier_states: dict = {}
+        self.carriers: list = []   # ``full_carrier.CarrierStepper``: the dynamic frames
+        self.carrier_records: dict = {}   # their records at the last row's time
 
     def _kinematics(self, t: float) -> LoadKinematics:
         if self.carriers:            # the motion is known only now: one time at once
-            self.carrier_states = {c.frame: c.consistent_state(t) for c in self.carriers}
-            states = {f: tuple(np.array([x]) for x in s) for f, s in self.carrier_states.items()}
+            states, self.carrier_records = {}, {}
+            for c in self.carriers:
+                state, self.carrier_records[c.frame] = c.output(t)
+                states.update(state)
             return LoadKinematics.create(self.scene, np.array([t]), True, states)
         h = self.interval
         if self.block is not None:

@@ -112,6 +112,20 @@ def cross(a, b) -> np.ndarray:
     return out
 
 
+@dataclass
+class FreeState:
+    """A free-floating root body's motion at times t (its dynamics give it): rotation
+    (nt, 3, 3) body-to-ground, the origin's ground position (nt, 3), and in body components
+    omega, its rate alpha, the origin's velocity V and dV/dt (nt, 3)."""
+
+    rotation: np.ndarray
+    position: np.ndarray
+    omega: np.ndarray
+    alpha: np.ndarray
+    velocity: np.ndarray
+    velocity_rate: np.ndarray
+
+
 def rotation_about(axis: np.ndarray, theta: np.ndarray) -> np.ndarray:
     """Rodrigues: rotation matrices (nt, 3, 3) by angles theta about the unit axis."""
     n = np.asarray(axis, dtype=float)
@@ -187,10 +201,13 @@ def _body_rates(exprs, t: np.ndarray, order: int = 2) -> tuple[np.ndarray, ...]:
 def _root_motion(frame: Frame, t: np.ndarray, gravity: np.ndarray,
                  angles: tuple | None = None) -> FrameMotion:
     """A root frame: body rates (with attitude from :func:`attitude`), or a hinge on
-    ground (``angles``: its theta, theta_dot, theta_ddot when they are not prescribed).
+    ground (``angles``: its theta, theta_dot, theta_ddot when they are not prescribed), or a
+    free body (``angles``: its :class:`FreeState`).
     ``gravity`` (ground coordinates) enters as the origin acceleration -g."""
     nt = len(t)
     g = np.broadcast_to(np.asarray(gravity, dtype=float), (nt, 3))
+    if isinstance(angles, FreeState):
+        return _free_motion(t, angles, g)
     if frame.omega is not None:
         omega, alpha = _body_rates(frame.omega, t)
         vel, acc = _body_rates(frame.velocity, t)
@@ -202,6 +219,17 @@ def _root_motion(frame: Frame, t: np.ndarray, gravity: np.ndarray,
     ground = FrameMotion(t, zeros, zeros, -g, np.broadcast_to(np.eye(3), (nt, 3, 3)), zeros,
                          g, zeros)
     return child_motion(ground, frame.origin, frame.rotation, frame.hinge, t, angles)
+
+
+def _free_motion(t: np.ndarray, st: FreeState, g: np.ndarray) -> FrameMotion:
+    """A free body's FrameMotion from its state: a_O = dV/dt + omega x V - g_B."""
+    shape = (len(t), 3)
+    omega, alpha, vel, vel_rate, position = (np.broadcast_to(x, shape) for x in (
+        st.omega, st.alpha, st.velocity, st.velocity_rate, st.position))
+    R = np.broadcast_to(st.rotation, (len(t), 3, 3))
+    g_b = np.einsum("tji,tj->ti", R, g)
+    return FrameMotion(t, omega, alpha, vel_rate + cross(omega, vel) - g_b, R, position, g_b,
+                       vel)
 
 
 def relative_rotation(rotation0: np.ndarray, hinge, t: np.ndarray,
@@ -341,8 +369,7 @@ def check_finite_motion(scene: Scene) -> None:
     up to it kept)."""
     from flexdyn.errors import InputError
 
-    states = {name: (np.array([f.hinge.theta0]), np.array([f.hinge.theta_dot0]), np.zeros(1))
-              for name, f in scene.frames.items() if f.is_dynamic}
+    states = initial_states(scene)
     for name in scene.frames:
         with np.errstate(all="ignore"):
             m = frame_motion(scene, name, np.zeros(1), states)
@@ -361,14 +388,39 @@ def panel_motion(scene: Scene, panel: Panel, t: np.ndarray,
                         panel.rotation, None, t)
 
 
+def initial_states(scene: Scene, nt: int = 1) -> dict:
+    """The states of every dynamic frame at t = 0 (``frame_motion``'s ``states``): a driven
+    hinge at theta0, theta_dot0, a free body at its pose and initial velocities (no
+    acceleration: the run's consistent ones follow from its equations)."""
+    states, zeros = {}, np.zeros(nt)
+    for name, f in scene.frames.items():
+        if f.is_free:
+            b = f.free
+            states[name] = FreeState(np.broadcast_to(f.rotation, (nt, 3, 3)),
+                                     np.broadcast_to(f.origin, (nt, 3)),
+                                     np.broadcast_to(b.omega0, (nt, 3)), np.zeros((nt, 3)),
+                                     np.broadcast_to(b.velocity0, (nt, 3)), np.zeros((nt, 3)))
+        elif f.is_dynamic:
+            states[name] = (zeros + f.hinge.theta0, zeros + f.hinge.theta_dot0, zeros)
+    return states
+
+
 def sampled_states(scene: Scene, samples: int) -> dict:
-    """States (theta, theta_dot, theta_ddot) of every torque-driven hinge that sample its
-    freedom (any angle, rates of both signs; fixed pseudo-random values): the motion
-    scalars a driven hinge can excite are those that are non-zero for some of them."""
+    """States of every dynamic frame that sample its freedom (a hinge at any angle with
+    rates of both signs, a free body in any attitude with any rates; fixed pseudo-random
+    values): the motion scalars a dynamic frame can excite are those that are non-zero for
+    some of them."""
     rng = np.random.default_rng(20)
-    return {name: (rng.uniform(0, 2 * np.pi, samples), rng.uniform(-1, 1, samples),
-                   rng.uniform(-1, 1, samples))
-            for name, f in scene.frames.items() if f.is_dynamic}
+    states = {}
+    for name, f in scene.frames.items():
+        if f.is_free:
+            phi = rng.uniform(-np.pi, np.pi, (samples, 3))
+            states[name] = FreeState(rotation_vector(phi), np.zeros((samples, 3)),
+                                     *(rng.uniform(-1, 1, (samples, 3)) for _ in range(4)))
+        elif f.is_dynamic:
+            states[name] = (rng.uniform(0, 2 * np.pi, samples), rng.uniform(-1, 1, samples),
+                            rng.uniform(-1, 1, samples))
+    return states
 
 
 def active_scalars(scene: Scene, panel: Panel, t_end: float, samples: int = 4001) -> tuple:

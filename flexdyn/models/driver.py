@@ -254,14 +254,15 @@ def recorded_carriers(runs: dict) -> dict:
 
 
 def carrier_columns(scene: Scene, offline: Offline, runs: dict, recorded: dict,
-                    applied: np.ndarray, data: np.ndarray, columns: list) -> tuple:
-    """History columns of a run with torque-driven hinges: their recorded states and, where
-    the model gives the coordinates' rates, the system's angular momentum (with its drift
-    over the rows no torque acts on, for ``summary.json``)."""
+                    applied: np.ndarray, state_names: list, data: np.ndarray,
+                    columns: list) -> tuple:
+    """History columns of a run with dynamic frames: their recorded states and, where the
+    model gives the coordinates' rates, the system's angular momentum (with its drift over
+    the rows nothing is applied to them, for ``summary.json``)."""
     from flexdyn.kinematics import carrier, momentum
 
     data = np.hstack([data, carrier.state_block(recorded, data[:, 0])])
-    columns = columns + carrier.state_columns(recorded)
+    columns = columns + state_names
     if any(r.q_dot is None for r in runs.values()) or len(runs) and any(
             len(r.t) != len(data) for r in runs.values()):
         return data, columns, {}
@@ -284,14 +285,15 @@ def run_model(model, scene: Scene, opts: RunOptions) -> RunResult:
     runs = model.online(scene, opts, setup, offline)
     wall = (offline.wall or t1 - t0, time.perf_counter() - t1)
     recorded = recorded_carriers(runs)
-    applied = carrier.applied_torques(scene, recorded)
+    applied = carrier.applied_loads(scene, recorded)
+    state_names = carrier.state_columns(scene, list(recorded))
     scene = carrier.recorded_scene(scene, recorded)     # the motion actually run
     data = history_rows(scene, list(runs.values()))
     columns = output.monitor_columns(scene.panels.values()) + loads.load_columns(scene)
     extra = {}
     if recorded:
-        data, columns, extra = carrier_columns(scene, offline, runs, recorded, applied, data,
-                                               columns)
+        data, columns, extra = carrier_columns(scene, offline, runs, recorded, applied,
+                                               state_names, data, columns)
     write_history(setup.out, columns, data)
     t_stop = float(data[-1, 0]) if len(data) else 0.0
     warnings = offline.warnings + [w for r in runs.values() for w in r.warnings]

@@ -117,7 +117,7 @@ def _setup(scene: Scene, opts: RunOptions, meta: dict | None, comm: MPI.Comm) ->
     clamp = loads.FullLoads(scene, steppers, grid[2] * grid[0])  # clamp loads (issue 12)
     columns = output.monitor_columns(scene.panels.values()) + loads.load_columns(scene)
     carriers = _carriers(scene, steppers, coeffs, clamp)
-    columns += state_columns(scene.dynamic_frames)
+    columns += state_columns(scene)
     return FullRun(scene, opts, comm, out, coeffs, t_end, grid[0], grid[1], grid[2], models,
                    steppers, probes, clamp, columns, time.perf_counter() - t0, meta,
                    control=grid[3], dt0=dt, carriers=carriers)
@@ -268,11 +268,13 @@ class _Recorder:
             self._write_fields(t)
 
     def _carrier_row(self) -> np.ndarray:
-        """theta, theta_dot, theta_ddot of every driven hinge at the row's time (those
-        ``loads.FullLoads`` used for the row's loads)."""
-        states = self.run.clamp.carrier_states
-        return np.array([x for f in self.run.scene.dynamic_frames
-                         for x in states.get(f, (np.nan,) * 3)], dtype=float)
+        """The dynamic frames' state columns at the row's time (the records
+        ``loads.FullLoads`` made for the row's loads)."""
+        from flexdyn.kinematics.carrier import record_row
+
+        records = self.run.clamp.carrier_records
+        return np.concatenate([record_row(records[c.frame]) for c in self.run.carriers]
+                              + [np.zeros(0)])
 
     def _write_fields(self, t: float) -> None:
         """A field step at t of every panel still running."""

@@ -34,6 +34,7 @@ from flexdyn.fem.dynamic_problem import motion_at, newmark_update
 from flexdyn.fem.newton import NewtonFailure
 from flexdyn.kinematics import loads
 from flexdyn.kinematics.carrier import CarrierGroup
+from flexdyn.kinematics.carrier_equations import coordinates
 
 
 class LoadFunctional:
@@ -76,28 +77,29 @@ class LoadFunctional:
 
 
 class CarrierStepper:
-    """Fixed steps of a torque-driven hinge and the full-order panels it carries (module
-    docstring). ``state`` is the hinge's (theta, theta_dot, a) of generalized-alpha."""
+    """Fixed steps of a dynamic frame and the full-order panels it carries (module
+    docstring). ``state`` is the frame's coordinates (d, v, a) of generalized-alpha."""
 
     def __init__(self, scene, group: CarrierGroup, steppers: dict, coeffs):
         self.scene, self.group, self.coeffs = scene, group, coeffs
         self.frame = group.frame
-        self.hinge = scene.frames[group.frame].hinge
+        self.coord = coordinates(scene, group.frame)
+        self.k = self.coord.size
         self.steppers = {p: steppers[p] for p in group.panels}
         self.loads = {p: LoadFunctional(st) for p, st in self.steppers.items()}
-        self.state = np.array([self.hinge.theta0, self.hinge.theta_dot0, 0.0])
+        d0, v0 = self.coord.initial()
+        self.state = [d0, v0, np.zeros(self.k)]
         self.settings = next(iter(self.steppers.values())).settings
         self.schur, self._dt = None, None   # the bordered Jacobian's pieces and its step
+        self.reactions: dict = {}
 
-    # --- the hinge's share ---------------------------------------------------------------
-
-    def _states(self, theta, rate, acc) -> dict:
-        return {self.frame: (np.array([theta]), np.array([rate]), np.array([acc]))}
+    # --- the frame's equations -------------------------------------------------------------
 
     def _set_motion(self, t: float, states: dict, dt: float | None) -> None:
-        """Every panel's motion constants at time t for the hinge's state, and their
-        torque weights."""
+        """Every panel's motion constants at time t for the frame's state, and the weights
+        of its loads in the frame's equations (-E^T T_p)."""
         kin = loads.LoadKinematics.create(self.scene, np.array([t]), states=states)
+        self._weights = {}
         for name, st in self.steppers.items():
             panel = self.scene.panels[name]
             m = motion_at(self.scene, panel, t, states)[0]
@@ -105,99 +107,121 @@ class CarrierStepper:
                 st.problem.set_motion(m)
             else:
                 st.problem.set_step(m, dt)
-            self.loads[name].set_weights(loads.torque_weights(self.scene, kin, self.frame, panel))
+            self._weights[name] = -self.coord.E.T @ loads.load_transport(self.scene, kin,
+                                                                         self.frame, panel)
         self._kin = kin
 
-    def _g(self, t: float, states: dict, at_state: bool = False) -> float:
-        """The hinge's equation's residual at the current motion (:meth:`_set_motion`)."""
-        rigid = loads.drive_torques(self.scene, self._kin, {})[self.frame][0]
-        theta, rate = states[self.frame][0][0], states[self.frame][1][0]
-        tau = float(self.hinge.torque.partials(t, theta, rate)[0])
-        if not math.isfinite(tau):
-            raise NewtonFailure(f"the torque of hinge {self.frame} is not finite (NaN or Inf) "
-                                f"at theta = {theta:.6g} rad")
-        return sum(f.value(at_state) for f in self.loads.values()) + rigid - tau
+    def _g(self, t: float, x, v, at_state: bool = False) -> np.ndarray:
+        """The frame's equations' residual (k,) at the current motion (:meth:`_set_motion`)."""
+        rigid = -self.coord.E.T @ loads.frame_loads(self.scene, self._kin, {})[self.frame][0]
+        try:
+            applied = self.coord.applied(t, x, v)[0]
+        except FloatingPointError as exc:
+            raise NewtonFailure(str(exc)) from None
+        g = rigid - applied
+        for name, f in self.loads.items():
+            for i, w in enumerate(self._weights[name]):
+                f.set_weights(w)
+                g[i] += f.value(at_state)
+        return g
+
+    def _gradients(self) -> dict:
+        """dg/du_m (k PETSc vectors per panel) at the current motion."""
+        out = {}
+        for name, f in self.loads.items():
+            out[name] = []
+            for w in self._weights[name]:
+                f.set_weights(w)
+                out[name].append(f.gradient().copy())
+        return out
 
     # --- the start ------------------------------------------------------------------------
 
+    def _start_residual(self, z) -> np.ndarray:
+        d, v, _ = self.state
+        states = self.coord.states(d, v, z)
+        self._set_motion(0.0, states, None)
+        for st in self.steppers.values():
+            st.initial_acceleration(motion_at(self.scene, st.panel, 0.0, states)[0])
+        self._set_motion(0.0, states, None)
+        return self._g(0.0, d, v, at_state=True)
+
     def initial_acceleration(self) -> None:
         """Consistent accelerations at t = 0 (u = v = 0): each panel's M a = -R(z) and the
-        hinge's equation, affine in z = theta_ddot(0): solved from two trial values."""
-        th, thd, _ = self.state
-        values = []
-        for z in (0.0, 1.0):
-            states = self._states(th, thd, z)
-            self._set_motion(0.0, states, None)
-            for name, st in self.steppers.items():
-                st.initial_acceleration(motion_at(self.scene, st.panel, 0.0, states)[0])
-            self._set_motion(0.0, states, None)
-            values.append(self._g(0.0, states, at_state=True))
-        z = -values[0] / (values[1] - values[0])
-        states = self._states(th, thd, z)
-        for name, st in self.steppers.items():
-            st.initial_acceleration(motion_at(self.scene, st.panel, 0.0, states)[0])
+        frame's equations, affine in its accelerations z: solved from k + 1 trial values."""
+        z = _affine_root(self._start_residual, self.k)
+        self._start_residual(z)
         self.state[2] = z
 
     # --- a step ---------------------------------------------------------------------------
 
-    def _hinge_at(self, z: float, dt: float) -> tuple:
-        """(theta, theta_dot) at t_{n+1} and the states at t_{n+1-alpha_f} for z."""
+    def _at(self, z, dt: float) -> tuple:
+        """(d1, v1) at t_{n+1} and the mid-step (d, v, a) for the accelerations z."""
         c = self.coeffs
-        th, thd, a = self.state
-        th1 = th + dt * thd + dt * dt * ((0.5 - c.beta) * a + c.beta * z)
-        thd1 = thd + dt * ((1 - c.gamma) * a + c.gamma * z)
-        mid = ((1 - c.alpha_f) * th1 + c.alpha_f * th, (1 - c.alpha_f) * thd1 + c.alpha_f * thd,
+        d, v, a = self.state
+        d1 = d + dt * v + dt * dt * ((0.5 - c.beta) * a + c.beta * z)
+        v1 = v + dt * ((1 - c.gamma) * a + c.gamma * z)
+        mid = ((1 - c.alpha_f) * d1 + c.alpha_f * d, (1 - c.alpha_f) * v1 + c.alpha_f * v,
                (1 - c.alpha_m) * z + c.alpha_m * a)
-        return th1, thd1, self._states(*mid)
+        return d1, v1, mid
 
-    def _evaluate(self, t_m: float, z: float, dt: float) -> tuple:
-        """Residuals (copies) of every panel and the hinge's g at z."""
-        states = self._hinge_at(z, dt)[2]
-        self._set_motion(t_m, states, dt)
+    def _evaluate(self, t_m: float, z, dt: float) -> tuple:
+        """Residuals (copies) of every panel and the frame's g at z."""
+        mid = self._at(z, dt)[2]
+        self._set_motion(t_m, self.coord.states(*mid), dt)
         R = {n: st.problem.residual().copy() for n, st in self.steppers.items()}
-        return R, self._g(t_m, states)
+        return R, self._g(t_m, mid[0], mid[1])
 
-    def _border(self, t_m: float, z: float, dt: float, R: dict, g: float) -> None:
+    def _border(self, t_m: float, z, dt: float, R: dict, g) -> None:
         """Factorize each panel's Jacobian and form the Schur complement's pieces at z."""
         for st in self.steppers.values():
             st.newton.factorize(np.zeros(9), dt)
-        c = {n: f.gradient().copy() for n, f in self.loads.items()}
-        dz = 1e-6 * max(1.0, abs(z))
-        Rp, gp = self._evaluate(t_m, z + dz, dt)
-        x2, schur = {}, (gp - g) / dz
-        for n, st in self.steppers.items():
-            b = Rp[n]
-            b.axpy(-1.0, R[n])
-            b.scale(1.0 / dz)
-            x2[n] = b.duplicate()
-            st.newton.ksp.solve(b, x2[n])
-            schur -= c[n].dot(x2[n])
+        c = self._gradients()
+        S = np.empty((self.k, self.k))
+        x2 = {n: [] for n in self.steppers}
+        for j in range(self.k):
+            dz = 1e-6 * max(1.0, abs(z[j]))
+            zp = z.copy()
+            zp[j] += dz
+            Rp, gp = self._evaluate(t_m, zp, dt)
+            S[:, j] = (gp - g) / dz
+            for n, st in self.steppers.items():
+                b = Rp[n]
+                b.axpy(-1.0, R[n])
+                b.scale(1.0 / dz)
+                x = b.duplicate()
+                st.newton.ksp.solve(b, x)
+                x2[n].append(x)
+                for i in range(self.k):
+                    S[i, j] -= c[n][i].dot(x)
         self._evaluate(t_m, z, dt)          # back to the motion of z
-        self.schur, self._dt = (c, x2, schur), dt
+        self.schur, self._dt = (c, x2, S), dt
 
     def step(self, t: float, dt: float) -> None:
-        """Advance every panel and the hinge from t to t + dt; NewtonFailure if it fails."""
+        """Advance every panel and the frame from t to t + dt; NewtonFailure if it fails."""
         s = self.settings
         t_m = t + (1 - self.coeffs.alpha_f) * dt
         for st in self.steppers.values():
             st.problem.predict(dt)
-        z = self.state[2]
+        z = self.state[2].copy()
         refresh, previous, on_this = self.schur is None or self._dt != dt, None, 0
         for _ in range(s.max_iterations):
             R, g = self._evaluate(t_m, z, dt)
             if refresh:
                 self._border(t_m, z, dt, R, g)
                 refresh, previous, on_this = False, None, 0
-            c, x2, schur = self.schur
-            x1 = {}
+            c, x2, S = self.schur
+            x1, rhs = {}, -g.copy()
             for n, st in self.steppers.items():
                 R[n].scale(-1.0)
                 x1[n] = R[n].duplicate()
                 st.newton.ksp.solve(R[n], x1[n])
-            dz = -(g + sum(c[n].dot(x1[n]) for n in x1)) / schur
+                rhs -= np.array([ci.dot(x1[n]) for ci in c[n]])
+            dz = np.linalg.solve(S, rhs)
             converged, worst = True, 0.0
             for n, st in self.steppers.items():
-                x1[n].axpy(-dz, x2[n])
+                for j in range(self.k):
+                    x1[n].axpy(-dz[j], x2[n][j])
                 x = st.problem.unknown()
                 x.axpy(1.0, x1[n])
                 st.problem.update_ghosts()
@@ -210,10 +234,10 @@ class CarrierStepper:
             on_this += 1
             for st in self.steppers.values():
                 st.stats.iterations += 1
-            if not math.isfinite(z):
-                raise NewtonFailure("non-finite hinge acceleration")
-            if converged and abs(dz) * self.coeffs.beta * dt * dt <= s.rtol * max(
-                    abs(self.state[0]), 1.0):
+            if not np.isfinite(z).all():
+                raise NewtonFailure("non-finite accelerations of the carrier")
+            size = np.abs(dz).max() * self.coeffs.beta * dt * dt
+            if converged and size <= s.rtol * max(np.abs(self.state[0]).max(), 1.0):
                 self._commit(z, dt)
                 return
             refresh = ((previous is not None and worst > s.refactor_ratio * previous)
@@ -221,12 +245,13 @@ class CarrierStepper:
             previous = worst
         raise NewtonFailure(f"{s.max_iterations} iterations of the bordered system")
 
-    def _commit(self, z: float, dt: float) -> None:
-        th1, thd1, _ = self._hinge_at(z, dt)
+    def _commit(self, z, dt: float) -> None:
+        d1, v1, _ = self._at(z, dt)
         for st in self.steppers.values():
             st.problem.commit(st.problem.trial(dt))
             st.stats.accepted(dt)
-        self.state[:] = th1, thd1, z
+        self.coord.accept(d1)
+        self.state = [d1, v1, z]
 
     def advance(self, t: float, dt: float) -> None:
         """:meth:`step`, its failure a NumericalError naming the panels, time and cause."""
@@ -234,29 +259,36 @@ class CarrierStepper:
             self.step(t, dt)
         except NewtonFailure as exc:
             raise NumericalError(", ".join(self.group.panels), t,
-                                 f"{exc} (the panels coupled through hinge {self.frame})") \
+                                 f"{exc} (the panels coupled through frame {self.frame})") \
                 from None
 
     # --- outputs --------------------------------------------------------------------------
 
-    def consistent_state(self, t: float) -> tuple[float, float, float]:
-        """(theta, theta_dot, theta_ddot) at t with theta_ddot from the hinge's equation at
-        the panels' u, v and the accelerations (W) gives them (``loads.ClampReaction``)."""
-        th, thd, _ = self.state
-        values = []
-        for z in (0.0, 1.0):
-            values.append(self._required(t, self._states(th, thd, z)))
-        tau = float(self.hinge.torque.partials(t, th, thd)[0])
-        z = (tau - values[0]) / (values[1] - values[0])
-        return th, thd, z
+    def attach_reactions(self, reactions: dict) -> None:
+        """The panels' ``loads.ClampReaction`` (for :meth:`output`)."""
+        self.reactions = {n: reactions[n] for n in self.steppers}
 
-    def _required(self, t: float, states: dict) -> float:
-        """The drive torque the panels' reactions need at t for the hinge's state."""
+    def _required(self, t: float, z) -> np.ndarray:
+        """The frame's equations at t with the panels' reactions for the accelerations z."""
+        d, v, _ = self.state
+        states = self.coord.states(d, v, z)
         kin = loads.LoadKinematics.create(self.scene, np.array([t]), True, states)
         y = {n: loads.panel_to_frame(self.scene.panels[n], self.reactions[n].loads(
             kin.panels[n][0])[None, :]) for n in self.steppers}
-        return float(loads.drive_torques(self.scene, kin, y)[self.frame][0])
+        total = loads.frame_loads(self.scene, kin, y)[self.frame][0]
+        return -self.coord.E.T @ total - self.coord.applied(t, d, v)[0]
 
-    def attach_reactions(self, reactions: dict) -> None:
-        """The panels' ``loads.ClampReaction`` (for :meth:`consistent_state`)."""
-        self.reactions = {n: reactions[n] for n in self.steppers}
+    def output(self, t: float) -> tuple:
+        """(states for ``motion.frame_motion``, the record of ``carrier_equations``) at t,
+        with the accelerations from the frame's equations at the panels' u, v and the
+        accelerations (W) gives them (``loads.ClampReaction``)."""
+        d, v, _ = self.state
+        z = _affine_root(lambda z: self._required(t, z), self.k)
+        return self.coord.states(d, v, z), self.coord.record(t, d, v, z)
+
+
+def _affine_root(f, k: int) -> np.ndarray:
+    """z with f(z) = 0 for f affine in z (k,): from f(0) and f(e_j)."""
+    f0 = f(np.zeros(k))
+    A = np.column_stack([f(np.eye(k)[j]) - f0 for j in range(k)])
+    return np.linalg.solve(A, -f0)

@@ -42,6 +42,14 @@ class ImplicitSystem(Protocol):
         """(R_a, R_v, R_d), each (N, N)."""
         ...
 
+    def accept(self, d: np.ndarray) -> None:
+        """An accepted step ended at d."""
+        ...
+
+    def record(self, t: float, d: np.ndarray, v: np.ndarray, a: np.ndarray):
+        """What the caller keeps of an output row besides d, v, a."""
+        ...
+
 
 class StepFailure(Exception):
     """Newton did not converge (or left the finite numbers) on a step: ``t``, ``cause``."""
@@ -116,11 +124,14 @@ class Stepper:
 
 @dataclass
 class CoupledTrajectory:
-    """Outputs (on the output grid) and statistics of :func:`integrate_coupled`."""
+    """Outputs (on the output grid: d, v and the consistent accelerations a, the system's
+    ``record`` of each) and statistics of :func:`integrate_coupled`."""
 
     t: np.ndarray
     d: np.ndarray
     v: np.ndarray
+    a: np.ndarray
+    records: list
     completed: bool
     failure: StepFailure | None
     stats: dict
@@ -136,25 +147,63 @@ def _step_ratio(system, coef, h, a, a1, d1, peaks, rtol, atol, span) -> float:
     return max(ratios)
 
 
+class _Outputs:
+    """The output rows: Hermite interpolants of a step's ends, with the consistent
+    accelerations and the system's record taken at once (the system's state, e.g. a free
+    body's attitude reference, is that of the step)."""
+
+    def __init__(self, system, times: np.ndarray):
+        self.system, self.times, self.k = system, times, 0
+        self.t, self.d, self.v, self.a, self.records = [], [], [], [], []
+
+    @property
+    def done(self) -> bool:
+        return self.k >= len(self.times)
+
+    def add(self, t: float, d, v, a_guess) -> None:
+        a = consistent_acceleration(self.system, t, d, v, a_guess)
+        self.t.append(t), self.d.append(d), self.v.append(v), self.a.append(a)
+        self.records.append(self.system.record(t, d, v, a))
+        self.k += 1
+
+    def within(self, t: float, h: float, ends: tuple) -> None:
+        """Every output time in (t, t + h] from the step's ends (d, v, a, d1, v1, a1)."""
+        d = ends[0]
+        while not self.done and self.times[self.k] <= t + h * (1 + 1e-12):
+            s = min((self.times[self.k] - t) / h, 1.0)
+            od, ov, oa = np.empty_like(d), np.empty_like(d), np.empty_like(d)
+            hermite_into(s, h, *ends, od, ov, oa)
+            self.add(float(self.times[self.k]), od, ov, oa)
+
+    def trajectory(self, failure, stats) -> CoupledTrajectory:
+        n = self.system.size
+        arr = (lambda x: np.array(x) if x else np.zeros((0, n)))
+        return CoupledTrajectory(np.array(self.t), arr(self.d), arr(self.v), arr(self.a),
+                                 self.records, failure is None, failure, stats)
+
+
 def integrate_coupled(system: ImplicitSystem, t_end: float, dt: float, d0, v0, *,
                       rho_inf: float, output_every: int, rtol: float | None = None,
                       atol: list | None = None) -> CoupledTrajectory:
     """Steps from t = 0 to t_end: fixed steps dt, or error-controlled ones (``rtol``; dt then
-    sets the first step and the output grid, every ``output_every`` steps of dt)."""
+    sets the first step and the output grid, every ``output_every`` steps of dt). After each
+    accepted step (and its outputs) ``system.accept(d)`` moves what the system carries from
+    step to step."""
     coef = GeneralizedAlpha.from_rho_inf(rho_inf)
     stepper = Stepper(system, coef)
     n_steps = step_count(t_end, dt)
     h_grid = t_end / n_steps
-    out_times = np.unique(np.append(np.arange(0, n_steps + 1, output_every), n_steps)) * h_grid
+    out = _Outputs(system, np.unique(np.append(np.arange(0, n_steps + 1, output_every),
+                                               n_steps)) * h_grid)
     d, v = np.asarray(d0, float).copy(), np.asarray(v0, float).copy()
-    T, D, V = [0.0], [d.copy()], [v.copy()]
     stats = {"steps": 0, "rejected_steps": 0, "smallest_step": math.inf, "largest_step": 0.0}
     peaks = [0.0] * len(system.blocks)
     atol = atol or [0.0] * len(system.blocks)
-    t, h, r_prev, k_out = 0.0, h_grid, 1.0, 1
+    t, h, r_prev, failure = 0.0, h_grid, 1.0, None
     try:
-        a = consistent_acceleration(system, 0.0, d, v)
-        while k_out < len(out_times):
+        out.add(0.0, d, v, None)
+        a = out.a[0].copy()
+        while not out.done:
             h = h_grid if rtol is None else min(h, t_end - t)
             d1, v1, a1 = stepper.step(t, h, d, v, a)
             if rtol is not None:
@@ -163,12 +212,8 @@ def integrate_coupled(system: ImplicitSystem, t_end: float, dt: float, d0, v0, *
                     stats["rejected_steps"] += 1
                     h *= retry_factor(r)
                     continue
-            while k_out < len(out_times) and out_times[k_out] <= t + h * (1 + 1e-12):
-                s = (out_times[k_out] - t) / h
-                od, ov, oa = np.empty_like(d), np.empty_like(d), np.empty_like(d)
-                hermite_into(min(s, 1.0), h, d, v, a, d1, v1, a1, od, ov, oa)
-                T.append(out_times[k_out]), D.append(od), V.append(ov)
-                k_out += 1
+            out.within(t, h, (d, v, a, d1, v1, a1))
+            system.accept(d1)
             stats["steps"] += 1
             stats["smallest_step"] = min(stats["smallest_step"], h)
             stats["largest_step"] = max(stats["largest_step"], h)
@@ -176,9 +221,7 @@ def integrate_coupled(system: ImplicitSystem, t_end: float, dt: float, d0, v0, *
             if rtol is not None:
                 h *= next_factor(max(r, 1e-10), r_prev, GROWTH)
                 r_prev = max(r, 1e-10)
-        failure = None
     except StepFailure as exc:
         failure = exc
     stats.update(newton_iterations=stepper.iterations, jacobians=stepper.factorizations)
-    return CoupledTrajectory(np.array(T), np.array(D), np.array(V), failure is None, failure,
-                             stats)
+    return out.trajectory(failure, stats)
