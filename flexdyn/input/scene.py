@@ -102,6 +102,7 @@ class Frame:
     center: np.ndarray = field(default_factory=_zeros(3))
     inertia: np.ndarray = field(default_factory=_zeros(3, 3))
     free: FreeBody | None = None
+    recorded: object = None   # a free body's motion as a run recorded it (kinematics.carrier)
 
     @property
     def is_rigid_body(self) -> bool:

@@ -180,11 +180,46 @@ def _replayed_frame(frame, rec: Recorded):
         hinge = dataclasses.replace(frame.hinge, angle=RecordedAngle(rec.t, *rec.values.T),
                                     rate=None, torque=None)
         return dataclasses.replace(frame, hinge=hinge)
-    omega = tuple(RecordedAngle(rec.t, rec.column(f"omega{k}"), rec.column(f"alpha{k}"))
-                  for k in (1, 2, 3))
-    velocity = tuple(RecordedAngle(rec.t, rec.column(f"v{k}"), rec.column(f"vdot{k}"))
-                     for k in (1, 2, 3))
-    return dataclasses.replace(frame, free=None, omega=omega, velocity=velocity)
+    return dataclasses.replace(frame, free=None, recorded=RecordedPose(rec))
+
+
+class RecordedPose:
+    """A free body's recorded motion at any time: omega and V by cubic Hermite interpolation
+    of their samples and rates, the attitude by normalized linear interpolation of the
+    recorded quaternions and the position linearly (both exact at the samples, where the
+    reports read them)."""
+
+    def __init__(self, rec: Recorded):
+        self.rec = rec
+        self.omega = [RecordedAngle(rec.t, rec.column(f"omega{k}"), rec.column(f"alpha{k}"))
+                      for k in (1, 2, 3)]
+        self.velocity = [RecordedAngle(rec.t, rec.column(f"v{k}"), rec.column(f"vdot{k}"))
+                         for k in (1, 2, 3)]
+
+    def state(self, t: np.ndarray):
+        from flexdyn.kinematics.motion import FreeState
+
+        t = np.asarray(t, float)
+        w = [e.derivatives(t) for e in self.omega]
+        v = [e.derivatives(t) for e in self.velocity]
+        q = np.column_stack([np.interp(t, self.rec.t, self.rec.column(f"q{k}"))
+                             for k in range(4)])
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        x = np.column_stack([np.interp(t, self.rec.t, self.rec.column(f"x{k}"))
+                             for k in (1, 2, 3)])
+        return FreeState(rotation_of(q), x, np.column_stack([d[0] for d in w]),
+                         np.column_stack([d[1] for d in w]), np.column_stack([d[0] for d in v]),
+                         np.column_stack([d[1] for d in v]))
+
+
+def rotation_of(q: np.ndarray) -> np.ndarray:
+    """(nt, 3, 3) rotation matrices of unit quaternions (nt, 4) (scalar first)."""
+    w, x, y, z = np.asarray(q, float).T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)],
+        axis=1)
 
 
 def recorded_scene(scene: Scene, recorded: dict) -> Scene:

@@ -208,6 +208,8 @@ def _root_motion(frame: Frame, t: np.ndarray, gravity: np.ndarray,
     g = np.broadcast_to(np.asarray(gravity, dtype=float), (nt, 3))
     if isinstance(angles, FreeState):
         return _free_motion(t, angles, g)
+    if frame.recorded is not None:                 # a free body replayed as it was run
+        return _free_motion(t, frame.recorded.state(t), g)
     if frame.omega is not None:
         omega, alpha = _body_rates(frame.omega, t)
         vel, acc = _body_rates(frame.velocity, t)
