@@ -37,7 +37,11 @@ def example(name: str) -> dict:
                        "mass": 20.0, "center": [0.0, 0.0, 0.0],
                        "inertia": [[0.2, 0.0, 0.0], [0.0, 0.2, 0.0], [0.0, 0.0, 0.4]]},
         "frames.hub.hinge": {"axis": [0.0, 0.0, 1.0], "rate": "spinup(3, 2)",
-                             "angle": (None, "0.5*t**2")},
+                             "angle": (None, "0.5*t**2"),
+                             "torque": (None, "-40*(theta - ramp(0.5, 2)) - 30*theta_dot")},
+        "frames.hub.free": (None, {"omega0": [0.0, 0.0, 0.1], "velocity0": [0.0, 0.0, 0.0],
+                                   "torque": ["0", "0", "where(t < 1, 0.5, 0)"],
+                                   "force": [0, 0, 0]}),
         "panels.blade": {"frame": "hub", "origin": [0.2, 0.0, 0.0], "rotation": on_edge,
                          "length": 1.0, "width": 0.1, "thickness": 0.005,
                          "material": "aluminium", "n_modes": 6,
@@ -53,6 +57,8 @@ ALTERNATIVES = {
     ("panels.blade", "geometry"): "a panel drawn in gmsh instead of the box: uncomment geometry "
     "and clamp, delete length and width, keep the monitors in the drawing (README, \"Panels "
     "drawn in gmsh\")",
+    ("frames.hub.hinge", "torque"): "a hinge driven by a torque instead (its angle follows "
+    "from the dynamics: delete rate; README, \"A carrier that answers back\")",
     ("panels.blade.mesh", "size"): "a drawn panel's mesh: size instead of nx, ny and grading "
     "(check and converge refine it by halving size; compare --meshes size=S1,S2 sets it)",
 }
@@ -106,6 +112,9 @@ def _subtable_lines(key: Key, path: str, examples: dict) -> list[str]:
     lines = [f"# --- {key.name}: {_key_comment(key)}"]
     if key.kind == "points":
         return lines + [f"[{here}]"] + [f"{k} = {_toml(v)}" for k, v in examples[here].items()]
+    if key.kind == "table" and isinstance(examples[here], tuple):   # an alternative form:
+        inner = _table_lines(key.table, here, {**examples, here: examples[here][1]})
+        return lines + [line if line.startswith("#") else f"# {line}" for line in inner]
     if key.kind == "table":
         return lines + _table_lines(key.table, here, examples)
     names = [p for p in examples if p.startswith(here + ".") and p.count(".") == here.count(".") + 1]

@@ -17,7 +17,8 @@ from flexdyn import models as registry
 from flexdyn import output
 from flexdyn.models.driver import RunOptions
 from flexdyn.errors import InputError
-from flexdyn.kinematics.loads import UNITS, column_quantity
+from flexdyn.kinematics.loads import (CARRIER_QUANTITIES, LOAD_QUANTITIES, UNITS,
+                                      column_quantity)
 from flexdyn.fem.mesh import mesh_text
 from flexdyn.input.scene import Scene
 from flexdyn.reports.scores import (AXIAL, kind, main_component_error, represents_kind,
@@ -61,8 +62,9 @@ def history_errors(columns: list[str], data: np.ndarray, ref_columns: list[str],
     # a component ~1000x smaller than its monitor's largest, or ~1e4x smaller than the
     # scene's largest response, is round-off or a second-order effect: its relative error
     # is reported but not called the worst (loads compared with loads of the same unit)
-    def group(name):
-        return name.rsplit(".", 1)[0], UNITS[column_quantity(name)]
+    def group(name):       # a dynamic frame's quantities each alone (a body's travel in m
+        q = column_quantity(name)                  # is not a panel's deflection)
+        return name.rsplit(".", 1)[0], q if q in CARRIER_QUANTITIES else UNITS[q]
 
     mark_significant(out, group)
     return out
@@ -353,9 +355,9 @@ def load_error_lines(report: dict) -> list[str]:
     """Markdown table of the clamp-load and drive-torque errors (FORMULATION.md section 7):
     per quantity, the worst relative L2 over the significant columns and the worst peak
     error, in the quantity's unit."""
-    kinds = [q for q in UNITS if q != "displacement"]
+    kinds = list(LOAD_QUANTITIES)
     if not any(column_quantity(k) in kinds for e in report["entries"] for k in e["errors"]):
-        return []
+        return carrier_error_lines(report)
     lines = ["", "Loads on the frames (relative L2 over the history / peak error):", "",
              "| model | modes | " + " | ".join(f"{q} ({UNITS[q]})" for q in kinds) + " |",
              "|---|---|" + "---|" * len(kinds)]
@@ -368,4 +370,28 @@ def load_error_lines(report: dict) -> list[str]:
             cells.append("unstable" if not e["stable"] else "-" if not errs else
                          f"{worst} / {max(v['peak'] for v in errs):.3g}")
         lines.append(f"| {e['model']} | {e['n_modes']}{knob_text(e)} | " + " | ".join(cells) + " |")
+    return lines + carrier_error_lines(report)
+
+
+def carrier_error_lines(report: dict) -> list[str]:
+    """Markdown table of the dynamic frames' motion and the system's angular momentum
+    against the reference (FORMULATION.md section 10): per column, relative L2 / peak error
+    in its unit."""
+    names = list(dict.fromkeys(k for e in report["entries"] for k in e["errors"]
+                               if column_quantity(k) in CARRIER_QUANTITIES))
+    if not names:
+        return []
+    units = [UNITS[column_quantity(n)] for n in names]
+    lines = ["", "The carrier's motion (relative L2 over the history / peak error):", "",
+             "| model | modes | " + " | ".join(f"{n} ({u})" for n, u in zip(names, units))
+             + " |", "|---|---|" + "---|" * len(names)]
+    for e in report["entries"]:
+        cells = []
+        for n in names:
+            v = e["errors"].get(n)
+            cells.append("unstable" if not e["stable"] else "-" if v is None else
+                         f"{'-' if v['rel_l2'] is None else format(v['rel_l2'], '.3g')} / "
+                         f"{v['peak']:.3g}")
+        lines.append(f"| {e['model']} | {e['n_modes']}{knob_text(e)} | " + " | ".join(cells)
+                     + " |")
     return lines

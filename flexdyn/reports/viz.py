@@ -79,7 +79,46 @@ def plot_histories(columns: list[str], data: np.ndarray, directory: Path, title:
     if any(column_quantity(c) != "displacement" for c in columns):  # issue 12
         name = "loads.png" if "loads" not in _by_panel(columns) else "loads.frames.png"
         written.append(plot_loads(columns, data, directory / name, title, overlays))
+    if _carrier_axes(columns):
+        written.append(plot_carrier(columns, data, directory / "carrier.png", title, overlays))
     return written
+
+
+def _carrier_axes(columns: list[str]) -> list[tuple[str, list[str]]]:
+    """(label, columns) per subplot of ``plot_carrier``: each dynamic frame's quantities
+    (angle, rate, ...; a free body's attitude quaternion and position left out), then the
+    system's angular momentum."""
+    from flexdyn.kinematics.loads import CARRIER_QUANTITIES, UNITS, column_quantity
+
+    groups: dict = {}
+    for c in columns:
+        q = column_quantity(c)
+        if q in CARRIER_QUANTITIES and q not in ("attitude", "position"):
+            groups.setdefault((c.split(".")[0], q), []).append(c)
+    return [(f"{frame}: {q} ({UNITS[q]})", names) for (frame, q), names in groups.items()]
+
+
+def plot_carrier(columns: list[str], data: np.ndarray, path: Path, title: str = "",
+                 overlays: dict | None = None) -> Path:
+    """The dynamic frames' motion and the system's angular momentum against time
+    (FORMULATION.md section 10); ``overlays`` as in :func:`plot_histories`."""
+    plt = _pyplot()
+    spec = _carrier_axes(columns)
+    fig, axes = plt.subplots(len(spec), 1, figsize=(7, 1.9 * len(spec) + 0.6), sharex=True,
+                             squeeze=False)
+    for ax, (label, names) in zip(axes[:, 0], spec):
+        for i, name in enumerate(names):
+            ax.plot(data[:, 0], data[:, columns.index(name) + 1], lw=1.2, color=f"C{i}",
+                    label=name.split(".")[-1])
+            for olabel, (ocols, odata) in (overlays or {}).items():
+                if name in ocols:
+                    ax.plot(odata[:, 0], odata[:, ocols.index(name) + 1], "--", lw=1,
+                            color=f"C{i}", alpha=0.7, label=f"{name.split('.')[-1]} ({olabel})")
+        ax.set_ylabel(label, fontsize=8)
+        ax.legend(loc="best", ncol=3, fontsize=7)
+    axes[-1, 0].set_xlabel("t (s)")
+    fig.suptitle(f"{title} - the carrier" if title else "the carrier")
+    return save_figure(fig, path)
 
 
 def _load_axes(columns: list[str]) -> list[tuple[str, list[str]]]:
