@@ -2,7 +2,8 @@
 torque pulse, then free, undamped, rho_inf = 1, its flexible beam vibrating and exchanging
 momentum with it. The angular momentum about the hinge axis (``system.H3``, computed from
 the panels' and bodies' momenta, not from the torque) must equal the pulse's impulse
-int tau dt and stay constant afterwards, in both modal models and at two steps."""
+int tau dt and stay constant afterwards, in both modal models and at two steps; the energy
+(kinetic, from the same operators, plus the strain energy) to the models' order in q."""
 
 from __future__ import annotations
 
@@ -66,6 +67,12 @@ def test_momentum_after_pulse(model, tmp_path):
         np.testing.assert_allclose(H3, IMPULSE, rtol=1e-6)
         record = result.summary["angular_momentum"]
         assert record["max_relative_change"] < 1e-6
+        # the energy too (undamped, rho_inf = 1), to the order of the models in q: their
+        # carrier's equations are first order in q, their inertia second, so the energy
+        # changes by ~ (deflection / length)^2 of itself (8e-4 at 2.7 % of the length,
+        # 8e-6 at a tenth of the pulse)
+        tip = np.abs(data[:, 1 + cols.index("beam.tip.u3")]).max() / 0.8
+        assert result.summary["energy"]["max_relative_change"] < 2 * tip ** 2
         assert t[record["from_row"]] == pytest.approx(T, abs=0.011)
         drifts.append(float(np.abs(H3 - H3[0]).max()) / IMPULSE)
     # the drift falls with the step (dt^2) or is at round-off already

@@ -124,6 +124,9 @@ def test_tumble_conserves_angular_momentum(model, tmp_path):
         record = result.summary["angular_momentum"]
         assert t[record["from_row"]] == pytest.approx(0.1, abs=0.011)
         drifts.append(record["max_relative_change"])
+        # the energy to the models' order in q (their inertia is second order in q, their
+        # carrier's equations first: 1.6e-8 measured)
+        assert result.summary["energy"]["max_relative_change"] < 1e-7
         pulse = t <= 0.1 + 1e-9
         R = rotations(result, "bus")[pulse]
         impulse = np.trapz(R[:, :, 0] * 2.0, t[pulse], axis=0)      # T = (2, 0, 0) body

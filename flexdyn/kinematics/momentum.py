@@ -1,6 +1,7 @@
-"""The system's total angular momentum (FORMULATION.md section 10, checks), about the ground
-origin in ground components: H = sum_p H_p + sum_f (R J_c omega + m r_c x v_c) over the panels
-and the frames' rigid bodies.
+"""The system's total angular momentum and energy (FORMULATION.md section 10, checks): H about
+the ground origin in ground components, H = sum_p H_p + sum_f (R J_c omega + m r_c x v_c) over
+the panels and the frames' rigid bodies, and E = T + V, the kinetic energy, the panels' strain
+energy (each model's own: ``PanelTrajectory.strain_energy``) and the potential of gravity.
 
 A panel's, to first order in its coordinates (the order of the models linear in q, whose
 equations conserve exactly this), from the reduced clamp-load operators (``modal_operators``:
@@ -20,9 +21,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexdyn.kinematics.motion import cross, frame_motion, panel_motion
+from flexdyn.kinematics.motion import MotionScalars, cross, frame_motion, panel_motion
 
-COLUMNS = ("system.H1", "system.H2", "system.H3")
+COLUMNS = ("system.H1", "system.H2", "system.H3", "system.energy")
 
 
 def rigid_properties(red) -> tuple[float, np.ndarray, np.ndarray]:
@@ -49,6 +50,41 @@ def panel_momentum(red, motion, q: np.ndarray, q_dot: np.ndarray) -> np.ndarray:
                                                       np.einsum("tij,tj->ti", R, P))
 
 
+def panel_energy(red, motion, q: np.ndarray, q_dot: np.ndarray, gravity) -> np.ndarray:
+    """(nt,) the panel's kinetic energy and gravity's potential, to second order in q (the
+    order of the models' inertia: Phi^T M Phi = I, the spin softening W_c and the gyroscopic
+    G_k of section 4 hold its quadratic terms):
+
+        T = 1/2 m |v|^2 + v . (w x S + S_q q') + 1/2 w . (J0 + J1(q)) w - 1/2 q^T K_w q
+            - w . A_M q' - 1/2 q^T G(w) q' + 1/2 |q'|^2,     V_g = -g . (m r_O + R S)
+    """
+    m, S0, J0 = rigid_properties(red)
+    A = red.load_qddot
+    w, v = motion.omega, motion.velocity
+    S = S0 + q @ (-A[:3]).T
+    J1w = -sum(w[:, k:k + 1] * (q @ red.load_q[3 + k, 3:].T) for k in range(3))
+    pairs = np.stack([w[:, i] * w[:, j] for i, j in MotionScalars.PAIRS], axis=1)
+    Kw_q = np.einsum("tp,pij,tj->ti", pairs, red.spin, q)
+    Gq_dot = np.einsum("tk,kij,tj->ti", w, red.gyroscopic, q_dot)
+    T = (0.5 * m * (v * v).sum(1) + (v * (cross(w, S) + q_dot @ (-A[:3]).T)).sum(1)
+         + 0.5 * (w * (w @ J0.T + J1w)).sum(1) - 0.5 * (q * Kw_q).sum(1)
+         - (w * (q_dot @ A[3:].T)).sum(1) - 0.5 * (q * Gq_dot).sum(1)
+         + 0.5 * (q_dot * q_dot).sum(1))
+    R = motion.rotation
+    first = m * motion.position + np.einsum("tij,tj->ti", R, S)
+    return T - first @ np.asarray(gravity, float)
+
+
+def frame_energy(frame, motion, gravity) -> np.ndarray:
+    """(nt,) a frame's rigid body's kinetic energy and gravity's potential."""
+    c = frame.center
+    v_c = motion.velocity + cross(motion.omega, c)
+    r_c = motion.position + np.einsum("tij,j->ti", motion.rotation, c)
+    return (0.5 * frame.mass * (v_c * v_c).sum(1)
+            + 0.5 * (motion.omega * (motion.omega @ frame.inertia.T)).sum(1)
+            - frame.mass * r_c @ np.asarray(gravity, float))
+
+
 def frame_momentum(frame, motion) -> np.ndarray:
     """(nt, 3) a frame's rigid body's angular momentum about the ground origin."""
     R, c = motion.rotation, frame.center
@@ -58,16 +94,20 @@ def frame_momentum(frame, motion) -> np.ndarray:
             + frame.mass * cross(r_c, np.einsum("tij,tj->ti", R, v_c)))
 
 
-def system_momentum(scene, t: np.ndarray, panels: dict) -> np.ndarray:
-    """(nt, 3) H of everything in the scene at the times t; ``panels``: name -> (red, q,
-    q_dot) on those times."""
-    H = np.zeros((len(t), 3))
-    for name, (red, q, q_dot) in panels.items():
-        H += panel_momentum(red, panel_motion(scene, scene.panels[name], t), q, q_dot)
+def system_invariants(scene, t: np.ndarray, panels: dict) -> np.ndarray:
+    """(nt, 4) H (3) and E of everything in the scene at the times t; ``panels``: name ->
+    (red, q, q_dot, strain energy) on those times."""
+    out = np.zeros((len(t), 4))
+    for name, (red, q, q_dot, strain) in panels.items():
+        m = panel_motion(scene, scene.panels[name], t)
+        out[:, :3] += panel_momentum(red, m, q, q_dot)
+        out[:, 3] += panel_energy(red, m, q, q_dot, scene.gravity) + strain
     for name, frame in scene.frames.items():
         if frame.is_rigid_body:
-            H += frame_momentum(frame, frame_motion(scene, name, t))
-    return H
+            m = frame_motion(scene, name, t)
+            out[:, :3] += frame_momentum(frame, m)
+            out[:, 3] += frame_energy(frame, m, scene.gravity)
+    return out
 
 
 def free_rows(torques: np.ndarray) -> np.ndarray:
@@ -79,14 +119,15 @@ def free_rows(torques: np.ndarray) -> np.ndarray:
     return np.arange(last, len(torques))
 
 
-def drift(H: np.ndarray, rows: np.ndarray) -> dict | None:
-    """summary.json's ``angular_momentum``: H at the first free row and the largest change
-    over the free rows relative to |H| there (None with fewer than two free rows)."""
+def drift(H: np.ndarray, rows: np.ndarray, key: str = "H0") -> dict | None:
+    """summary.json's ``angular_momentum`` (H (nt, 3)) or ``energy`` (E (nt, 1)): the value
+    at the first free row and the largest change over the free rows relative to its size
+    there (None with fewer than two free rows)."""
     H = H[rows]
     H = H[np.isfinite(H).all(axis=1)]
     if len(H) < 2:
         return None
     scale = float(np.linalg.norm(H[0]))
     change = float(np.linalg.norm(H - H[0], axis=1).max())
-    return {"from_row": int(rows[0]), "H0": H[0].tolist(),
+    return {"from_row": int(rows[0]), key: H[0].tolist() if H.shape[1] > 1 else float(H[0, 0]),
             "max_relative_change": change / scale if scale > 0 else None}

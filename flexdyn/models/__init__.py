@@ -53,7 +53,8 @@ class Capabilities:
         Its frequencies at steady spin are those of fixed matrices (``flexdyn campbell``):
         the models linear in q.
     carrier
-        It couples the panels to a torque-driven hinge (FORMULATION.md section 10).
+        It couples the panels to a dynamic frame, a torque-driven hinge or a free body
+        (FORMULATION.md section 10).
     """
 
     axial_shortening: bool = False
@@ -157,9 +158,9 @@ def run(scene: Scene, opts: RunOptions, resume=None) -> RunResult:
         raise InputError("--resume", f"the {model.name} model cannot resume a run "
                          f"(models that can: {', '.join(names('resume'))})")
     if scene.dynamic_frames and not model.capabilities.carrier:
-        raise InputError(f"{scene.path}: frames.{scene.dynamic_frames[0]}.hinge.torque",
-                         f"the {model.name} model does not yet couple panels to a "
-                         f"torque-driven hinge (models that do: {', '.join(names('carrier'))})")
+        raise InputError(f"{scene.path}: frames.{scene.dynamic_frames[0]}",
+                         f"the {model.name} model does not couple panels to a dynamic frame "
+                         f"(models that do: {', '.join(names('carrier'))})")
     try:
         return model.run(scene, opts, resume)
     except NumericalError as exc:

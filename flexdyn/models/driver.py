@@ -222,6 +222,7 @@ class PanelTrajectory:
     stopped_at: float | None = None   # where a failed run stopped, if not at its last row
     carrier: dict | None = None   # torque-driven hinges' recorded motion (kinematics.carrier)
     q_dot: np.ndarray | None = None   # (rows, m) the coordinates' rates, where the model gives them
+    strain_energy: np.ndarray | None = None   # (rows,) the panel's, where the model gives it
 
     @property
     def t_reached(self) -> float:
@@ -263,13 +264,15 @@ def carrier_columns(scene: Scene, offline: Offline, runs: dict, recorded: dict,
 
     data = np.hstack([data, carrier.state_block(recorded, data[:, 0])])
     columns = columns + state_names
-    if any(r.q_dot is None for r in runs.values()) or len(runs) and any(
-            len(r.t) != len(data) for r in runs.values()):
+    if any(r.q_dot is None or r.strain_energy is None for r in runs.values()) or len(runs) \
+            and any(len(r.t) != len(data) for r in runs.values()):
         return data, columns, {}
-    H = momentum.system_momentum(scene, data[:, 0], {
-        n: (offline.panels[n], r.q, r.q_dot) for n, r in runs.items()})
-    extra = {"angular_momentum": momentum.drift(H, momentum.free_rows(applied))}
-    return np.hstack([data, H]), columns + list(momentum.COLUMNS), extra
+    HE = momentum.system_invariants(scene, data[:, 0], {
+        n: (offline.panels[n], r.q, r.q_dot, r.strain_energy) for n, r in runs.items()})
+    free = momentum.free_rows(applied)
+    extra = {"angular_momentum": momentum.drift(HE[:, :3], free),
+             "energy": momentum.drift(HE[:, 3:], free, "E0")}
+    return np.hstack([data, HE]), columns + list(momentum.COLUMNS), extra
 
 
 def run_model(model, scene: Scene, opts: RunOptions) -> RunResult:

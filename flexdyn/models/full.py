@@ -127,17 +127,18 @@ def _check_carrier_run(scene: Scene, opts: RunOptions, rtol, resume: bool) -> No
     """What the full model cannot yet do with a torque-driven hinge: exit 2, one line."""
     if not scene.dynamic_frames:
         return
-    where = f"{scene.path}: frames.{scene.dynamic_frames[0]}.hinge.torque"
+    name = scene.dynamic_frames[0]
+    where = f"{scene.path}: frames.{name}.{'free' if scene.frames[name].is_free else 'hinge'}"
     if rtol is not None:
-        raise InputError(where, "the full model steps a torque-driven hinge at fixed steps "
-                         "only (give dt, not rtol)")
+        raise InputError(where, "the full model steps a dynamic frame at fixed steps only "
+                         "(give dt, not rtol)")
     if resume:
-        raise InputError(where, "a full run with a torque-driven hinge cannot be resumed yet")
+        raise InputError(where, "a full run with a dynamic frame cannot be resumed yet")
     for g in carrier_groups(scene):
         for p in g.panels:
             if scene.panels[p].masses or scene.panels[p].applied:
                 raise InputError(f"{scene.path}: panels.{p}", "the full model does not yet "
-                                 "couple point masses or applied loads to a torque-driven hinge")
+                                 "couple point masses or applied loads to a dynamic frame")
 
 
 def _carriers(scene: Scene, steppers: dict, coeffs, clamp: loads.FullLoads) -> list:

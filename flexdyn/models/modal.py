@@ -100,7 +100,7 @@ def panel_rows(system: ReducedSystem, red, steps, t, q, q_dot, completed: bool, 
     return PanelTrajectory(panel.name, steps, t, q, block, clamp, completed, reason, warnings,
                            dt, {k: stats[k] for k in ("steps", "rejected_steps",
                                                       "smallest_step", "largest_step")},
-                           q_dot=q_dot)
+                           q_dot=q_dot, strain_energy=system.strain_energy(t, q))
 
 
 def write_coordinates(scene: Scene, opts: RunOptions, out, off: Offline, runs: dict,

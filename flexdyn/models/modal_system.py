@@ -120,6 +120,19 @@ class ReducedSystem:
             force -= omega[:, k:k + 1] * (q_dot @ self._g_stack[k].reshape(n, n).T)
         return force
 
+    def strain_energy(self, t: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """(nt,) 1/2 q^T Lambda q and, with K_G, 1/2 q^T K_G(t) q: the second-order energy
+        of the motion-induced prestress in the quadratic strain (it is not a potential of
+        the equations: kg's K_G is not derived from a Lagrangian, FORMULATION.md sec. 10)."""
+        energy = 0.5 * (q * q * self.red.eigenvalues).sum(1)
+        if not self.with_kg:
+            return energy
+        _, s = self.motion_scalars(t)
+        K = np.einsum("tc,cij->tij", s[:, :12], self.red.geometric)
+        if self.n_applied:
+            K = K + np.einsum("tc,cij->tij", s[:, 12:], self.red.applied_geometric)
+        return energy + 0.5 * np.einsum("ti,tij,tj->t", q, K, q)
+
     def stiffness(self, t: np.ndarray) -> np.ndarray:
         """K(t), (len(t), n, n)."""
         K = self.evaluate(t)[1]

@@ -184,6 +184,14 @@ class NonlinearPanel:
         E = q_ddot + damping @ q_dot + Kl @ q + (Bq + Cqq) @ q - s @ Qc
         return E, damping, Kl + Kt
 
+    def strain_energy(self, q: np.ndarray) -> np.ndarray:
+        """(rows,) 1/2 q^T K q + 1/3 q . B(q, q) + 1/4 q . C(q, q, q): the exact St
+        Venant-Kirchhoff strain energy on the basis (its gradient is the internal force)."""
+        Kq = q @ self.basis.stiffness.T
+        Bqq = np.einsum("ijk,tj,tk->ti", self.B, q, q)
+        Cqqq = np.einsum("ijkl,tj,tk,tl->ti", self.C, q, q, q)
+        return (q * (0.5 * Kq + Bqq / 3 + Cqqq / 4)).sum(1)
+
     @property
     def n(self) -> int:
         return self.basis.m
@@ -399,7 +407,8 @@ def _group_run(scene, group, off: Offline, setup: Setup, opts: RunOptions, dt, c
         out[p] = PanelTrajectory(p, np.arange(len(run.t)), run.t, q, block,
                                  panel_clamp_loads(run.replay, panel, bases[p], rows),
                                  run.completed, run.reason, warnings, step, stepping,
-                                 details=run.stats, carrier=run.recorded, q_dot=q_dot)
+                                 details=run.stats, carrier=run.recorded, q_dot=q_dot,
+                                 strain_energy=systems[p].strain_energy(q))
     return out
 
 

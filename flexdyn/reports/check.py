@@ -46,10 +46,11 @@ def check_scene(scene: Scene, n: int | None = None, use_cache: bool = True,
     (:func:`nl_view`); the warnings they give."""
     t_end = scene.t_end
     report = {"scene": scene.name, "t_end": t_end, "panels": {}, "warnings": []}
-    report["warnings"] += [f"frames.{f}: its hinge is driven by a torque, so its motion is "
-                           "known only after a run; the stiffness is checked at its initial "
-                           "state (theta0, theta_dot0, turning steadily), the K_G load cases "
-                           "cover every motion the hinge allows" for f in scene.dynamic_frames]
+    report["warnings"] += [f"frames.{f}: its motion follows from dynamics (a "
+                           f"{'free body' if scene.frames[f].is_free else 'torque-driven hinge'}"
+                           "), so it is known only after a run; the stiffness is checked at "
+                           "its initial state, moving steadily, and the K_G load cases cover "
+                           "every motion its freedom allows" for f in scene.dynamic_frames]
     cases_of = {p.name: active_scalars(scene, p, t_end) for p in scene.panels.values()}
     scene = initial_scene(scene, t_end)
     for panel in scene.panels.values():
