@@ -370,6 +370,7 @@ class FullLoads:
         self.block: LoadKinematics | None = None
         self.carriers: list = []   # ``full_carrier.CarrierStepper``: the dynamic frames
         self.carrier_records: dict = {}   # their records at the last row's time
+        self.carrier_states: dict = {}    # and their states (``motion.frame_motion``'s)
 
     def _kinematics(self, t: float) -> LoadKinematics:
         if self.carriers:            # the motion is known only now: one time at once
@@ -377,6 +378,7 @@ class FullLoads:
             for c in self.carriers:
                 state, self.carrier_records[c.frame] = c.output(t)
                 states.update(state)
+            self.carrier_states = states
             return LoadKinematics.create(self.scene, np.array([t]), True, states)
         h = self.interval
         if self.block is not None:

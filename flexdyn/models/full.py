@@ -46,7 +46,9 @@ from flexdyn.fem.newton import NewtonSettings, NewtonStats
 from flexdyn.models import driver
 from flexdyn.models.driver import RunOptions, RunResult, check_step_count, output_every
 from flexdyn.input.scene import Scene
+from flexdyn.kinematics import momentum
 from flexdyn.kinematics.carrier import carrier_groups, state_columns
+from flexdyn.kinematics.motion import frame_motion, panel_motion
 from flexdyn.progress import TimeProgress
 from flexdyn.models.full_steps import AdaptivePanelStepper, LevelControl, PanelStepper
 
@@ -117,7 +119,7 @@ def _setup(scene: Scene, opts: RunOptions, meta: dict | None, comm: MPI.Comm) ->
     clamp = loads.FullLoads(scene, steppers, grid[2] * grid[0])  # clamp loads (issue 12)
     columns = output.monitor_columns(scene.panels.values()) + loads.load_columns(scene)
     carriers = _carriers(scene, steppers, coeffs, clamp)
-    columns += state_columns(scene)
+    columns += state_columns(scene) + (list(momentum.COLUMNS) if carriers else [])
     return FullRun(scene, opts, comm, out, coeffs, t_end, grid[0], grid[1], grid[2], models,
                    steppers, probes, clamp, columns, time.perf_counter() - t0, meta,
                    control=grid[3], dt0=dt, carriers=carriers)
@@ -230,6 +232,10 @@ class _Recorder:
         self.xdmf = {name: self._open_fields(name, m) for name, m in run.models.items()}
         self.n_rows = max(1, int(round(run.n_steps / run.every)))
         self.field_every = field_stride(self.n_rows, run.opts.fields)
+        self.invariants = {}
+        if run.carriers:
+            from flexdyn.models.full_invariants import PanelInvariants
+            self.invariants = {n: PanelInvariants(st) for n, st in run.steppers.items()}
 
     def _open_fields(self, name: str, model: PanelModel):
         # HDF5 files of a killed run are usually unreadable, so a resumed run writes its
@@ -260,7 +266,7 @@ class _Recorder:
         steppers, probes = self.run.steppers, self.run.probes
         row = np.concatenate([np.full(3 * len(st.panel.monitors), np.nan) if n in self.failed
                               else probes[n].values(st.u) for n, st in steppers.items()]
-                             + [loads_row, self._carrier_row()])
+                             + [loads_row, self._carrier_row(), self._invariants_row(t)])
         self.writer.append(np.array([t]), row[None, :])
         for name in steppers.keys() - self.failed.keys():
             self.last_row[name] = t
@@ -276,6 +282,23 @@ class _Recorder:
         records = self.run.clamp.carrier_records
         return np.concatenate([record_row(records[c.frame]) for c in self.run.carriers]
                               + [np.zeros(0)])
+
+    def _invariants_row(self, t: float) -> np.ndarray:
+        """``system.H1..3`` and ``system.energy`` at the row's time (a run with a dynamic
+        frame; nothing otherwise): the panels' functionals and the frames' rigid bodies."""
+        if not self.invariants:
+            return np.zeros(0)
+        scene, states = self.run.scene, self.run.clamp.carrier_states
+        row = np.zeros(4)
+        for name, inv in self.invariants.items():
+            m = panel_motion(scene, scene.panels[name], np.array([t]), states)
+            row += inv.values(m, scene.gravity)
+        for name, frame in scene.frames.items():
+            if frame.is_rigid_body:
+                m = frame_motion(scene, name, np.array([t]), states)
+                row[:3] += momentum.frame_momentum(frame, m)[0]
+                row[3] += momentum.frame_energy(frame, m, scene.gravity)[0]
+        return row
 
     def _write_fields(self, t: float) -> None:
         """A field step at t of every panel still running."""
@@ -482,7 +505,20 @@ def _summary(run: FullRun, rec: _Recorder, t_online: float, reason: str,
         "mpi_processes": run.comm.size, "resumed": run.meta is not None,
         "field_every": rec.field_every,
     })
+    if run.carriers and data is not None and len(data):
+        summary.update(_invariant_drifts(run.scene, run.columns, data))
     return summary
+
+
+def _invariant_drifts(scene: Scene, columns: list, data: np.ndarray) -> dict:
+    """summary.json's ``angular_momentum`` and ``energy`` of a run with dynamic frames: their
+    change over the rows nothing is applied to the frames (``kinematics.momentum.drift``)."""
+    from flexdyn.kinematics.carrier import applied_loads, recorded_from_history
+
+    free = momentum.free_rows(applied_loads(scene, recorded_from_history(scene, columns, data)))
+    H = data[:, [1 + columns.index(c) for c in momentum.COLUMNS[:3]]]
+    E = data[:, [1 + columns.index(momentum.COLUMNS[3])]]
+    return {"angular_momentum": momentum.drift(H, free), "energy": momentum.drift(E, free, "E0")}
 
 
 def run_full(scene: Scene, opts: RunOptions, resume: Path | None = None) -> RunResult:
