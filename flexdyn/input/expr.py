@@ -379,6 +379,14 @@ class Expr:
             Variables(_fixed(t), _fixed(theta), _seeded(theta_dot), t.shape))
         return f, d_theta, d_theta_dot
 
+    def state_value(self, t: np.ndarray | float, theta: np.ndarray | float,
+                    theta_dot: np.ndarray | float) -> np.ndarray:
+        """The value alone of :meth:`partials` (one evaluation)."""
+        t, theta, theta_dot = np.broadcast_arrays(
+            *(np.asarray(x, dtype=float) for x in (t, theta, theta_dot)))
+        return self._evaluate(Variables(_fixed(t), _fixed(theta), _fixed(theta_dot),
+                                        t.shape))[0]
+
     def _evaluate(self, at: Variables) -> Arrays:
         """The jet of the tree at ``at`` as float arrays of ``at.shape``."""
         with np.errstate(all="ignore"):

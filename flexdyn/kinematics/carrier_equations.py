@@ -43,14 +43,21 @@ class HingeCoordinates:
         return np.array([self.hinge.theta0]), np.array([self.hinge.theta_dot0])
 
     def states(self, d, v, a) -> dict:
-        return {self.frame: (np.array([d[0]]), np.array([v[0]]), np.array([a[0]]))}
+        """``motion.frame_motion``'s states for rows (or one row) of coordinates."""
+        d, v, a = (np.atleast_2d(x) for x in (d, v, a))
+        return {self.frame: (d[:, 0], v[:, 0], a[:, 0])}
 
-    def applied(self, t: float, d, v) -> tuple:
-        """f, df/dx, df/dx' (k,), (k, k), (k, k)."""
-        f, f_th, f_thd = (float(x) for x in self.hinge.torque.partials(t, d[0], v[0]))
+    def applied(self, t: float, d, v, partials: bool = True) -> tuple:
+        """f, df/dx, df/dx' (k,), (k, k), (k, k) (the partials None unless asked for)."""
+        if partials:
+            f, f_th, f_thd = (float(x) for x in self.hinge.torque.partials(t, d[0], v[0]))
+        else:
+            f, f_th, f_thd = float(self.hinge.torque.state_value(t, d[0], v[0])), None, None
         if not np.isfinite(f):
             raise FloatingPointError(f"the torque of hinge {self.frame} is not finite (NaN "
                                      f"or Inf) at theta = {d[0]:.6g} rad")
+        if not partials:
+            return np.array([f]), None, None
         return np.array([f]), np.array([[f_th]]), np.array([[f_thd]])
 
     def accept(self, d) -> None:
@@ -78,18 +85,22 @@ class FreeCoordinates:
         return np.zeros(6), np.concatenate([self.body.omega0, self.body.velocity0])
 
     def pose(self, d) -> tuple[np.ndarray, np.ndarray]:
-        """R (3, 3) and the origin's ground position at quasi-coordinates d."""
-        inc = np.asarray(d, float) - self.d_ref
-        R = self.R_ref @ rotation_vector(inc[None, :3])[0]
-        half = self.R_ref @ rotation_vector(0.5 * inc[None, :3])[0]
-        return R, self.x_ref + half @ inc[3:]
+        """R (rows, 3, 3) and the origin's ground position (rows, 3) at quasi-coordinates
+        d (rows, 6); (3, 3) and (3,) for one row (6,)."""
+        one = np.ndim(d) == 1
+        inc = np.atleast_2d(np.asarray(d, float)) - self.d_ref
+        R = self.R_ref @ rotation_vector(inc[:, :3])
+        half = self.R_ref @ rotation_vector(0.5 * inc[:, :3])
+        x = self.x_ref + np.einsum("tij,tj->ti", half, inc[:, 3:])
+        return (R[0], x[0]) if one else (R, x)
 
     def states(self, d, v, a) -> dict:
+        """``motion.frame_motion``'s states for rows (or one row) of coordinates."""
+        d, v, a = (np.atleast_2d(x) for x in (d, v, a))
         R, x = self.pose(d)
-        return {self.frame: FreeState(R[None], x[None], v[None, :3], a[None, :3], v[None, 3:],
-                                      a[None, 3:])}
+        return {self.frame: FreeState(R, x, v[:, :3], a[:, :3], v[:, 3:], a[:, 3:])}
 
-    def applied(self, t: float, d, v) -> tuple:
+    def applied(self, t: float, d, v, partials: bool = True) -> tuple:
         F = np.array([float(e.value(t)) for e in self.body.force])
         T = np.array([float(e.value(t)) for e in self.body.torque])
         f = np.concatenate([F, T + cross(self.center, F)])

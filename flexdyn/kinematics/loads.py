@@ -188,8 +188,9 @@ class LoadKinematics:
 
     @classmethod
     def create(cls, scene: Scene, t: np.ndarray, with_panels: bool = False,
-               states: dict | None = None) -> "LoadKinematics":
-        """``states``: ``motion.frame_motion``'s, for hinges that follow from dynamics."""
+               states: dict | None = None, frames: dict | None = None) -> "LoadKinematics":
+        """``states``: ``motion.frame_motion``'s, for hinges that follow from dynamics;
+        ``frames``: every frame's motion at t if already known (``motion.frame_motions``)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         states = states or {}
         panels = {}
@@ -201,7 +202,8 @@ class LoadKinematics:
                     panels[name] = motion_at(scene, panel, t, states)
             rotations = {name: relative_rotation(f.rotation, f.hinge, t, states.get(name))
                          for name, f in scene.frames.items() if f.parent != GROUND}
-            rigid = {name: rigid_body_load(f, frame_motion(scene, name, t, states))
+            rigid = {name: rigid_body_load(f, frames[name] if frames else
+                                           frame_motion(scene, name, t, states))
                      for name, f in scene.frames.items() if f.is_rigid_body}
         return cls(t, panels, rotations, rigid)
 

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexdyn.input.scene import Frame, Panel, Scene, frame_chain
+from flexdyn.input.scene import GROUND, Frame, Panel, Scene, frame_chain
 
 
 class MotionScalars:
@@ -105,7 +105,7 @@ def cross(a, b) -> np.ndarray:
     """a x b over the last axis (broadcast): np.cross without its general-axis overhead,
     which dominates the motion of one time (the coupled models' Newton steps)."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out = np.empty(a.shape if a.shape == b.shape else np.broadcast_shapes(a.shape, b.shape))
     out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
     out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
     out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
@@ -344,6 +344,21 @@ def frame_motion(scene: Scene, name: str, t: np.ndarray,
     return motion
 
 
+def frame_motions(scene: Scene, t: np.ndarray, states: dict | None = None) -> dict:
+    """:func:`frame_motion` of every frame at once, each from its parent's (frames come
+    parents first): one chain evaluation per frame."""
+    t = np.atleast_1d(np.asarray(t, dtype=float))
+    states = states or {}
+    out = {}
+    for name, frame in scene.frames.items():
+        if frame.parent == GROUND:
+            out[name] = _root_motion(frame, t, scene.gravity, states.get(name))
+        else:
+            out[name] = child_motion(out[frame.parent], frame.origin, frame.rotation,
+                                     frame.hinge, t, states.get(name))
+    return out
+
+
 def point_acceleration(acc_origin, omega, alpha, X, v=None, a=None) -> np.ndarray:
     """Absolute acceleration, in the moving frame's components, of a point at X (FORMULATION.md
     section 2): a_O + alpha x X + omega x (omega x X), plus 2 omega x v + a for a point moving
@@ -388,6 +403,11 @@ def panel_motion(scene: Scene, panel: Panel, t: np.ndarray,
     t = np.atleast_1d(np.asarray(t, dtype=float))
     return child_motion(frame_motion(scene, panel.frame, t, states), panel.origin,
                         panel.rotation, None, t)
+
+
+def panel_motion_in(frames: dict, panel: Panel, t: np.ndarray) -> FrameMotion:
+    """:func:`panel_motion` from its frame's motion in ``frames`` (:func:`frame_motions`)."""
+    return child_motion(frames[panel.frame], panel.origin, panel.rotation, None, t)
 
 
 def initial_states(scene: Scene, nt: int = 1) -> dict:

@@ -29,7 +29,7 @@ from flexdyn.input.attached import unit_functions
 from flexdyn.kinematics import loads
 from flexdyn.kinematics.carrier import CarrierGroup
 from flexdyn.kinematics.carrier_equations import coordinates
-from flexdyn.kinematics.motion import panel_motion
+from flexdyn.kinematics.motion import frame_motions, panel_motion_in
 from flexdyn.timestep.coupled import StepFailure
 
 
@@ -73,43 +73,78 @@ class CoupledSystem:
         d0[self.x], v0[self.x] = self.carrier.initial()
         return d0, v0
 
-    def _motion(self, name: str, t: float, states: dict):
-        """omega (1, 3) and the scalars (1, 12 + applied) of a panel."""
+    def _motion(self, name: str, t: np.ndarray, frames: dict):
+        """omega (rows, 3) and the scalars (rows, 12 + applied) of a panel at the times t,
+        its frame's motion in ``frames``."""
         panel = self.scene.panels[name]
-        m = panel_motion(self.scene, panel, np.array([t]), states)
+        m = panel_motion_in(frames, panel, t)
         s = m.scalars()
         red = self.systems[name].red
         if getattr(red, "applied_names", ()):
-            s = np.hstack([s, unit_functions(panel, red.applied_names, np.array([t]))])
+            s = np.hstack([s, unit_functions(panel, red.applied_names, t)])
         return m.omega, s
 
-    def _internal(self, t, d, v, a) -> tuple:
-        """The residual without the applied loads, with the motions, kinematics and the
+    def _rows(self, t: float, D, V, A) -> tuple:
+        """The residual without the applied loads at rows of states (D, V, A), vectorized
+        over the rows' motion and loads; with the first row's motions, kinematics and the
         panels' Jacobian blocks."""
-        x = self.x
-        states = self.carrier.states(d[x], v[x], a[x])
-        motions, y, parts = {}, {}, {}
-        r = np.empty(self.size)
+        x, rows = self.x, len(D)
+        times = np.full(rows, float(t))
+        states = self.carrier.states(D[:, x], V[:, x], A[:, x])
+        frames = frame_motions(self.scene, times, states)
+        motions, y = {}, {}
         for name, sl in self.slices.items():
-            omega, s = motions[name] = self._motion(name, t, states)
+            omega, s = motions[name] = self._motion(name, times, frames)
             y[name] = loads.clamp_loads(self.systems[name].red, self.scene.panels[name], omega,
-                                        s, d[None, sl], v[None, sl], a[None, sl])
-            r[sl], *parts[name] = self.systems[name].balance(omega[0], s[0], d[sl], v[sl], a[sl])
-        kin = loads.LoadKinematics.create(self.scene, np.array([t]), states=states)
-        total = loads.frame_loads(self.scene, kin, y)[self.frame][0]
-        r[x] = -self.carrier.E.T @ total
-        return r, motions, kin, parts
+                                        s, D[:, sl], V[:, sl], A[:, sl])
+        kin = loads.LoadKinematics.create(self.scene, times, states=states, frames=frames)
+        R = np.empty((rows, self.size))
+        R[:, x] = -loads.frame_loads(self.scene, kin, y)[self.frame] @ self.carrier.E
+        parts = {}
+        for name, sl in self.slices.items():
+            omega, s = motions[name]
+            for i in range(rows):
+                R[i, sl], *part = self.systems[name].balance(omega[i], s[i], D[i, sl], V[i, sl],
+                                                             A[i, sl])
+                if i == 0:
+                    parts[name] = part
+        first = {n: (o[:1], s[:1]) for n, (o, s) in motions.items()}
+        return R, first, kin.row(0), parts
 
-    def applied(self, t, d, v) -> tuple:
+    def _internal(self, t, d, v, a) -> tuple:
+        """:meth:`_rows` of one state: (r, motions, kinematics, the panels' blocks)."""
+        R, motions, kin, parts = self._rows(t, d[None], v[None], a[None])
+        return R[0], motions, kin, parts
+
+    def applied(self, t, d, v, partials: bool = True) -> tuple:
         try:
-            return self.carrier.applied(t, d[self.x], v[self.x])
+            return self.carrier.applied(t, d[self.x], v[self.x], partials)
         except FloatingPointError as exc:
             raise StepFailure(t, str(exc)) from None
 
     def residual(self, t, d, v, a) -> np.ndarray:
         r = self._internal(t, d, v, a)[0].copy()
-        r[self.x] -= self.applied(t, d, v)[0]
+        r[self.x] -= self.applied(t, d, v, partials=False)[0]
         return r
+
+    def mass_jacobian(self, t, d, v, a) -> np.ndarray:
+        """R_a alone: the panels' identity blocks, the carrier's rows from the clamp loads'
+        q_ddot operators, its columns by differences (the accelerations enter linearly)."""
+        n, x = self.size, self.x
+        Ra = np.zeros((n, n))
+        r0, motions, kin, _ = self._internal(t, d, v, a)
+        for name, sl in self.slices.items():
+            Ra[sl, sl] = np.eye(sl.stop - sl.start)
+            panel = self.scene.panels[name]
+            W = -self.carrier.E.T @ loads.load_transport(self.scene, kin, self.frame, panel)
+            Ra[x, sl] = W @ self.systems[name].red.load_qddot
+        k = x.stop - x.start
+        A = np.repeat(a[None], k, axis=0)
+        A[np.arange(k), x.start + np.arange(k)] += 1.0
+        shifted = self._rows(t, np.repeat(d[None], k, axis=0), np.repeat(v[None], k, axis=0),
+                             A)[0]
+        Ra[:, x] = (shifted - r0).T
+        return Ra
 
     def jacobians(self, t, d, v, a) -> tuple:
         n, x = self.size, self.x
@@ -124,13 +159,20 @@ class CoupledSystem:
             gq, gqd, gqdd = loads.clamp_load_gradients(self.systems[name].red, panel, omega[0],
                                                        s[0])
             Rd[x, sl], Rv[x, sl], Ra[x, sl] = W @ gq, W @ gqd, W @ gqdd
-        for J, z in ((Rd, d), (Rv, v), (Ra, a)):      # the carrier's columns by differences
-            for j in range(x.start, x.stop):
-                step = 1e-7 * max(1.0, abs(z[j]))
-                zp = z.copy()
-                zp[j] += step
-                args = [zp if w is z else w for w in (d, v, a)]
-                J[:, j] = (self._internal(t, *args)[0] - r0) / step
+        # the carrier's columns by differences, every shifted state in one evaluation
+        k = x.stop - x.start
+        D, V, A = (np.repeat(z[None], 3 * k, axis=0) for z in (d, v, a))
+        steps = []
+        for which, (Z, z) in enumerate(((D, d), (V, v), (A, a))):
+            for j in range(k):
+                step = 1e-7 * max(1.0, abs(z[x.start + j]))
+                Z[which * k + j, x.start + j] += step
+                steps.append(step)
+        shifted = self._rows(t, D, V, A)[0]
+        for which, J in enumerate((Rd, Rv, Ra)):
+            for j in range(k):
+                i = which * k + j
+                J[:, x.start + j] = (shifted[i] - r0) / steps[i]
         _, f_d, f_v = self.applied(t, d, v)
         Rd[x, x] -= f_d
         Rv[x, x] -= f_v

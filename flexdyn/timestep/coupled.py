@@ -42,6 +42,10 @@ class ImplicitSystem(Protocol):
         """(R_a, R_v, R_d), each (N, N)."""
         ...
 
+    def mass_jacobian(self, t: float, d: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """R_a alone."""
+        ...
+
     def accept(self, d: np.ndarray) -> None:
         """An accepted step ended at d."""
         ...
@@ -65,17 +69,24 @@ REFRESH_RATE = 0.2      # an iteration contracting more slowly than this refresh
 
 
 def consistent_acceleration(system: ImplicitSystem, t: float, d: np.ndarray, v: np.ndarray,
-                            a: np.ndarray | None = None) -> np.ndarray:
-    """a with R(t, d, v, a) = 0 (Newton on R_a)."""
+                            a: np.ndarray | None = None, Ra: np.ndarray | None = None) -> tuple:
+    """(a, R_a) with R(t, d, v, a) = 0: Newton on R_a (``system.mass_jacobian``; R is affine
+    in a), starting from ``a`` with ``Ra`` if given (refreshed when it stops contracting)."""
     a = np.zeros(system.size) if a is None else a.copy()
+    previous = math.inf
     for _ in range(MAX_ITERATIONS):
-        r = system.residual(t, d, v, a)
-        da = np.linalg.solve(system.jacobians(t, d, v, a)[0], -r)
+        if Ra is None:
+            Ra = system.mass_jacobian(t, d, v, a)
+        da = np.linalg.solve(Ra, -system.residual(t, d, v, a))
         a += da
         if not np.isfinite(a).all():
             raise StepFailure(t, "the accelerations are not finite")
-        if np.linalg.norm(da) <= NEWTON_RTOL * max(np.linalg.norm(a), 1e-300):
-            return a
+        size = np.linalg.norm(da)
+        if size <= NEWTON_RTOL * max(np.linalg.norm(a), 1e-300):
+            return a, Ra
+        if size > REFRESH_RATE * previous:
+            Ra = None
+        previous = size
     raise StepFailure(t, "no consistent acceleration (Newton did not converge)")
 
 
@@ -155,13 +166,14 @@ class _Outputs:
     def __init__(self, system, times: np.ndarray):
         self.system, self.times, self.k = system, times, 0
         self.t, self.d, self.v, self.a, self.records = [], [], [], [], []
+        self.Ra = None       # the last output's R_a, reused while it contracts
 
     @property
     def done(self) -> bool:
         return self.k >= len(self.times)
 
     def add(self, t: float, d, v, a_guess) -> None:
-        a = consistent_acceleration(self.system, t, d, v, a_guess)
+        a, self.Ra = consistent_acceleration(self.system, t, d, v, a_guess, self.Ra)
         self.t.append(t), self.d.append(d), self.v.append(v), self.a.append(a)
         self.records.append(self.system.record(t, d, v, a))
         self.k += 1
