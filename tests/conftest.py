@@ -74,3 +74,21 @@ def beam_scene(length=1.0, width=0.02, thickness=0.01, nx=40, ny=1, layers=1, or
     n_modes = {n_modes}
     {panel_extra}
     """
+
+
+def run_stable(path, model: str, out, **options):
+    """Run ``model`` on the scene file in-process (no plots, quiet); it must end stable."""
+    from flexdyn import models
+    from flexdyn.input.scene import load_scene
+    from flexdyn.models.driver import RunOptions
+
+    result = models.run(load_scene(path), RunOptions(model=model, out=out, plots=False,
+                                                     quiet=True, **options))
+    assert result.status == 0, result.summary["reason"]
+    return result
+
+
+def column(result, name: str):
+    """A history column of a ``RunResult`` by name (data[:, 0] is t)."""
+    return result.history[:, 1 + result.columns.index(name)]
+

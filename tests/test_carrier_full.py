@@ -9,10 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import run_cli, write_scene
-from flexdyn import models
-from flexdyn.input.scene import load_scene
-from flexdyn.models.driver import RunOptions
+from conftest import column as col, run_cli, run_stable as run, write_scene
 from flexdyn.output import read_history
 
 PULSE = """
@@ -42,15 +39,6 @@ n_modes = 4
 """
 
 
-def run(path, model, out):
-    result = models.run(load_scene(path), RunOptions(model=model, out=out, plots=False,
-                                                     quiet=True))
-    assert result.status == 0, result.summary["reason"]
-    return result
-
-
-def col(result, name):
-    return result.history[:, 1 + result.columns.index(name)]
 
 
 @pytest.fixture(scope="module")

@@ -10,10 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import write_scene
-from flexdyn import models
-from flexdyn.input.scene import load_scene
-from flexdyn.models.driver import RunOptions
+from conftest import column as col, run_stable as run, write_scene
 
 TUMBLE = """
 name = "tumble"
@@ -76,15 +73,6 @@ n_modes = 4
 """
 
 
-def run(path, model, out):
-    result = models.run(load_scene(path), RunOptions(model=model, out=out, plots=False,
-                                                     quiet=True))
-    assert result.status == 0, result.summary["reason"]
-    return result
-
-
-def col(result, name):
-    return result.history[:, 1 + result.columns.index(name)]
 
 
 def rotations(result, frame):
