@@ -37,11 +37,13 @@ import ast
 import difflib
 import math
 import warnings
-from typing import Callable, NamedTuple
+from typing import Callable
 
 import numpy as np
 
 from flexdyn.errors import InputError
+from flexdyn.input.jets import (BINARY, COMPARE, UNARY, Jet, Variables, constant_jet, fixed,
+                                pow_constant, seeded, select)
 
 MAX_LENGTH = 10_000
 MAX_DEPTH = 100
@@ -49,137 +51,6 @@ NAMES = ("t", "pi", "e")
 STATE_NAMES = ("theta", "theta_dot")
 UNARY_FUNCTIONS = ("sin", "cos", "tan", "exp", "log", "sqrt", "abs")
 FUNCTIONS = UNARY_FUNCTIONS + ("min", "max", "where", "spinup", "ramp")
-
-
-# --- jet arithmetic -------------------------------------------------------------------
-
-
-class Jet(NamedTuple):
-    """Value and first two derivatives along the seeded direction (arrays or scalars)."""
-
-    f: np.ndarray
-    d1: np.ndarray
-    d2: np.ndarray
-
-
-class Variables(NamedTuple):
-    """The jets of ``t``, ``theta``, ``theta_dot`` (None: not given) and their common shape."""
-
-    t: Jet
-    theta: Jet | None
-    theta_dot: Jet | None
-    shape: tuple[int, ...]
-
-
-def _fixed(x: np.ndarray) -> Jet:
-    """A variable held fixed: zero seed."""
-    return Jet(x, np.zeros_like(x), np.zeros_like(x))
-
-
-def _seeded(x: np.ndarray) -> Jet:
-    """The variable to differentiate with respect to: unit seed."""
-    return Jet(x, np.ones_like(x), np.zeros_like(x))
-
-
-def _times(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Product in which an exact zero wins (``0 * inf = 0``): a zero derivative is structural."""
-    return np.where((a == 0) | (b == 0), 0.0, a * b)
-
-
-def _constant_jet(c: float) -> Jet:
-    return Jet(np.float64(c), np.float64(0.0), np.float64(0.0))
-
-
-def _add(a: Jet, b: Jet) -> Jet:
-    return Jet(a.f + b.f, a.d1 + b.d1, a.d2 + b.d2)
-
-
-def _sub(a: Jet, b: Jet) -> Jet:
-    return Jet(a.f - b.f, a.d1 - b.d1, a.d2 - b.d2)
-
-
-def _mul(a: Jet, b: Jet) -> Jet:
-    """Leibniz rule: (ab)'' = a''b + 2a'b' + ab''."""
-    d1 = _times(a.d1, b.f) + _times(a.f, b.d1)
-    d2 = _times(a.d2, b.f) + 2.0 * _times(a.d1, b.d1) + _times(a.f, b.d2)
-    return Jet(a.f * b.f, d1, d2)
-
-
-def compose(g: Jet, f0: np.ndarray, f1: np.ndarray, f2: np.ndarray) -> Jet:
-    """Chain rule for F(g) given F, F', F'' at g: F(g)'' = F''(g) g'^2 + F'(g) g''."""
-    return Jet(f0, _times(f1, g.d1), _times(f2, g.d1 * g.d1) + _times(f1, g.d2))
-
-
-def _div(a: Jet, b: Jet) -> Jet:
-    x = b.f
-    return _mul(a, compose(b, 1.0 / x, -1.0 / (x * x), 2.0 / (x * x * x)))
-
-
-def _pow_constant(a: Jet, c: float) -> Jet:
-    """``a**c`` for a constant exponent; exact for integer ``c`` and negative base."""
-    x = a.f
-    f1 = c * x ** (c - 1.0) if c != 0.0 else np.zeros_like(x)
-    f2 = c * (c - 1.0) * x ** (c - 2.0) if c not in (0.0, 1.0) else np.zeros_like(x)
-    return compose(a, x**c, f1, f2)
-
-
-def _pow(a: Jet, b: Jet) -> Jet:
-    """General ``a**b = exp(b log a)`` (real only for ``a > 0``)."""
-    return _exp(_mul(b, _log(a)))
-
-
-def _exp(g: Jet) -> Jet:
-    v = np.exp(g.f)
-    return compose(g, v, v, v)
-
-
-def _log(g: Jet) -> Jet:
-    x = g.f
-    return compose(g, np.log(x), 1.0 / x, -1.0 / (x * x))
-
-
-def _sin(g: Jet) -> Jet:
-    s, c = np.sin(g.f), np.cos(g.f)
-    return compose(g, s, c, -s)
-
-
-def _cos(g: Jet) -> Jet:
-    s, c = np.sin(g.f), np.cos(g.f)
-    return compose(g, c, -s, -c)
-
-
-def _tan(g: Jet) -> Jet:
-    v = np.tan(g.f)
-    sec2 = 1.0 + v * v
-    return compose(g, v, sec2, 2.0 * v * sec2)
-
-
-def _sqrt(g: Jet) -> Jet:
-    r = np.sqrt(g.f)
-    return compose(g, r, 0.5 / r, -0.25 / (r * r * r))
-
-
-def _abs(g: Jet) -> Jet:
-    s = np.where(g.f < 0, -1.0, 1.0)
-    return Jet(s * g.f, s * g.d1, s * g.d2)
-
-
-def select(mask: np.ndarray, a: Jet, b: Jet) -> Jet:
-    """Elementwise branch choice: value and derivatives of ``a`` where ``mask``, else ``b``."""
-    return Jet(*(np.where(mask, x, y) for x, y in zip(a, b)))
-
-
-_UNARY: dict[str, Callable[[Jet], Jet]] = {
-    "sin": _sin, "cos": _cos, "tan": _tan, "exp": _exp, "log": _log, "sqrt": _sqrt,
-    "abs": _abs,
-}
-_BINARY: dict[str, Callable[[Jet, Jet], Jet]] = {
-    "+": _add, "-": _sub, "*": _mul, "/": _div, "**": _pow,
-}
-_COMPARE: dict[str, Callable[[np.ndarray, np.ndarray], np.ndarray]] = {
-    "<": np.less, "<=": np.less_equal, ">": np.greater, ">=": np.greater_equal,
-    "==": np.equal, "!=": np.not_equal,
-}
 
 
 # --- expression tree ------------------------------------------------------------------
@@ -207,7 +78,7 @@ class Const(Node):
         self.value = float(value)
 
     def jet(self, at: Variables) -> Jet:
-        return _constant_jet(self.value)
+        return constant_jet(self.value)
 
 
 class Time(Node):
@@ -238,9 +109,9 @@ class Chain(Node):
         acc = self.first.jet(at)
         for op, node in self.steps:
             if op == "**" and isinstance(node, Const):
-                acc = _pow_constant(acc, node.value)
+                acc = pow_constant(acc, node.value)
             else:
-                acc = _BINARY[op](acc, node.jet(at))
+                acc = BINARY[op](acc, node.jet(at))
         return acc
 
 
@@ -263,7 +134,7 @@ class Function(Node):
         self.varies = arg.varies
 
     def jet(self, at: Variables) -> Jet:
-        return _UNARY[self.name](self.arg.jet(at))
+        return UNARY[self.name](self.arg.jet(at))
 
 
 class Compare(Node):
@@ -277,7 +148,7 @@ class Compare(Node):
         values = [n.jet(at).f for n in self.operands]
         truth = np.ones(at.shape, dtype=bool)
         for op, left, right in zip(self.ops, values, values[1:]):
-            truth = truth & _COMPARE[op](left, right)
+            truth = truth & COMPARE[op](left, right)
         value = truth.astype(float)
         return Jet(value, np.zeros_like(value), np.zeros_like(value))
 
@@ -363,7 +234,7 @@ class Expr:
         if self.uses_state:
             raise ValueError(f"{self.text!r} involves theta or theta_dot: use partials()")
         t = np.asarray(t, dtype=float)
-        return self._evaluate(Variables(_seeded(t), None, None, t.shape))
+        return self._evaluate(Variables(seeded(t), None, None, t.shape))
 
     def partials(self, t: np.ndarray | float, theta: np.ndarray | float,
                  theta_dot: np.ndarray | float) -> Arrays:
@@ -374,9 +245,9 @@ class Expr:
         t, theta, theta_dot = np.broadcast_arrays(
             *(np.asarray(x, dtype=float) for x in (t, theta, theta_dot)))
         f, d_theta, _ = self._evaluate(
-            Variables(_fixed(t), _seeded(theta), _fixed(theta_dot), t.shape))
+            Variables(fixed(t), seeded(theta), fixed(theta_dot), t.shape))
         _, d_theta_dot, _ = self._evaluate(
-            Variables(_fixed(t), _fixed(theta), _seeded(theta_dot), t.shape))
+            Variables(fixed(t), fixed(theta), seeded(theta_dot), t.shape))
         return f, d_theta, d_theta_dot
 
     def state_value(self, t: np.ndarray | float, theta: np.ndarray | float,
@@ -384,7 +255,7 @@ class Expr:
         """The value alone of :meth:`partials` (one evaluation)."""
         t, theta, theta_dot = np.broadcast_arrays(
             *(np.asarray(x, dtype=float) for x in (t, theta, theta_dot)))
-        return self._evaluate(Variables(_fixed(t), _fixed(theta), _fixed(theta_dot),
+        return self._evaluate(Variables(fixed(t), fixed(theta), fixed(theta_dot),
                                         t.shape))[0]
 
     def _evaluate(self, at: Variables) -> Arrays:
@@ -510,7 +381,7 @@ _FORBIDDEN = {
     ast.FormattedValue: "f-strings", ast.Await: "await", ast.Yield: "yield",
     ast.YieldFrom: "yield",
 }
-_AT_ZERO = Variables(_seeded(np.float64(0.0)), None, None, ())
+_AT_ZERO = Variables(seeded(np.float64(0.0)), None, None, ())
 
 
 class _Builder:

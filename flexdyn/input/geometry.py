@@ -14,8 +14,8 @@ import numpy as np
 
 from flexdyn.input import schema
 from flexdyn.input.scene import (Damping, Geometry, Loc, Material, MeshSpec, Panel,
-                                 _frozen, _only_with, _orders, attachments,
-                                 default_element)
+                                 _frozen, _orders, attachments, default_element)
+from flexdyn.input.values import only_with
 
 
 def _child(loc: Loc, dotted: str) -> Loc:
@@ -41,10 +41,10 @@ def drawn_panel(name: str, values: dict[str, Any], materials: dict[str, Material
     the errors naming the key at fault), its length scale and default monitor from it."""
     from flexdyn.fem.mesh import GeometryError, file_digest
 
-    _only_with(values, ("length", "width"), loc, "with `geometry` (the drawing gives the "
+    only_with(values, ("length", "width"), loc, "with `geometry` (the drawing gives the "
                "panel's shape; its length scale is its largest distance from the clamp)")
     mesh_values, mesh_loc = values["mesh"], loc.child("mesh")
-    _only_with(mesh_values, ("nx", "ny", "grading"), mesh_loc,
+    only_with(mesh_values, ("nx", "ny", "grading"), mesh_loc,
                "with `geometry` (give `size`, the target element size)")
     if values["clamp"] is None:
         raise loc.child("clamp").error("missing required key 'clamp' (the physical group(s) "

@@ -86,6 +86,18 @@ def _frozen(array: np.ndarray) -> np.ndarray:
     return array
 
 
+def zeros_factory(*shape):
+    """A dataclass default factory of a read-only zero array."""
+    return lambda: _frozen(np.zeros(shape))
+
+
+def only_with(values: dict[str, Any], names: tuple, loc: Loc, reason: str) -> None:
+    """An InputError for the first of ``names`` given: "not allowed ``reason``"."""
+    for name in names:
+        if values[name] is not None:
+            raise loc.child(name).error(f"not allowed {reason}")
+
+
 def _string(value: Any, key: Key, loc: Loc) -> str:
     if not isinstance(value, str):
         raise loc.error(f"expected a string, {_got(value)}")

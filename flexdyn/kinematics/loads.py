@@ -36,7 +36,7 @@ import numpy as np
 
 from flexdyn.errors import NumericalError
 from flexdyn.kinematics.motion import (MotionScalars, cross, frame_motion, not_finite_cause,
-                                       panel_motion, point_acceleration, relative_rotation)
+                                       point_acceleration, relative_rotation)
 from flexdyn.output import peaks
 from flexdyn.input.scene import GROUND, Panel, Scene
 
