@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flexdyn.fem.dynamic_problem import motion_at as _motion_at
+from flexdyn.kinematics.motion import motion_at as _motion_at
 from flexdyn.fem.newton import NewtonSettings
 from flexdyn.models.full_steps import PanelStepper
 from flexdyn.timestep.alpha import GeneralizedAlpha

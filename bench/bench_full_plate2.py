@@ -43,7 +43,10 @@ def worker(tree: str, nx: int, ny: int, t_end: float) -> dict:
 
     import flexdyn
     try:                                # this tree's layout (by layer)
-        from flexdyn.fem.dynamic_problem import motion_at
+        try:
+            from flexdyn.kinematics.motion import motion_at
+        except ImportError:             # before motion_at moved to kinematics
+            from flexdyn.fem.dynamic_problem import motion_at
         from flexdyn.fem.modes import MonitorProbe, build_panel_model
         from flexdyn.input.scene import load_scene
         from flexdyn.models.full_steps import PanelStepper

@@ -74,7 +74,7 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="a NewtonSettings field (e.g. refactor_after=6), repeatable")
     args = ap.parse_args()
-    from flexdyn.fem.dynamic_problem import motion_at
+    from flexdyn.kinematics.motion import motion_at
     from flexdyn.timestep.alpha import GeneralizedAlpha
     from flexdyn.fem.modes import MonitorProbe, build_panel_model
     from flexdyn.fem.newton import NewtonSettings

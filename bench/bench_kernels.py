@@ -60,7 +60,8 @@ def assembly(mesh: str, names: list[str], reps: int, inner: int) -> None:
     from dolfinx import fem
 
     from flexdyn.fem import compat
-    from flexdyn.fem.dynamic_problem import GeneralizedAlphaProblem, motion_at
+    from flexdyn.fem.dynamic_problem import GeneralizedAlphaProblem
+    from flexdyn.kinematics.motion import motion_at
     from flexdyn.timestep.alpha import GeneralizedAlpha
     from flexdyn.fem.modes import build_panel_model
 
@@ -128,7 +129,7 @@ def step_worker(mesh: str, name: str, t_end: float) -> dict:
     from dolfinx import fem
 
     from flexdyn.fem import compat
-    from flexdyn.fem.dynamic_problem import motion_at
+    from flexdyn.kinematics.motion import motion_at
     from flexdyn.timestep.alpha import GeneralizedAlpha
     from flexdyn.fem.modes import MonitorProbe, build_panel_model
     from flexdyn.models.full_steps import PanelStepper

@@ -71,7 +71,7 @@ def run_case(nx: int, ny: int, method: str, steps: int, dt: float = 1e-3) -> dic
     from mpi4py import MPI
 
     from flexdyn.fem import compat
-    from flexdyn.fem.dynamic_problem import motion_at
+    from flexdyn.kinematics.motion import motion_at
     from flexdyn.timestep.alpha import GeneralizedAlpha
     from flexdyn.fem.modes import build_panel_model
     from flexdyn.input.scene import load_scene

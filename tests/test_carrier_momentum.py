@@ -73,7 +73,7 @@ def test_momentum_after_pulse(model, tmp_path):
         # 8e-6 at a tenth of the pulse)
         tip = np.abs(data[:, 1 + cols.index("beam.tip.u3")]).max() / 0.8
         assert result.summary["energy"]["max_relative_change"] < 2 * tip ** 2
-        assert t[record["from_row"]] == pytest.approx(T, abs=0.011)
+        assert t[record["from_row"]] == pytest.approx(T + 0.01, abs=0.011)
         drifts.append(float(np.abs(H3 - H3[0]).max()) / IMPULSE)
     # the drift falls with the step (dt^2) or is at round-off already
     assert drifts[1] < max(0.4 * drifts[0], 1e-10), drifts

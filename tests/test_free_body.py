@@ -110,7 +110,7 @@ def test_tumble_conserves_angular_momentum(model, tmp_path):
         H = np.column_stack([col(result, f"system.H{k}") for k in (1, 2, 3)])
         assert np.abs(col(result, "wing.tip.u3")).max() > 1e-4, "the wing does not deflect"
         record = result.summary["angular_momentum"]
-        assert t[record["from_row"]] == pytest.approx(0.1, abs=0.011)
+        assert t[record["from_row"]] == pytest.approx(0.11, abs=0.011)
         drifts.append(record["max_relative_change"])
         # the energy to the models' order in q (their inertia is second order in q, their
         # carrier's equations first: 1.6e-8 measured)

@@ -169,7 +169,7 @@ def test_mpirun_matches_serial(tmp_path, env):
     # each quantity against its own scale; the clamp loads (N, N m) are stiffness forces at
     # the clamp: they carry Newton's tolerance on u (1e-8) amplified, ~2e-7 of their scale
     # in the components that are zero by symmetry, and up to ~6e-6 with the summation order
-    from flexdyn.kinematics.loads import UNITS, column_quantity
+    from flexdyn.columns import UNITS, column_quantity
     for unit, tol in (("m", 1e-8), ("N", 2e-5), ("N m", 2e-5)):
         j = [1 + i for i, c in enumerate(cols) if UNITS[column_quantity(c)] == unit]
         scale = np.abs(serial[:, j]).max()

@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from conftest import beam_scene, write_scene  # noqa: E402
 
 from flexdyn.fem import compat  # noqa: E402
-from flexdyn.fem.dynamic_problem import motion_at  # noqa: E402
+from flexdyn.kinematics.motion import motion_at  # noqa: E402
 from flexdyn.timestep.alpha import GeneralizedAlpha  # noqa: E402
 from flexdyn.fem.modes import build_panel_model, solve_modes  # noqa: E402
 from flexdyn.input.scene import load_scene  # noqa: E402
@@ -213,7 +213,7 @@ def test_iterative_run_under_mpirun_matches_serial_direct(tmp_path, cache_env):
     run: the same history (each unit against its own scale) and summary.json says so."""
     from conftest import run_cli
 
-    from flexdyn.kinematics.loads import UNITS, column_quantity
+    from flexdyn.columns import UNITS, column_quantity
     from flexdyn.output import read_history
 
     path = write_scene(tmp_path, beam_scene(**PLATE))

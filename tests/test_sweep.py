@@ -205,7 +205,8 @@ def test_rtol_sweep_real_kg(tmp_path):
     proportion; n = 2 stalls at its truncation error. Cost = steps taken (deterministic):
     the front, and the cheapest configuration under 1 % and 0.1 %, are those a brute-force
     search over the directly computed tip errors finds; under 0.1 % it needs n = 6."""
-    from flexdyn.reports.compare import main_component_error, reduced_entry
+    from flexdyn.reports.compare import reduced_entry
+    from flexdyn.reports.scores import main_component_error
     from flexdyn.timestep.integrate import integrate
 
     scene, panel, reds = _spinup_operators(tmp_path, (2, 6))

@@ -34,7 +34,7 @@ import numpy as np
 import ufl
 
 from flexdyn.errors import InputError
-from flexdyn.input.attached import FaceLoad, PointLoad, PointMass, time_functions
+from flexdyn.input.attached import FaceLoad, PointLoad, PointMass, is_zero
 from flexdyn.kinematics.motion import MotionScalars, point_acceleration
 
 PAIRS = MotionScalars.PAIRS
@@ -241,20 +241,9 @@ class RigidBody:
         return np.concatenate([F, M])
 
 
-def unit_motion(index: int) -> dict:
-    """The motion of unit scalar ``index`` (MotionScalars order; pairs by polarization)."""
-    e, z = np.eye(3), np.zeros(3)
-    if index < 3:
-        return {"acc_origin": e[index], "omega": z, "alpha": z}
-    if index < 6:
-        return {"acc_origin": z, "omega": z, "alpha": e[index - 3]}
-    k, l = PAIRS[index - 6]
-    return {"acc_origin": z, "omega": e[k] + e[l] if k != l else e[k], "alpha": z}
-
-
 def polarized(fn, index: int):
     """fn(unit motion) with the pair cases polarized, fn(e_k + e_l) - fn(e_k) - fn(e_l)."""
-    out = fn(unit_motion(index))
+    out = fn(MotionScalars.unit(index))
     if index >= 6:
         k, l = PAIRS[index - 6]
         if k != l:
@@ -326,7 +315,7 @@ def _face_unit_loads(model, load: FaceLoad) -> list[UnitLoad]:
         directions = [(load.name, load.pressure, -ufl.FacetNormal(model.V.mesh))]
     else:
         directions = [(f"{load.name}.{k + 1}", fx, ufl.as_vector(np.eye(3)[k].tolist()))
-                      for k, fx in enumerate(load.traction) if not _zero(fx)]
+                      for k, fx in enumerate(load.traction) if not is_zero(fx)]
     area = compat.assemble_scalar(compat.compile_form(1.0 * ds), model.comm)
     if not area > 0:
         raise InputError(load.where, f"the facet group {load.on!r} has no faces on this mesh")
@@ -357,7 +346,7 @@ def _point_unit_loads(model, load: PointLoad, reg: Region) -> list[UnitLoad]:
     Wk = reg.W(load.at)
     out = []
     for k, fx in enumerate(load.force):
-        if _zero(fx):
+        if is_zero(fx):
             continue
         e = np.eye(3)[k]
         rigid = np.concatenate([e, np.cross(load.at, e)])
@@ -377,10 +366,6 @@ def project_vector(b, vectors: list, comm) -> np.ndarray:
     from mpi4py import MPI
 
     return comm.allreduce(np.array([v.array @ b.array for v in vectors]), op=MPI.SUM)
-
-
-def _zero(fx) -> bool:
-    return fx.is_constant() and float(fx.value(0.0)) == 0.0
 
 
 # --- everything a panel carries ---------------------------------------------------------------
@@ -448,7 +433,6 @@ def build(model) -> Attachments:
 def add_low_rank(A, vectors: list, C: np.ndarray, scale: float = 1.0) -> None:
     """A += scale sum_ij C_ij b_i b_j^T for distributed vectors b (few nonzero entries): the
     dense block over their support, added to the rows this process owns."""
-    from mpi4py import MPI
     from petsc4py import PETSc
 
     comm = vectors[0].comm.tompi4py()
@@ -514,18 +498,3 @@ class FullTerms:
 
     def add_mass(self, M, constrained: bool = True) -> None:
         self.att.add_to_mass(M, constrained)
-
-
-def unit_names(panel) -> tuple:
-    """The unit applied loads' names (``Attachments.names``) from the scene alone: a
-    pressure ``LOAD``, a force's or traction's non-zero components ``LOAD.k``."""
-    from flexdyn.input.attached import time_functions
-
-    names = []
-    for name, load in panel.applied.items():
-        if isinstance(load, FaceLoad) and load.pressure is not None:
-            names.append(name)
-        else:
-            names += [f"{name}.{k + 1}" for k, fx in enumerate(time_functions(load))
-                      if not _zero(fx)]
-    return tuple(names)

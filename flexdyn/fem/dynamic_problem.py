@@ -27,11 +27,9 @@ from petsc4py import PETSc
 
 from flexdyn.fem import compat, forms
 from flexdyn.fem.attachments import FullTerms, motion_of
-from flexdyn.input.attached import unit_functions
 from flexdyn.timestep.alpha import GeneralizedAlpha
 from flexdyn.fem.modes import PanelModel
-from flexdyn.kinematics.motion import MotionScalars, panel_motion
-from flexdyn.input.scene import Panel, Scene
+from flexdyn.kinematics.motion import MotionScalars
 
 
 def newmark_update(c: GeneralizedAlpha, um, u, v, a, dt):
@@ -42,18 +40,6 @@ def newmark_update(c: GeneralizedAlpha, um, u, v, a, dt):
     a1 = (u1 - u - dt * v) / (c.beta * dt ** 2) - (1 / (2 * c.beta) - 1) * a
     v1 = v + dt * ((1 - c.gamma) * a + c.gamma * a1)
     return u1, v1, a1
-
-
-def motion_at(scene: Scene, panel: Panel, t, states: dict | None = None) -> np.ndarray:
-    """(nt, 9 + L): the motion of the panel's axes at times t (``MotionScalars.VECTOR``;
-    ``states``: ``motion.frame_motion``'s), then the time functions f_l(t) of its unit
-    applied loads (``fem.attachments``)."""
-    t = np.atleast_1d(np.asarray(t, dtype=float))
-    m = panel_motion(scene, panel, t, states).vector()
-    if not panel.applied:
-        return m
-    from flexdyn.fem.attachments import unit_names
-    return np.hstack([m, unit_functions(panel, unit_names(panel), t)])
 
 
 class GeneralizedAlphaProblem:

@@ -27,8 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from flexdyn.errors import InputError
-# file_digest, inspect_geometry: what the scene loader asks of a drawing, from here
-from flexdyn.fem.drawn import GeometryError, build_drawn, file_digest, inspect_geometry  # noqa: F401
+from flexdyn.fem.drawn import GeometryError, build_drawn
 from flexdyn.fem.mesh_file import CLAMPED_TAG, VOLUME_TAG, CellQuality, file_cell_quality, \
     start_gmsh
 from flexdyn.output import atomic_path, mpi_world

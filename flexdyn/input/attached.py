@@ -164,3 +164,21 @@ def unit_functions(panel, names: tuple, t) -> np.ndarray:
         fns = time_functions(panel.applied[load])
         cols.append(fns[int(k) - 1 if k else 0].value(t))
     return np.column_stack(cols) if cols else np.zeros((len(t), 0))
+
+
+def is_zero(fx) -> bool:
+    """Whether a time function is the constant 0."""
+    return fx.is_constant() and float(fx.value(0.0)) == 0.0
+
+
+def unit_names(panel) -> tuple:
+    """The unit applied loads' names (``Attachments.names``) from the scene alone: a
+    pressure ``LOAD``, a force's or traction's non-zero components ``LOAD.k``."""
+    names = []
+    for name, load in panel.applied.items():
+        if isinstance(load, FaceLoad) and load.pressure is not None:
+            names.append(name)
+        else:
+            names += [f"{name}.{k + 1}" for k, fx in enumerate(time_functions(load))
+                      if not is_zero(fx)]
+    return tuple(names)

@@ -1,5 +1,5 @@
 """Drawn panels (``geometry = "FILE"``) read from the scene: their keys checked against the
-drawing (:func:`flexdyn.fem.mesh.inspect_geometry`), their length scale, default mesh and
+drawing (:func:`flexdyn.fem.drawn.inspect_geometry`), their length scale, default mesh and
 monitor from it (README, "Panels drawn in gmsh"). Split from :mod:`flexdyn.input.scene`,
 which calls :func:`drawn_panel` for a panel with ``geometry``.
 """
@@ -27,19 +27,19 @@ def _child(loc: Loc, dotted: str) -> Loc:
 @functools.lru_cache(maxsize=64)
 def _inspect(path: str, digest: str, clamp: tuple, body: str | None,
              thickness: float | None, size: float | None, points: tuple, layers: int):
-    """``mesh.inspect_geometry`` once per drawing and keys (scenes are loaded again and
+    """``drawn.inspect_geometry`` once per drawing and keys (scenes are loaded again and
     again by sweeps); ``digest`` keys a changed file."""
-    from flexdyn.fem import mesh
+    from flexdyn.fem.drawn import inspect_geometry
 
-    return mesh.inspect_geometry(Path(path), clamp, body, thickness, size,
+    return inspect_geometry(Path(path), clamp, body, thickness, size,
                                  {k: np.array(p) for k, p in points}, layers)
 
 
 def drawn_panel(name: str, values: dict[str, Any], materials: dict[str, Material],
                  loc: Loc, base: Path) -> Panel:
-    """A panel drawn in gmsh: its keys checked against the drawing (``mesh.inspect_geometry``,
+    """A panel drawn in gmsh: its keys checked against the drawing (``drawn.inspect_geometry``,
     the errors naming the key at fault), its length scale and default monitor from it."""
-    from flexdyn.fem.mesh import GeometryError, file_digest
+    from flexdyn.fem.drawn import GeometryError, file_digest
 
     only_with(values, ("length", "width"), loc, "with `geometry` (the drawing gives the "
                "panel's shape; its length scale is its largest distance from the clamp)")

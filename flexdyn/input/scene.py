@@ -69,7 +69,7 @@ class MeshSpec:
 
 @dataclass(frozen=True, eq=False)
 class Geometry:
-    """A panel drawn in gmsh (``geometry = "FILE"``, :func:`flexdyn.fem.mesh.inspect_geometry`).
+    """A panel drawn in gmsh (``geometry = "FILE"``, :func:`flexdyn.fem.drawn.inspect_geometry`).
 
     ``path`` is resolved, ``digest`` the sha256 of its content (the mesh cache key),
     ``clamp`` and ``body`` the physical groups named in the scene, ``kind`` "surface"

@@ -9,7 +9,8 @@ load acts on a panel, so this is the clamp's reaction:
   modes (``reduce``), linear in q, q_dot and q_ddot like the equations, with q_ddot from the
   reduced equations at the output times (consistent acceleration);
 - full model: the residual of (W) at the clamped degrees of freedom, at the output time,
-  with the acceleration that makes (W) hold at every free degree of freedom.
+  with the acceleration that makes (W) hold at every free degree of freedom
+  (``models.full_loads``).
 
 Rayleigh damping (section 8) enters as in (W): its mass-proportional force -alpha rho u_t is
 a body force on the panel (like u_tt), so the clamp also carries alpha int rho u_t; its
@@ -34,14 +35,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexdyn.errors import NumericalError
-from flexdyn.kinematics.motion import (MotionScalars, cross, frame_motion, not_finite_cause,
-                                       point_acceleration, relative_rotation)
+from flexdyn.columns import COMPONENTS, column_quantity
+from flexdyn.kinematics.motion import (cross, frame_motion, motion_at, point_acceleration,
+                                       relative_rotation)
 from flexdyn.output import peaks
 from flexdyn.input.scene import GROUND, Panel, Scene
 
-COMPONENTS = ("F1", "F2", "F3", "M1", "M2", "M3")
-BLOCK = 256  # output times whose motion the full model evaluates at once
 
 
 def hinged_frames(scene: Scene) -> list[str]:
@@ -53,33 +52,6 @@ def load_columns(scene: Scene) -> list[str]:
     """``PANEL.clamp.F1..M3`` (N, N m) for every panel, then ``FRAME.torque`` (N m)."""
     return ([f"{p}.clamp.{c}" for p in scene.panels for c in COMPONENTS]
             + [f"{f}.torque" for f in hinged_frames(scene)])
-
-
-UNITS = {"displacement": "m", "clamp force": "N", "clamp moment": "N m", "drive torque": "N m",
-         "hinge angle": "rad", "hinge rate": "rad/s", "hinge acceleration": "rad/s^2",
-         "body rate": "rad/s", "body acceleration": "rad/s^2", "attitude": "-",
-         "position": "m", "velocity": "m/s", "acceleration": "m/s^2",
-         "angular momentum": "N m s"}
-LOAD_QUANTITIES = ("clamp force", "clamp moment", "drive torque")
-# the columns of a dynamic frame (``carrier.state_columns``) and of the system (momentum),
-# by their name after the frame's: FRAME.theta, FRAME.omega1, ..., system.H1
-_CARRIER = {"theta": "hinge angle", "theta_dot": "hinge rate", "theta_ddot": "hinge acceleration",
-            "omega": "body rate", "alpha": "body acceleration", "q": "attitude", "x": "position",
-            "v": "velocity", "vdot": "acceleration", "H": "angular momentum"}
-CARRIER_QUANTITIES = tuple(dict.fromkeys(_CARRIER.values()))
-
-
-def column_quantity(name: str) -> str:
-    """What a history column holds: a key of ``UNITS``. Monitors and clamp loads have three
-    dotted parts (PANEL.MONITOR.u1, PANEL.clamp.F1); a frame's own columns two."""
-    parts = name.split(".")
-    if len(parts) == 2:
-        if parts[1] == "torque":
-            return "drive torque"
-        return _CARRIER.get(parts[1].rstrip("0123456789"), "displacement")
-    if ".clamp.F" in name:
-        return "clamp force"
-    return "clamp moment" if ".clamp.M" in name else "displacement"
 
 
 def transported(R: np.ndarray, offset: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -196,7 +168,6 @@ class LoadKinematics:
         panels = {}
         with np.errstate(all="ignore"):  # a motion that is not finite is reported by the run
             if with_panels:
-                from flexdyn.fem.dynamic_problem import motion_at   # + applied loads' f_l
 
                 for name, panel in scene.panels.items():
                     panels[name] = motion_at(scene, panel, t, states)
@@ -273,132 +244,3 @@ def summary_peaks(scene: Scene, columns: list[str], data: np.ndarray) -> dict:
     out["peak_drive_torque"] = {f: out["load_peaks"][f"{f}.torque"] for f in hinged_frames(scene)
                                 if f"{f}.torque" in out["load_peaks"]}
     return out
-
-
-# --- the full model --------------------------------------------------------------------------
-
-
-class ClampReaction:
-    """The clamp loads of a full-order panel (``full.PanelStepper``) from the residual of (W).
-
-    At an output time, with the stepper's u and v: the residual r0 = R(u, v, a = 0) of (W)
-    (damping included) without boundary conditions, the acceleration a_c that makes (W) hold
-    at every free dof (M a_c = -r0 there), and the reaction r = r0 + M a_c, whose clamped
-    entries are the clamp's nodal forces on the panel. The panel's load on its frame is
-    F_j = -sum_i r_i . e_j and M_j = -sum_i r_i . (e_j x X_i) over the clamped nodes (u = 0
-    there), i.e. the rigid vectors e_j, e_j x X restricted to the clamped dofs.
-    """
-
-    def __init__(self, stepper):
-        import ufl  # the finite-element stack only for the full model (a reduced run skips it)
-
-        from flexdyn.fem import compat, forms
-
-        model = stepper.model
-        f = model.forms
-        self.panel, self.forms, self.bcs = model.panel, f, model.bcs
-        r0 = forms.residual(f.material, f.X, stepper.u, stepper.v, ufl.as_vector((0.0, 0.0, 0.0)),
-                            f.v, f.motion, f.quad)
-        self.r0_form = compat.compile_form(f.with_damping(r0, stepper.u, stepper.v))
-        mass = compat.compile_form(f.mass())
-        self.M_free = compat.assemble_matrix(mass, model.bcs, diagonal=1.0)
-        self.M = compat.assemble_matrix(mass, [], diagonal=0.0)
-        # point masses and applied loads (FORMULATION.md section 12) in r0 and M
-        from flexdyn.fem.attachments import FullTerms
-
-        att = getattr(model, "attachments", None)
-        self.attached = FullTerms(att, model.bcs, model.panel.damping.alpha) if att else None
-        self.stepper = stepper
-        if self.attached:
-            self.attached.add_mass(self.M_free)
-            self.attached.add_mass(self.M, constrained=False)
-        self.ksp = compat.linear_solver(self.M_free, model.V, model.solver, "mass",
-                                        prefix="flexdyn_reaction_")
-        self.r0 = compat.create_vector(self.r0_form)
-        self.b, self.acc, self.r = self.r0.duplicate(), self.r0.duplicate(), self.r0.duplicate()
-        self.rigid = [_clamped_rigid_vector(model, j) for j in range(6)]
-
-    def loads(self, motion: np.ndarray) -> np.ndarray:
-        """(6,) clamp loads about the panel's origin, panel components, for the panel's
-        motion (``MotionScalars.VECTOR``) at the stepper's time."""
-        from flexdyn.fem import compat
-
-        self.forms.motion.set(**MotionScalars.parts(motion[:9]))
-        compat.assemble_vector(self.r0_form, [], b=self.r0)
-        if self.attached:
-            from flexdyn.fem.attachments import motion_of
-
-            n = compat.owned_size(self.stepper.model.V)
-            u, v = self.stepper.u.x.array[:n], self.stepper.v.x.array[:n]
-            self.attached.add_residual(self.r0, motion_of(self.forms.motion), u, v,
-                                       np.zeros(n), np.asarray(motion[9:], float),
-                                       constrained=False)
-        self.r0.copy(self.b)
-        self.b.scale(-1.0)
-        compat.zero_constrained(self.b, self.bcs)
-        self.ksp.solve(self.b, self.acc)
-        self.M.mult(self.acc, self.r)
-        self.r.axpy(1.0, self.r0)
-        return -np.array([w.dot(self.r) for w in self.rigid])
-
-
-def _clamped_rigid_vector(model, j: int):
-    """The rigid field e_j (j < 3) or e_{j-3} x X, nonzero only at the clamped dofs."""
-    from flexdyn.fem import compat
-
-    e = np.eye(3)[j % 3]
-    w = compat.function(model.V)
-    if j < 3:
-        compat.interpolate(w, lambda x: np.outer(e, np.ones(x.shape[1])))
-    else:
-        compat.interpolate(w, lambda x: cross(e, x.T).T)
-    vec = compat.petsc_vec(w).copy()
-    free = vec.copy()
-    compat.zero_constrained(free, model.bcs)
-    vec.axpy(-1.0, free)
-    return vec
-
-
-class FullLoads:
-    """Clamp loads of every panel and drive torques of a full-order run, one row per output.
-
-    The motion at the output times t0 + k h (h the output interval) is evaluated in blocks of
-    ``BLOCK`` times (``LoadKinematics``), as the stepper does for its steps; a time off that
-    grid starts a new block."""
-
-    def __init__(self, scene: Scene, steppers: dict, interval: float):
-        self.scene, self.interval = scene, float(interval)
-        self.reactions = {name: ClampReaction(st) for name, st in steppers.items()}
-        self.block: LoadKinematics | None = None
-        self.carriers: list = []   # ``full_carrier.CarrierStepper``: the dynamic frames
-        self.carrier_records: dict = {}   # their records at the last row's time
-        self.carrier_states: dict = {}    # and their states (``motion.frame_motion``'s)
-
-    def _kinematics(self, t: float) -> LoadKinematics:
-        if self.carriers:            # the motion is known only now: one time at once
-            states, self.carrier_records = {}, {}
-            for c in self.carriers:
-                state, self.carrier_records[c.frame] = c.output(t)
-                states.update(state)
-            self.carrier_states = states
-            return LoadKinematics.create(self.scene, np.array([t]), True, states)
-        h = self.interval
-        if self.block is not None:
-            i = int(round((t - self.block.t[0]) / h))
-            if 0 <= i < len(self.block.t) and abs(self.block.t[i] - t) <= 1e-9 * h:
-                return self.block.row(i)
-        self.block = LoadKinematics.create(self.scene, t + h * np.arange(BLOCK), True)
-        return self.block.row(0)
-
-    def row(self, t: float, stopped=()) -> np.ndarray:
-        """The ``load_columns`` at time t (the steppers' current state); the panels in
-        ``stopped`` (failed earlier) and the torques that carry them are NaN."""
-        kin = self._kinematics(t)
-        y = {name: (np.full((1, 6), np.nan) if name in stopped else
-                    panel_to_frame(r.panel, r.loads(kin.panels[name][0])[None, :]))
-             for name, r in self.reactions.items()}
-        bad = next((n for n, v in y.items() if n not in stopped and not np.isfinite(v).all()),
-                   None)
-        if bad is not None:
-            raise NumericalError(bad, t, "the clamp loads are not finite: " + not_finite_cause())
-        return history_block(self.scene, kin, y)[0]

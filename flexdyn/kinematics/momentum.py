@@ -111,23 +111,26 @@ def system_invariants(scene, t: np.ndarray, panels: dict) -> np.ndarray:
 
 
 def free_rows(torques: np.ndarray) -> np.ndarray:
-    """The rows after the last one at which a driven hinge's torque (columns) acts: where
-    nothing external changes the momentum (gravity aside)."""
+    """The rows from two after the last one at which something is applied to a dynamic
+    frame (columns): where nothing external changes the momentum (gravity aside); the row
+    just after the last acting one is skipped, since the step across the switch still
+    carries the load (generalized-alpha evaluates it at t_{n+1-alpha_f})."""
     torques = np.abs(np.atleast_2d(torques.T).T)
     acting = (torques > 1e-12 * max(float(np.nanmax(torques, initial=0.0)), 1e-300)).any(axis=1)
-    last = int(np.nonzero(acting)[0][-1]) + 1 if acting.any() else 0
-    return np.arange(last, len(torques))
+    last = int(np.nonzero(acting)[0][-1]) + 2 if acting.any() else 0
+    return np.arange(min(last, len(torques)), len(torques))
 
 
 def drift(H: np.ndarray, rows: np.ndarray, key: str = "H0") -> dict | None:
     """summary.json's ``angular_momentum`` (H (nt, 3)) or ``energy`` (E (nt, 1)): the value
-    at the first free row and the largest change over the free rows relative to its size
-    there (None with fewer than two free rows)."""
-    H = H[rows]
-    H = H[np.isfinite(H).all(axis=1)]
+    at the first free row and the largest change over the free rows, relative to the
+    largest |H| of the run (a rest-to-rest manoeuvre ends near H = 0); None with fewer than
+    two free rows."""
+    finite = np.isfinite(H).all(axis=1)
+    scale = float(np.linalg.norm(H[finite], axis=1).max()) if finite.any() else 0.0
+    H = H[rows][finite[rows]]
     if len(H) < 2:
         return None
-    scale = float(np.linalg.norm(H[0]))
     change = float(np.linalg.norm(H - H[0], axis=1).max())
     return {"from_row": int(rows[0]), key: H[0].tolist() if H.shape[1] > 1 else float(H[0, 0]),
             "max_relative_change": change / scale if scale > 0 else None}

@@ -70,6 +70,18 @@ class MotionScalars:
         return np.concatenate([s[:, cls.ALPHA], s], axis=1)
 
     @classmethod
+    def unit(cls, index: int) -> dict:
+        """The motion (a_O, omega, alpha as keyword arguments) that makes scalar ``index``
+        one: a pair case w_k w_l (k != l) by omega = e_k + e_l, for polarization."""
+        e, z = np.eye(3), np.zeros(3)
+        if index < 3:
+            return {"acc_origin": e[index], "omega": z, "alpha": z}
+        if index < 6:
+            return {"acc_origin": z, "omega": z, "alpha": e[index - 3]}
+        k, l = cls.PAIRS[index - 6]
+        return {"acc_origin": z, "omega": e[k] + e[l] if k != l else e[k], "alpha": z}
+
+    @classmethod
     def parts(cls, vector: np.ndarray) -> dict:
         """The 9-vector (``VECTOR``) as the keyword arguments of ``forms`` motion constants."""
         return {"acc_origin": vector[cls.ACC], "alpha": vector[cls.ALPHA],
@@ -456,3 +468,16 @@ def active_scalars(scene: Scene, panel: Panel, t_end: float, samples: int = 4001
         scale = s[:, g].max()
         active[g] = s[:, g].max(axis=0) > 1e-12 * scale if scale > 0 else False
     return tuple(name for name, a in zip(SCALARS, active) if a)
+
+
+def motion_at(scene: Scene, panel: Panel, t, states: dict | None = None) -> np.ndarray:
+    """(nt, 9 + L): the motion of the panel's axes at times t (``MotionScalars.VECTOR``;
+    ``states``: :func:`frame_motion`'s), then the time functions f_l(t) of its unit applied
+    loads (``input.attached.unit_names``): every full-order step's motion constants."""
+    t = np.atleast_1d(np.asarray(t, dtype=float))
+    m = panel_motion(scene, panel, t, states).vector()
+    if not panel.applied:
+        return m
+    from flexdyn.input.attached import unit_functions, unit_names
+
+    return np.hstack([m, unit_functions(panel, unit_names(panel), t)])

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import importlib
 from dataclasses import dataclass
-from functools import partial
 from typing import Callable
 
 from flexdyn.models import driver

@@ -196,7 +196,7 @@ class GroupRun:
     hinge's recorded motion, the scene that replays it, and how the run ended."""
 
     t: np.ndarray
-    coordinates: dict         # panel -> (q, q_dot, q_ddot), each (rows, n)
+    coordinates: dict         # panel -> (q, q_dot, q_ddot, generalized-alpha's a), (rows, n)
     recorded: dict            # frame -> its recorded motion (``carrier.recorded_motion``)
     replay: object            # the scene with the hinge prescribed as recorded
     completed: bool
@@ -220,7 +220,7 @@ def run_group(scene, group: CarrierGroup, systems: dict, t_end: float, dt: float
     if not len(traj.t):
         raise system.failure(traj.failure)
     recorded = {group.frame: recorded_motion(system.carrier, traj.records)}
-    coordinates_ = {p: (traj.d[:, sl], traj.v[:, sl], traj.a[:, sl])
+    coordinates_ = {p: (traj.d[:, sl], traj.v[:, sl], traj.a[:, sl], traj.a_step[:, sl])
                     for p, sl in system.slices.items()}
     return GroupRun(traj.t, coordinates_, recorded, recorded_scene(scene, recorded),
                     traj.failure is None,

@@ -17,7 +17,7 @@ t_k = k dt (a halved step keeps the grid, and with it the output times), or, wit
 (error-controlled steps, FORMULATION.md section 9), each panel steps on its own between
 output times (:class:`flexdyn.models.full_steps.AdaptivePanelStepper`). A panel that fails stops
 alone (empty cells after its last row); the clamp loads come from
-:class:`flexdyn.kinematics.loads.FullLoads`.
+:class:`flexdyn.models.full_loads.FullLoads`.
 """
 
 from __future__ import annotations
@@ -33,22 +33,22 @@ from mpi4py import MPI
 
 from flexdyn.fem import compat
 from flexdyn.kinematics import loads
+from flexdyn.models.full_loads import FullLoads
 from flexdyn import output
 from flexdyn.models.checkpoint import (CHECKPOINT, CHECKPOINT_SECONDS, CHECKPOINT_STEPS,
                                        InterruptFlag, load_checkpoint_state, resume_options,
                                        trim_xdmf, write_checkpoint)
 from flexdyn.errors import InputError, NumericalError
-from flexdyn.fem.dynamic_problem import motion_at
 from flexdyn.timestep.alpha import GeneralizedAlpha
 from flexdyn.timestep.grid import default_dt, step_count
 from flexdyn.fem.modes import MonitorProbe, PanelModel, build_panel_model, solve_modes
-from flexdyn.fem.newton import NewtonSettings, NewtonStats
+from flexdyn.fem.newton import NewtonStats
 from flexdyn.models import driver
 from flexdyn.models.driver import RunOptions, RunResult, check_step_count, output_every
 from flexdyn.input.scene import Scene
 from flexdyn.kinematics import momentum
 from flexdyn.kinematics.carrier import carrier_groups, state_columns
-from flexdyn.kinematics.motion import frame_motion, panel_motion
+from flexdyn.kinematics.motion import frame_motion, motion_at, panel_motion
 from flexdyn.progress import TimeProgress
 from flexdyn.models.full_steps import AdaptivePanelStepper, LevelControl, PanelStepper
 
@@ -77,7 +77,7 @@ class FullRun:
     models: dict
     steppers: dict
     probes: dict
-    clamp: loads.FullLoads
+    clamp: FullLoads
     columns: list
     t_offline: float
     meta: dict | None = None
@@ -116,7 +116,7 @@ def _setup(scene: Scene, opts: RunOptions, meta: dict | None, comm: MPI.Comm) ->
     steppers = _steppers(models, coeffs, grid[3], dt)
     _release_operators(models)
     probes = {name: MonitorProbe(m) for name, m in models.items()}
-    clamp = loads.FullLoads(scene, steppers, grid[2] * grid[0])  # clamp loads (issue 12)
+    clamp = FullLoads(scene, steppers, grid[2] * grid[0])  # clamp loads (issue 12)
     columns = output.monitor_columns(scene.panels.values()) + loads.load_columns(scene)
     carriers = _carriers(scene, steppers, coeffs, clamp)
     columns += state_columns(scene) + (list(momentum.COLUMNS) if carriers else [])
@@ -143,7 +143,7 @@ def _check_carrier_run(scene: Scene, opts: RunOptions, rtol, resume: bool) -> No
                                  "couple point masses or applied loads to a dynamic frame")
 
 
-def _carriers(scene: Scene, steppers: dict, coeffs, clamp: loads.FullLoads) -> list:
+def _carriers(scene: Scene, steppers: dict, coeffs, clamp: FullLoads) -> list:
     """One bordered stepper per torque-driven hinge (``full_carrier``)."""
     if not scene.dynamic_frames:
         return []
@@ -276,7 +276,7 @@ class _Recorder:
 
     def _carrier_row(self) -> np.ndarray:
         """The dynamic frames' state columns at the row's time (the records
-        ``loads.FullLoads`` made for the row's loads)."""
+        ``FullLoads`` made for the row's loads)."""
         from flexdyn.kinematics.carrier import record_row
 
         records = self.run.clamp.carrier_records

@@ -30,7 +30,8 @@ import ufl
 
 from flexdyn.errors import NumericalError
 from flexdyn.fem import compat, forms
-from flexdyn.fem.dynamic_problem import motion_at, newmark_update
+from flexdyn.fem.dynamic_problem import newmark_update
+from flexdyn.kinematics.motion import motion_at
 from flexdyn.fem.newton import NewtonFailure
 from flexdyn.kinematics import loads
 from flexdyn.kinematics.carrier import CarrierGroup
@@ -265,7 +266,7 @@ class CarrierStepper:
     # --- outputs --------------------------------------------------------------------------
 
     def attach_reactions(self, reactions: dict) -> None:
-        """The panels' ``loads.ClampReaction`` (for :meth:`output`)."""
+        """The panels' ``full_loads.ClampReaction`` (for :meth:`output`)."""
         self.reactions = {n: reactions[n] for n in self.steppers}
 
     def _required(self, t: float, z) -> np.ndarray:
@@ -281,7 +282,7 @@ class CarrierStepper:
     def output(self, t: float) -> tuple:
         """(states for ``motion.frame_motion``, the record of ``carrier_equations``) at t,
         with the accelerations from the frame's equations at the panels' u, v and the
-        accelerations (W) gives them (``loads.ClampReaction``)."""
+        accelerations (W) gives them (``full_loads.ClampReaction``)."""
         d, v, _ = self.state
         z = _affine_root(lambda z: self._required(t, z), self.k)
         return self.coord.states(d, v, z), self.coord.record(t, d, v, z)

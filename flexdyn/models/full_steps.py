@@ -31,7 +31,8 @@ from petsc4py import PETSc
 
 from flexdyn.fem import compat
 from flexdyn.errors import NumericalError
-from flexdyn.fem.dynamic_problem import GeneralizedAlphaProblem, motion_at
+from flexdyn.fem.dynamic_problem import GeneralizedAlphaProblem
+from flexdyn.kinematics.motion import motion_at
 from flexdyn.timestep.alpha import GeneralizedAlpha
 from flexdyn.fem.modes import PanelModel
 from flexdyn.fem.newton import ModifiedNewton, NewtonFailure, NewtonSettings, NewtonStats

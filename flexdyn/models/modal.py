@@ -8,8 +8,6 @@ A reduced run directory adds ``modal_PANEL.npz`` (the modal coordinates q) and, 
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from flexdyn.kinematics import loads
@@ -80,7 +78,7 @@ def integrate_group(scene: Scene, group, off: Offline, t_end: float, dt: float,
     run = run_group(scene, group, systems, t_end, dt, rho_inf, every, rtol, atol)
     steps = np.round(run.t / (t_end / step_count(t_end, dt))).astype(int)
     out = {}
-    for p, (q, q_dot, _) in run.coordinates.items():
+    for p, (q, q_dot, _, _) in run.coordinates.items():
         system = ReducedSystem(reds[p], run.replay, run.replay.panels[p], with_kg)
         out[p] = panel_rows(system, reds[p], steps, run.t, q, q_dot, run.completed,
                             run.reason, dt, run.stats)

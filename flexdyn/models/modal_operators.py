@@ -141,17 +141,6 @@ def project_vector(b: PETSc.Vec, vectors: list, comm: MPI.Comm) -> np.ndarray:
     return comm.allreduce(phi.T @ b.array, op=MPI.SUM)
 
 
-def unit_motion(index: int) -> dict:
-    """Motion constants that make scalar ``index`` one (the pair cases need polarization)."""
-    e = np.eye(3)
-    if index < 3:
-        return {"acc_origin": e[index]}
-    if index < 6:
-        return {"alpha": e[index - 3]}
-    k, l = PAIRS[index - 6]
-    return {"omega": e[k] + e[l] if k != l else e[k]}
-
-
 class _Assembler:
     """Assembles a form at given motion constants, with polarization for omega pairs."""
 
@@ -175,7 +164,7 @@ class _Assembler:
     def polarized(self, kind: str, form, index: int):
         """A(e_k + e_l) - A(e_k) - A(e_l) for pair cases, A(unit) otherwise."""
         get = {"matrix": self.matrix, "vector": self.vector, "scalar": self.scalar}[kind]
-        A = get(form, **unit_motion(index))
+        A = get(form, **MotionScalars.unit(index))
         if index >= 6:
             k, l = PAIRS[index - 6]
             if k != l:
@@ -231,7 +220,7 @@ def _affine_jacobian(fn, size: int = 12) -> np.ndarray:
 def _add_body_clamp_loads(out: dict, body, BV: np.ndarray) -> None:
     """A rigid body's Y_c, L_c, D_k, A (``fem.attachments.RigidBody.clamp_load``) on a
     basis whose region coordinates are BV (12, n)."""
-    from flexdyn.fem.attachments import polarized, unit_motion
+    from flexdyn.fem.attachments import polarized
 
     z = np.zeros(12)
     for c in range(12):
@@ -239,7 +228,7 @@ def _add_body_clamp_loads(out: dict, body, BV: np.ndarray) -> None:
         out["load_q"][c] += polarized(lambda m: _affine_jacobian(
             lambda y: body.clamp_load(m, y, z, z)), c) @ BV
     for k in range(3):
-        m = unit_motion(6 + k)
+        m = MotionScalars.unit(6 + k)
         out["load_qdot"][k] += _affine_jacobian(lambda y: body.clamp_load(m, z, y, z)) @ BV
     rest = {"acc_origin": np.zeros(3), "omega": np.zeros(3), "alpha": np.zeros(3)}
     out["load_qddot"] += _affine_jacobian(lambda y: body.clamp_load(rest, z, z, y)) @ BV
@@ -247,7 +236,7 @@ def _add_body_clamp_loads(out: dict, body, BV: np.ndarray) -> None:
 
 def _add_body_inertia(gyro, coupling, spin, body, BV) -> None:
     """A rigid body's G_k, S_k and W_c (section 4's inertia operators) on the basis."""
-    from flexdyn.fem.attachments import polarized, unit_motion
+    from flexdyn.fem.attachments import polarized
 
     for k in range(3):
         gyro[k] += BV.T @ body.acceleration_matrices(np.eye(3)[k], np.zeros(3))[1] @ BV

@@ -395,13 +395,15 @@ def _group_run(scene, group, off: Offline, setup: Setup, opts: RunOptions, dt, c
             if rtol else None)
     run = run_group(scene, group, systems, setup.t_end, step, setup.rho_inf, every, rtol, atol)
     out = {}
-    for p, (q, q_dot, q_ddot) in run.coordinates.items():
+    for p, (q, q_dot, _, a_step) in run.coordinates.items():
         panel = run.replay.panels[p]
         block = q @ systems[p].monitor_matrix().T
         warnings = []
         if block.size and np.isfinite(block).all():
             warnings += range_warning(panel, float(np.abs(block).max()), CUBIC_RANGE, CUBIC_WHY)
-        rows = LoopResult(run.t, q, run.completed, float(run.t[-1]), None, [], {}, q_dot, q_ddot)
+        # the clamp loads from generalized-alpha's a, as in prescribed motion: the basis's
+        # stiff membrane coordinates make the consistent one noisy in the axial force
+        rows = LoopResult(run.t, q, run.completed, float(run.t[-1]), None, [], {}, q_dot, a_step)
         stepping = {k: run.stats[k] for k in ("steps", "rejected_steps", "smallest_step",
                                               "largest_step")}
         out[p] = PanelTrajectory(p, np.arange(len(run.t)), run.t, q, block,

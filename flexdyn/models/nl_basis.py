@@ -475,7 +475,7 @@ def internal_force_tensors(model: PanelModel, vectors: list) -> tuple[np.ndarray
 def build_basis(model: PanelModel, modes: Modes, load_cases: tuple,
                 options: BasisOptions) -> NonlinearBasis:
     """Enriched basis, its internal-force tensors and the section 4 inertia on it."""
-    comm, panel = model.comm, model.panel
+    panel = model.panel
     t0 = time.perf_counter()
     modes, candidates, residuals = enrichment_vectors(model, modes, load_cases, options)
     enrich, kept, dropped = orthonormalize(model, modes, candidates, options.drop_tolerance)

@@ -17,12 +17,11 @@ from flexdyn import models as registry
 from flexdyn import output
 from flexdyn.models.driver import RunOptions
 from flexdyn.errors import InputError
-from flexdyn.kinematics.loads import (CARRIER_QUANTITIES, LOAD_QUANTITIES, UNITS,
+from flexdyn.columns import (CARRIER_QUANTITIES, LOAD_QUANTITIES, UNITS,
                                       column_quantity)
 from flexdyn.fem.mesh import mesh_text
 from flexdyn.input.scene import Scene
-from flexdyn.reports.scores import (AXIAL, kind, main_component_error, represents_kind,
-                                    worst_component_error)
+from flexdyn.reports.scores import AXIAL, kind, represents_kind, worst_component_error
 from flexdyn.reports.sweep import (configurations, knob_text, reference_settings, run_sweep,
                                    sweep_report_lines)
 

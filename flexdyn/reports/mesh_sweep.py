@@ -41,7 +41,7 @@ from flexdyn.reports.converge import column_values, common_grid, mesh_overrides
 from flexdyn.reports.convergence import estimate, not_asymptotic, richardson
 from flexdyn.errors import InputError
 from flexdyn.fem.mesh import refinement
-from flexdyn.kinematics.loads import column_quantity
+from flexdyn.columns import column_quantity
 from flexdyn.input.scene import Scene, load_scene
 from flexdyn.reports.sweep import main_error
 

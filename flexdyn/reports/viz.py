@@ -34,7 +34,7 @@ def save_figure(fig, path: Path) -> Path:
     return Path(path)
 
 def _by_panel(columns: list[str]) -> dict:
-    from flexdyn.kinematics.loads import column_quantity
+    from flexdyn.columns import column_quantity
 
     panels: dict = {}
     for j, name in enumerate(columns):
@@ -52,7 +52,7 @@ def plot_histories(columns: list[str], data: np.ndarray, directory: Path, title:
 
     ``overlays`` maps a label to (columns, data) of other runs drawn dashed on the same axes.
     """
-    from flexdyn.kinematics.loads import column_quantity
+    from flexdyn.columns import column_quantity
 
     plt = _pyplot()
     directory = Path(directory)
@@ -88,7 +88,7 @@ def _carrier_axes(columns: list[str]) -> list[tuple[str, list[str]]]:
     """(label, columns) per subplot of ``plot_carrier``: each dynamic frame's quantities
     (angle, rate, ...; a free body's attitude quaternion and position left out), then the
     system's angular momentum."""
-    from flexdyn.kinematics.loads import CARRIER_QUANTITIES, UNITS, column_quantity
+    from flexdyn.columns import CARRIER_QUANTITIES, UNITS, column_quantity
 
     groups: dict = {}
     for c in columns:
@@ -124,7 +124,7 @@ def plot_carrier(columns: list[str], data: np.ndarray, path: Path, title: str = 
 def _load_axes(columns: list[str]) -> list[tuple[str, list[str]]]:
     """(label, columns) per subplot of ``plot_loads``: each panel's clamp force and moment,
     then the drive torques."""
-    from flexdyn.kinematics.loads import COMPONENTS
+    from flexdyn.columns import COMPONENTS
 
     panels = list(dict.fromkeys(c.split(".")[0] for c in columns if ".clamp." in c))
     axes = []

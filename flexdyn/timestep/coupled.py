@@ -146,6 +146,7 @@ class CoupledTrajectory:
     completed: bool
     failure: StepFailure | None
     stats: dict
+    a_step: np.ndarray | None = None   # generalized-alpha's own a at the rows (interpolated)
 
 
 def _step_ratio(system, coef, h, a, a1, d1, peaks, rtol, atol, span) -> float:
@@ -166,15 +167,18 @@ class _Outputs:
     def __init__(self, system, times: np.ndarray):
         self.system, self.times, self.k = system, times, 0
         self.t, self.d, self.v, self.a, self.records = [], [], [], [], []
+        self.a_step = []     # generalized-alpha's a (interpolated) at the rows
         self.Ra = None       # the last output's R_a, reused while it contracts
 
     @property
     def done(self) -> bool:
         return self.k >= len(self.times)
 
-    def add(self, t: float, d, v, a_guess) -> None:
-        a, self.Ra = consistent_acceleration(self.system, t, d, v, a_guess, self.Ra)
+    def add(self, t: float, d, v, a_step) -> None:
+        """An output row from the step's (interpolated) d, v and a; its consistent a."""
+        a, self.Ra = consistent_acceleration(self.system, t, d, v, a_step, self.Ra)
         self.t.append(t), self.d.append(d), self.v.append(v), self.a.append(a)
+        self.a_step.append(a if a_step is None else a_step)
         self.records.append(self.system.record(t, d, v, a))
         self.k += 1
 
@@ -191,7 +195,8 @@ class _Outputs:
         n = self.system.size
         arr = (lambda x: np.array(x) if x else np.zeros((0, n)))
         return CoupledTrajectory(np.array(self.t), arr(self.d), arr(self.v), arr(self.a),
-                                 self.records, failure is None, failure, stats)
+                                 self.records, failure is None, failure, stats,
+                                 arr(self.a_step))
 
 
 def integrate_coupled(system: ImplicitSystem, t_end: float, dt: float, d0, v0, *,
