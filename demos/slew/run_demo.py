@@ -390,9 +390,9 @@ def bang_bang_notes(rows: dict, f1_hz: float, inertia: float) -> list[str]:
                      f"spacecraft drifts at {left / inertia:.2g} rad/s, "
                      f"{left / inertia * (t[-1] - BANGBANG['t_s']) * 1e3:.2g} mrad over the "
                      "coast, which is in the final attitude error. summary.json's drift, "
-                     f"{kg['H']:.2g}, is relative to H at the row of the last switch, where H is "
-                     "still changing over the step after it, and where a rest-to-rest H is "
-                     "near 0.")
+                     f"{kg['H']:.2g} of the peak from two rows after the last switch, is "
+                     "generalized-alpha's transient after the torque's jump, which decays by "
+                     "about rho_inf per step.")
     return notes
 
 
@@ -455,11 +455,7 @@ def run_scene(name: str, args) -> tuple[dict, str]:
               f"{'stable' if s['stable'] else 'unstable: ' + s['reason']}, offline "
               f"{w['offline']:.3g} s, online {w['online']:.3g} s", flush=True)
     rows = scene_rows(name, scene, out)
-    try:
-        report_models(scene, results, out, MONITOR, DEFLECTION)
-    except ValueError as exc:   # flexdyn.reports.compare on these histories: README, "Known"
-        print(f"  report.md not written: flexdyn.reports.compare failed: {exc!r}",
-              file=sys.stderr, flush=True)
+    report_models(scene, results, out, MONITOR, DEFLECTION)
     picture = figure(TITLES[name], rows, AFTER[name],
                      args.out / f"fig_{name}.png")
     text = (f"## {name}: {scene.description}\n\n" + table(rows)
