@@ -34,32 +34,32 @@ Exudyn installed here in a throwaway venv (``/usr/bin/python3 -m venv /tmp/exu &
 /tmp/exu/bin/pip install exudyn scipy``: the exudyn 1.13.6 wheel for CPython 3.11; its FEM
 module needs scipy); ``--exudyn /tmp/exu/bin/python`` then adds it.
 
-What it printed (commit b6e2356, the demo's mesh 20 x 1 x 1 order 2 solid, 8 modes,
+What it printed (library at 12bab0a, the demo's mesh 20 x 1 x 1 order 2 solid, 8 modes,
 dt = 5 ms, 0..30 s, I_hub = 200 kg m^2, K = 600 N m/rad, D = 1200 N m s/rad; 2 cores
-shared with other jobs, load 1.7-2.1; 386 s in all with --exudyn):
+shared with other jobs, load 1.0-1.8; 400 s in all with --exudyn):
 
   Omega = 2 rad/s, T = 15 s
     model   tip u2   th-th_r  w-w_full   tip err  H drift  E drift online  speed t_end
     rigid   0.0000 0.000e+00 4.669e-04  100.000% 1.96e-10 3.92e-10   0.03      -  30.0
-    linear  0.2288 9.586e-04 2.377e-04   16.036% 3.23e-06 1.80e-04  16.91   3.4x  30.0
-    kg      0.2079 9.046e-04 8.077e-06    0.012% 3.23e-06 1.85e-04  16.33   3.5x  30.0
-    nl      0.2079 8.667e-04 3.945e-05    0.008% 3.23e-06 1.36e-04  25.27   2.3x  30.0
-    full    0.2079 8.996e-04         -         - 3.23e-06 2.09e-06  57.68      -  30.0
-    exudyn  0.2288 9.845e-04 2.169e-04   16.039%        -        -   1.10  52.5x  30.0
+    linear  0.2288 9.586e-04 2.377e-04   16.036% 3.23e-06 1.80e-04  17.85   3.7x  30.0
+    kg      0.2079 9.046e-04 8.077e-06    0.012% 3.23e-06 1.85e-04  19.13   3.4x  30.0
+    nl      0.2079 8.667e-04 3.945e-05    0.008% 3.44e-06 1.31e-04  27.01   2.4x  30.0
+    full    0.2079 8.996e-04         -         - 3.23e-06 2.09e-06  65.58      -  30.0
+    exudyn  0.2288 9.845e-04 2.169e-04   16.039%        -        -   1.10  59.8x  30.0
   Omega = 4 rad/s, T = 15 s
     rigid   0.0000 0.000e+00 9.338e-04  100.000% 1.50e-09 3.00e-09   0.03      -  30.0
-    linear 18.6441 6.492e-01 1.278e+01  781.532% 1.63e-03 1.01e+00   8.63   7.0x  12.8
-    kg      0.4009 1.804e-03 5.668e-05    0.042% 3.23e-06 6.44e-04  23.20   2.6x  30.0
-    nl      0.4006 1.588e-03 2.804e-04    0.027% 3.23e-06 4.84e-04  29.98   2.0x  30.0
-    full    0.4007 1.766e-03         -         - 3.23e-06 2.09e-06  60.72      -  30.0
-    exudyn  9.9970 4.780e-01 2.023e-01 1283.942%        -        -   1.04  58.6x  15.2
+    linear 18.6441 6.492e-01 1.278e+01  781.532% 1.63e-03 1.01e+00   9.24   7.3x  12.8
+    kg      0.4009 1.804e-03 5.668e-05    0.042% 3.23e-06 6.44e-04  17.76   3.8x  30.0
+    nl      0.4006 1.588e-03 2.804e-04    0.027% 2.48e-05 4.60e-04  36.31   1.9x  30.0
+    full    0.4007 1.766e-03         -         - 3.23e-06 2.09e-06  67.28      -  30.0
+    exudyn  9.9970 4.780e-01 2.023e-01 1283.942%        -        -   1.18  56.8x  15.2
   Omega = 6 rad/s, T = 15 s
     rigid   0.0000 0.000e+00 1.401e-03  100.000% 1.22e-10 2.43e-10   0.03      -  30.0
-    linear 19.2507 7.509e-01 1.935e+01  503.231% 5.38e-03 1.01e+00   6.15  11.1x   8.9
-    kg      0.5723 2.699e-03 1.613e-04    0.082% 3.23e-06 1.19e-03  14.78   4.6x  30.0
-    nl      0.5714 2.355e-03 8.048e-04    0.051% 3.23e-06 9.36e-04  29.80   2.3x  30.0
-    full    0.5716 2.588e-03         -         - 3.23e-06 2.09e-06  68.45      -  30.0
-    exudyn  9.9793 3.337e-01 7.517e-01  551.845%        -        -   1.16  59.0x   9.5
+    linear 19.2507 7.509e-01 1.935e+01  503.231% 5.38e-03 1.01e+00   6.53  11.1x   8.9
+    kg      0.5723 2.699e-03 1.613e-04    0.082% 3.23e-06 1.19e-03  16.26   4.5x  30.0
+    nl      0.5714 2.355e-03 8.048e-04    0.051% 5.44e-05 8.86e-04  30.76   2.4x  30.0
+    full    0.5716 2.588e-03         -         - 3.23e-06 2.09e-06  72.38      -  30.0
+    exudyn  9.9793 3.337e-01 7.517e-01  551.845%        -        -   1.12  64.4x   9.5
 
 (tip u2 m, th-th_r rad, w-w_full rad/s, online s.) What it shows:
 
@@ -78,16 +78,22 @@ shared with other jobs, load 1.7-2.1; 386 s in all with --exudyn):
   agrees with ``linear`` while |tip u2| <= 0.05 L: tip 0.013 / 0.031 / 0.053 %, hub rate
   5.6e-5 / 3.8e-4 / 4.5e-4 rad/s. It diverges too (|tip u2| > L at 15.18 / 9.56 s). Past
   0.05 L the two part, because Exudyn's body keeps the terms of higher order in q.
-- Drifts: H3 is 3.2e-6 in every model and falls like dt^2 (generalized-alpha; kg, 3 s at
-  Omega = 4: 3.8e-5, 9.8e-6, 2.5e-6 at dt = 10, 5, 2.5 ms). E is 2.1e-6 in ``full`` and
-  1.4e-4 to 1.2e-3 in the reduced models (their energy is second order in q, so this grows
-  with the deflection). For ``linear`` at 4 and 6 rad/s these numbers are its divergence.
+- Drifts: H3 is 3.2e-6 in linear, kg and full and falls like dt^2 (generalized-alpha;
+  kg, 3 s at Omega = 4: 3.8e-5, 9.8e-6, 2.5e-6 at dt = 10, 5, 2.5 ms). In nl it is
+  3.4e-6 / 2.5e-5 / 5.4e-5, because nl's hub.torque column is not the applied torque:
+  it is off tau(t, theta, theta_dot) of its own rows by 6.5e-5 / 1.1e-4 / 8.7e-5 of its
+  peak. In linear and kg that difference is <= 2e-9 and in full 6e-11. At b6e2356 nl's was
+  <= 7e-9 and its H drift 3.2e-6, with theta, theta_dot, tip u2 and H3 the same bit for
+  bit: 12bab0a (nl's clamp loads under a dynamic frame from generalized-alpha's a) changed
+  only that column. E is 2.1e-6 in ``full`` and 1.3e-4 to
+  1.2e-3 in the reduced models (their energy is second order in q, so this grows with the
+  deflection). For ``linear`` at 4 and 6 rad/s these numbers are its divergence.
 - Cost: on a torque-driven hub the reduced models are only 2-5x faster than ``full``
   online. With the prescribed rate they are 416x (kg) and 97x (nl) faster, 8 modes
-  (demos/spinup_beam/expected). Their coupled steps cost 2.5-5 ms. About half of each
+  (demos/spinup_beam/expected). Their coupled steps cost 3-6 ms. About half of each
   Newton residual is the torque expression's jet evaluation (``expr.state_value``, ~0.9 ms
   for this law even in its short form; ``Drive.expression``). Exudyn's C++ body runs the
-  same system 15x faster than ``linear`` at 2 rad/s, where both runs are complete.
+  same system 16x faster than ``linear`` at 2 rad/s, where both runs are complete.
 """
 
 from __future__ import annotations
