@@ -257,12 +257,17 @@ def recorded_carriers(runs: dict) -> dict:
 def carrier_columns(scene: Scene, offline: Offline, runs: dict, recorded: dict,
                     applied: np.ndarray, state_names: list, data: np.ndarray,
                     columns: list) -> tuple:
-    """History columns of a run with dynamic frames: their recorded states and, where the
-    model gives the coordinates' rates, the system's angular momentum (with its drift over
-    the rows nothing is applied to them, for ``summary.json``)."""
+    """History columns of a run with dynamic frames: their recorded states, a driven hinge's
+    applied torque as its ``FRAME.torque`` and, where the model gives the coordinates'
+    rates, the system's angular momentum and energy (with their change over the rows nothing
+    is applied to the frames, for ``summary.json``)."""
     from flexdyn.kinematics import carrier, momentum
 
     data = np.hstack([data, carrier.state_block(recorded, data[:, 0])])
+    for k, (frame, rec) in enumerate(recorded.items()):   # a driven hinge's torque column:
+        if not rec.free:                                  # the torque applied
+            data[:, 1 + columns.index(f"{frame}.torque")] = np.interp(data[:, 0], rec.t,
+                                                                      applied[:, k])
     columns = columns + state_names
     if any(r.q_dot is None or r.strain_energy is None for r in runs.values()) or len(runs) \
             and any(len(r.t) != len(data) for r in runs.values()):

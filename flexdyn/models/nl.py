@@ -395,15 +395,14 @@ def _group_run(scene, group, off: Offline, setup: Setup, opts: RunOptions, dt, c
             if rtol else None)
     run = run_group(scene, group, systems, setup.t_end, step, setup.rho_inf, every, rtol, atol)
     out = {}
-    for p, (q, q_dot, _, a_step) in run.coordinates.items():
+    for p, (q, q_dot, q_ddot, a_step) in run.coordinates.items():
         panel = run.replay.panels[p]
         block = q @ systems[p].monitor_matrix().T
         warnings = []
         if block.size and np.isfinite(block).all():
             warnings += range_warning(panel, float(np.abs(block).max()), CUBIC_RANGE, CUBIC_WHY)
-        # the clamp loads from generalized-alpha's a, as in prescribed motion: the basis's
-        # stiff membrane coordinates make the consistent one noisy in the axial force
-        rows = LoopResult(run.t, q, run.completed, float(run.t[-1]), None, [], {}, q_dot, a_step)
+        rows = LoopResult(run.t, q, run.completed, float(run.t[-1]), None, [], {}, q_dot,
+                          clamp_acceleration(bases[p], q_ddot, a_step))
         stepping = {k: run.stats[k] for k in ("steps", "rejected_steps", "smallest_step",
                                               "largest_step")}
         out[p] = PanelTrajectory(p, np.arange(len(run.t)), run.t, q, block,
@@ -463,6 +462,17 @@ def summary(scene: Scene, opts: RunOptions, setup: Setup, off: Offline, runs: di
         "basis_options": asdict(basis_options(opts)),
         "integration": integration,
     }
+
+
+def clamp_acceleration(basis, consistent: np.ndarray, stepped: np.ndarray) -> np.ndarray:
+    """The q_ddot of a coupled run's clamp loads: the modes' consistent with the equations
+    (generalized-alpha's own overshoots where the carrier's load jumps), the enrichment's
+    (stiff membrane directions the step does not resolve) generalized-alpha's, numerically
+    damped (their consistent one carries the noise of their stiffness, 10 N in a wing's
+    axial force where full has 5e-4 N)."""
+    a = np.array(consistent, float)
+    a[:, basis.n_modes:] = stepped[:, basis.n_modes:]
+    return a
 
 
 def panel_clamp_loads(scene: Scene, panel: Panel, basis, traj: LoopResult) -> np.ndarray:
