@@ -68,6 +68,11 @@ class Node:
     def jet(self, at: Variables) -> Jet:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def at_point(self, x: tuple) -> np.float64:  # pragma: no cover - abstract
+        """The value alone at one point x = (t, theta, theta_dot) (numpy float64 scalars):
+        the jet's value, computed as the jet computes it, without its derivatives."""
+        raise NotImplementedError
+
 
 class Const(Node):
     """A number."""
@@ -80,12 +85,18 @@ class Const(Node):
     def jet(self, at: Variables) -> Jet:
         return constant_jet(self.value)
 
+    def at_point(self, x: tuple) -> np.float64:
+        return np.float64(self.value)
+
 
 class Time(Node):
     """The variable ``t``."""
 
     def jet(self, at: Variables) -> Jet:
         return at.t
+
+    def at_point(self, x: tuple) -> np.float64:
+        return x[0]
 
 
 class State(Node):
@@ -96,6 +107,9 @@ class State(Node):
 
     def jet(self, at: Variables) -> Jet:
         return getattr(at, self.name)
+
+    def at_point(self, x: tuple) -> np.float64:
+        return x[1] if self.name == "theta" else x[2]
 
 
 class Chain(Node):
@@ -114,6 +128,15 @@ class Chain(Node):
                 acc = BINARY[op](acc, node.jet(at))
         return acc
 
+    def at_point(self, x: tuple) -> np.float64:
+        acc = self.first.at_point(x)
+        for op, node in self.steps:
+            if op == "**" and isinstance(node, Const):
+                acc = acc ** node.value
+            else:
+                acc = SCALAR_BINARY[op](acc, node.at_point(x))
+        return acc
+
 
 class Negate(Node):
     """Unary minus."""
@@ -125,6 +148,9 @@ class Negate(Node):
     def jet(self, at: Variables) -> Jet:
         return Jet(*(-x for x in self.arg.jet(at)))
 
+    def at_point(self, x: tuple) -> np.float64:
+        return -self.arg.at_point(x)
+
 
 class Function(Node):
     """A one-argument function: ``sin cos tan exp log sqrt abs``."""
@@ -135,6 +161,9 @@ class Function(Node):
 
     def jet(self, at: Variables) -> Jet:
         return UNARY[self.name](self.arg.jet(at))
+
+    def at_point(self, x: tuple) -> np.float64:
+        return SCALAR_UNARY[self.name](self.arg.at_point(x))
 
 
 class Compare(Node):
@@ -152,6 +181,12 @@ class Compare(Node):
         value = truth.astype(float)
         return Jet(value, np.zeros_like(value), np.zeros_like(value))
 
+    def at_point(self, x: tuple) -> np.float64:
+        values = [n.at_point(x) for n in self.operands]
+        truth = all(COMPARE[op](left, right)
+                    for op, left, right in zip(self.ops, values, values[1:]))
+        return np.float64(1.0 if truth else 0.0)
+
 
 class Where(Node):
     """``where(cond, a, b)``: branch ``a`` where ``cond != 0``, else ``b``."""
@@ -162,6 +197,9 @@ class Where(Node):
 
     def jet(self, at: Variables) -> Jet:
         return select(self.cond.jet(at).f != 0, self.a.jet(at), self.b.jet(at))
+
+    def at_point(self, x: tuple) -> np.float64:
+        return self.a.at_point(x) if self.cond.at_point(x) != 0 else self.b.at_point(x)
 
 
 class Extremum(Node):
@@ -178,6 +216,25 @@ class Extremum(Node):
             other = node.jet(at)
             acc = select(better(acc.f, other.f), acc, other)
         return acc
+
+    def at_point(self, x: tuple) -> np.float64:
+        better = np.less_equal if self.name == "min" else np.greater_equal
+        acc = self.args[0].at_point(x)
+        for node in self.args[1:]:
+            other = node.at_point(x)
+            acc = acc if better(acc, other) else other
+        return acc
+
+
+# the values of the jets' operations (``jets.BINARY``, ``jets.UNARY``), computed alike
+SCALAR_BINARY: dict[str, Callable] = {
+    "+": lambda a, b: a + b, "-": lambda a, b: a - b, "*": lambda a, b: a * b,
+    "/": lambda a, b: a * (1.0 / b), "**": lambda a, b: np.exp(b * np.log(a)),
+}
+SCALAR_UNARY: dict[str, Callable] = {
+    "sin": np.sin, "cos": np.cos, "tan": np.tan, "exp": np.exp, "log": np.log,
+    "sqrt": np.sqrt, "abs": lambda v: np.where(v < 0, -1.0, 1.0) * v,
+}
 
 
 def _binary(op: str, a: Node, b: Node) -> Node:
@@ -252,7 +309,12 @@ class Expr:
 
     def state_value(self, t: np.ndarray | float, theta: np.ndarray | float,
                     theta_dot: np.ndarray | float) -> np.ndarray:
-        """The value alone of :meth:`partials` (one evaluation)."""
+        """The value alone of :meth:`partials` (one evaluation; at one point, by the
+        nodes' scalar ``at_point``: ~50x cheaper than a jet of 0-d arrays)."""
+        if np.ndim(t) == np.ndim(theta) == np.ndim(theta_dot) == 0:
+            with np.errstate(all="ignore"):
+                x = tuple(np.float64(v) for v in (t, theta, theta_dot))
+                return np.asarray(self._root.at_point(x), dtype=float)
         t, theta, theta_dot = np.broadcast_arrays(
             *(np.asarray(x, dtype=float) for x in (t, theta, theta_dot)))
         return self._evaluate(Variables(fixed(t), fixed(theta), fixed(theta_dot),
@@ -267,6 +329,8 @@ class Expr:
 
     def value(self, t: np.ndarray | float) -> np.ndarray:
         """Value at ``t``, a float array of the shape of ``t``."""
+        if np.ndim(t) == 0 and not self.uses_state:
+            return self.state_value(t, 0.0, 0.0)
         return self.derivatives(t)[0]
 
     def is_constant(self) -> bool:
