@@ -257,3 +257,25 @@ def test_random_strings_parse_or_raise_input_error(text):
         return
     for array in e.derivatives(np.array([0.0, 0.5, 2.0])):
         assert array.shape == (3,)
+
+
+def test_value_at_one_point_is_the_jets_value():
+    """``Expr.state_value``/``value`` at one point (the nodes' scalar path) equal the jets'
+    values bit for bit, NaN where the jets give NaN, over random points of every construct
+    (division by zero, logs of negatives, switches, chained comparisons)."""
+    rng = np.random.default_rng(7)
+    texts = ["-400*(theta - ramp(0.5, 20)) - 900*theta_dot", "sin(theta)*theta_dot**2 + t",
+             "exp(-theta_dot*t)*theta**3", "where(t < 1, 1/(1 - t), 0)", "1/(1-t)",
+             "sqrt(t - 1) + abs(theta)", "max(theta, theta_dot, t) - min(theta, 2)",
+             "spinup(4, 15) * theta", "log(t)", "t**theta", "(0 < t < 1) * theta",
+             "tan(theta) / theta_dot", "-theta**0.5", "exp(800*t)", "cos(t)**-2"]
+    for text in texts:
+        e = parse(text, "x", state=True)
+        for t, th, thd in rng.uniform(-3, 3, (100, 3)):
+            with np.errstate(all="ignore"):
+                ref = e.partials(np.array([t]), np.array([th]), np.array([thd]))[0][0]
+            value = float(e.state_value(t, th, thd))
+            assert value == ref or (np.isnan(value) and np.isnan(ref)), (text, t, th, thd)
+    plain = parse("spinup(4, 15) + 0.1*sin(2*pi*t/40)", "x")
+    for t in rng.uniform(0, 30, 50):
+        assert float(plain.value(t)) == float(plain.value(np.array([t]))[0])
