@@ -120,6 +120,14 @@ class FreeCoordinates:
                 np.array(a[3:]))
 
 
+def load_weights(coord, scene, kin, panel) -> np.ndarray:
+    """(k, 6) -E^T T_p: the derivative of a frame's equations in a panel's load y (panel
+    components, about its origin) at kin's single time (module docstring)."""
+    from flexdyn.kinematics.loads import load_transport
+
+    return -coord.E.T @ load_transport(scene, kin, coord.frame, panel)
+
+
 def coordinates(scene, frame: str):
     """The coordinates of a dynamic frame."""
     f = scene.frames[frame]

@@ -36,13 +36,21 @@ def rigid_properties(red) -> tuple[float, np.ndarray, np.ndarray]:
     return m, S0, J0
 
 
+def _inertia(red, motion, q: np.ndarray) -> tuple:
+    """m, J0, the first moment S0 + S_q q (nt, 3) and J1(q) omega (nt, 3) (module
+    docstring), shared by the momentum and the energy."""
+    m, S0, J0 = rigid_properties(red)
+    w = motion.omega
+    S = S0 + q @ (-red.load_qddot[:3]).T
+    J1w = -sum(w[:, k:k + 1] * (q @ red.load_q[3 + k, 3:].T) for k in range(3))
+    return m, J0, S, J1w
+
+
 def panel_momentum(red, motion, q: np.ndarray, q_dot: np.ndarray) -> np.ndarray:
     """(nt, 3) the panel's angular momentum about the ground origin, ground components."""
-    m, S0, J0 = rigid_properties(red)
+    m, J0, S, J1w = _inertia(red, motion, q)
     A = red.load_qddot
-    S = S0 + q @ (-A[:3]).T                            # first moment (nt, 3)
     w, v = motion.omega, motion.velocity
-    J1w = -sum(w[:, k:k + 1] * (q @ red.load_q[3 + k, 3:].T) for k in range(3))
     P = m * v + cross(w, S) + q_dot @ (-A[:3]).T
     H_O = cross(S, v) + w @ J0.T + J1w - q_dot @ A[3:].T
     R = motion.rotation
@@ -58,11 +66,9 @@ def panel_energy(red, motion, q: np.ndarray, q_dot: np.ndarray, gravity) -> np.n
         T = 1/2 m |v|^2 + v . (w x S + S_q q') + 1/2 w . (J0 + J1(q)) w - 1/2 q^T K_w q
             - w . A_M q' - 1/2 q^T G(w) q' + 1/2 |q'|^2,     V_g = -g . (m r_O + R S)
     """
-    m, S0, J0 = rigid_properties(red)
+    m, J0, S, J1w = _inertia(red, motion, q)
     A = red.load_qddot
     w, v = motion.omega, motion.velocity
-    S = S0 + q @ (-A[:3]).T
-    J1w = -sum(w[:, k:k + 1] * (q @ red.load_q[3 + k, 3:].T) for k in range(3))
     pairs = np.stack([w[:, i] * w[:, j] for i, j in MotionScalars.PAIRS], axis=1)
     Kw_q = np.einsum("tp,pij,tj->ti", pairs, red.spin, q)
     Gq_dot = np.einsum("tk,kij,tj->ti", w, red.gyroscopic, q_dot)
@@ -75,11 +81,16 @@ def panel_energy(red, motion, q: np.ndarray, q_dot: np.ndarray, gravity) -> np.n
     return T - first @ np.asarray(gravity, float)
 
 
+def _centre(frame, motion) -> tuple[np.ndarray, np.ndarray]:
+    """A frame's centre of mass: its ground position and its velocity (frame components)."""
+    c = frame.center
+    return (motion.position + np.einsum("tij,j->ti", motion.rotation, c),
+            motion.velocity + cross(motion.omega, c))
+
+
 def frame_energy(frame, motion, gravity) -> np.ndarray:
     """(nt,) a frame's rigid body's kinetic energy and gravity's potential."""
-    c = frame.center
-    v_c = motion.velocity + cross(motion.omega, c)
-    r_c = motion.position + np.einsum("tij,j->ti", motion.rotation, c)
+    r_c, v_c = _centre(frame, motion)
     return (0.5 * frame.mass * (v_c * v_c).sum(1)
             + 0.5 * (motion.omega * (motion.omega @ frame.inertia.T)).sum(1)
             - frame.mass * r_c @ np.asarray(gravity, float))
@@ -87,9 +98,8 @@ def frame_energy(frame, motion, gravity) -> np.ndarray:
 
 def frame_momentum(frame, motion) -> np.ndarray:
     """(nt, 3) a frame's rigid body's angular momentum about the ground origin."""
-    R, c = motion.rotation, frame.center
-    v_c = motion.velocity + cross(motion.omega, c)
-    r_c = motion.position + np.einsum("tij,j->ti", R, c)
+    R = motion.rotation
+    r_c, v_c = _centre(frame, motion)
     return (np.einsum("tij,tj->ti", R, motion.omega @ frame.inertia.T)
             + frame.mass * cross(r_c, np.einsum("tij,tj->ti", R, v_c)))
 

@@ -28,7 +28,7 @@ from flexdyn.errors import NumericalError
 from flexdyn.input.attached import unit_functions
 from flexdyn.kinematics import loads
 from flexdyn.kinematics.carrier import CarrierGroup
-from flexdyn.kinematics.carrier_equations import coordinates
+from flexdyn.kinematics.carrier_equations import coordinates, load_weights
 from flexdyn.kinematics.motion import frame_motions, panel_motion_in
 from flexdyn.timestep.coupled import StepFailure
 
@@ -136,7 +136,7 @@ class CoupledSystem:
         for name, sl in self.slices.items():
             Ra[sl, sl] = np.eye(sl.stop - sl.start)
             panel = self.scene.panels[name]
-            W = -self.carrier.E.T @ loads.load_transport(self.scene, kin, self.frame, panel)
+            W = load_weights(self.carrier, self.scene, kin, panel)
             Ra[x, sl] = W @ self.systems[name].red.load_qddot
         k = x.stop - x.start
         A = np.repeat(a[None], k, axis=0)
@@ -155,7 +155,7 @@ class CoupledSystem:
             Ra[sl, sl] = np.eye(sl.stop - sl.start)
             Rv[sl, sl], Rd[sl, sl] = parts[name]
             panel = self.scene.panels[name]
-            W = -self.carrier.E.T @ loads.load_transport(self.scene, kin, self.frame, panel)
+            W = load_weights(self.carrier, self.scene, kin, panel)
             gq, gqd, gqdd = loads.clamp_load_gradients(self.systems[name].red, panel, omega[0],
                                                        s[0])
             Rd[x, sl], Rv[x, sl], Ra[x, sl] = W @ gq, W @ gqd, W @ gqdd

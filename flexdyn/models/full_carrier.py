@@ -35,7 +35,7 @@ from flexdyn.kinematics.motion import motion_at
 from flexdyn.fem.newton import NewtonFailure
 from flexdyn.kinematics import loads
 from flexdyn.kinematics.carrier import CarrierGroup
-from flexdyn.kinematics.carrier_equations import coordinates
+from flexdyn.kinematics.carrier_equations import coordinates, load_weights
 
 
 class LoadFunctional:
@@ -108,8 +108,7 @@ class CarrierStepper:
                 st.problem.set_motion(m)
             else:
                 st.problem.set_step(m, dt)
-            self._weights[name] = -self.coord.E.T @ loads.load_transport(self.scene, kin,
-                                                                         self.frame, panel)
+            self._weights[name] = load_weights(self.coord, self.scene, kin, panel)
         self._kin = kin
 
     def _g(self, t: float, x, v, at_state: bool = False) -> np.ndarray:
