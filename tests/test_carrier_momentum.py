@@ -3,7 +3,8 @@ torque pulse, then free, undamped, rho_inf = 1, its flexible beam vibrating and 
 momentum with it. The angular momentum about the hinge axis (``system.H3``, computed from
 the panels' and bodies' momenta, not from the torque) must equal the pulse's impulse
 int tau dt and stay constant afterwards, in both modal models and at two steps; the energy
-(kinetic, from the same operators, plus the strain energy) to the models' order in q."""
+(kinetic, from the same operators, plus the strain energy) to the models' order in q; in
+nl (loads and momentum of second order in q) both to the integrator's accuracy."""
 
 from __future__ import annotations
 
@@ -77,3 +78,32 @@ def test_momentum_after_pulse(model, tmp_path):
         drifts.append(float(np.abs(H3 - H3[0]).max()) / IMPULSE)
     # the drift falls with the step (dt^2) or is at round-off already
     assert drifts[1] < max(0.4 * drifts[0], 1e-10), drifts
+
+
+def test_nl_momentum_and_energy_after_pulse(tmp_path):
+    """nl, whose clamp loads hold the moment's terms of second order in q (the mode-pair
+    inertia) and whose H_O holds them too (``kinematics.pair_inertia``): after the pulse the
+    exact angular momentum and energy on its basis are conserved to generalized-alpha's
+    accuracy, H3 about as dt^2 (9.9e-7, 2.5e-7 at dt = 1, 0.5 ms), the energy faster
+    (6.7e-4, 4.3e-5), where with the first-order loads the energy kept a change of
+    8e-4 of itself at either step. A short run (0.08 s, about a period, after the pulse) on
+    4 modes and 2 modal derivatives (m = 10)."""
+    text = (PULSE.replace("t_end = 1.2", "t_end = 0.12").replace("n_modes = 6", "n_modes = 4"))
+    changes = []
+    for dt in (1e-3, 5e-4):
+        path = write_scene(tmp_path, text.format(dt=dt, A=A, T=T), name=f"pulse{dt}.toml")
+        opts = RunOptions(model="nl", out=tmp_path / f"nl{dt}", plots=False, quiet=True,
+                          model_options={"modal_derivatives": 2})
+        result = models.run(load_scene(path), opts)
+        assert result.status == 0, result.summary["reason"]
+        cols, data = result.columns, result.history
+        after = data[:, 0] >= T
+        H3 = data[after, 1 + cols.index("system.H3")]
+        rate = data[after, 1 + cols.index("hub.theta_dot")]
+        assert rate.max() - rate.min() > 0.01 * rate.mean(), "no momentum exchange to test"
+        np.testing.assert_allclose(H3, IMPULSE, rtol=3e-6)
+        changes.append((result.summary["angular_momentum"]["max_relative_change"],
+                        result.summary["energy"]["max_relative_change"]))
+    (H_coarse, E_coarse), (H_fine, E_fine) = changes
+    assert H_coarse < 2e-6 and H_fine < 0.35 * H_coarse, changes
+    assert E_fine < 0.25 * E_coarse and E_fine < 1e-4, changes

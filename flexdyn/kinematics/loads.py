@@ -8,6 +8,9 @@ load acts on a panel, so this is the clamp's reaction:
 - reduced models (``linear``, ``kg``): the loads projected from ``forms.clamp_load`` on the
   modes (``reduce``), linear in q, q_dot and q_ddot like the equations, with q_ddot from the
   reduced equations at the output times (consistent acceleration);
+- ``nl``: the same on its basis plus the moment's terms of second order in q, u x a of the
+  displacement's own accelerations, from the basis's mode-pair inertia tensor
+  (``pair_inertia``): the inertial load of (W) on the basis, exactly;
 - full model: the residual of (W) at the clamped degrees of freedom, at the output time,
   with the acceleration that makes (W) hold at every free degree of freedom
   (``models.full_loads``).
@@ -36,8 +39,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from flexdyn.columns import COMPONENTS, column_quantity
-from flexdyn.kinematics.motion import (cross, frame_motion, motion_at, point_acceleration,
-                                       relative_rotation)
+from flexdyn.kinematics import pair_inertia
+from flexdyn.kinematics.motion import (MotionScalars, cross, frame_motion, motion_at,
+                                       point_acceleration, relative_rotation)
 from flexdyn.output import peaks
 from flexdyn.input.scene import GROUND, Panel, Scene
 
@@ -111,7 +115,8 @@ def clamp_loads(red, panel: Panel, omega: np.ndarray, s: np.ndarray, q: np.ndarr
     ``red`` holds (``reduce.clamp_load_operators``), from the motion (omega, s) and the
     coordinates: y = sum_c s_c (Y_c + L_c q) + sum_k omega_k D_k q_dot
     + A (q_ddot + alpha q_dot) (``reduce`` module docstring; alpha q_dot: the
-    mass-proportional damping force)."""
+    mass-proportional damping force), plus ``pair_inertia.clamp_moment`` on a basis with a
+    mode-pair inertia tensor ``red.pair_inertia`` (nl)."""
     s, f = s[:, :12], s[:, 12:]           # the motion's scalars, the applied loads' f_l(t)
     with np.errstate(all="ignore"):
         y = s @ red.load_rigid + (q_ddot + panel.damping.alpha * q_dot) @ red.load_qddot.T
@@ -121,17 +126,34 @@ def clamp_loads(red, panel: Panel, omega: np.ndarray, s: np.ndarray, q: np.ndarr
             y += f[:, c:c + 1] * (red.applied_rigid[c] + q @ red.applied_q[c].T)
         for k in np.nonzero(np.any(omega != 0, axis=0))[0]:
             y += omega[:, k:k + 1] * (q_dot @ red.load_qdot[k].T)
+        P = getattr(red, "pair_inertia", None)
+        if P is not None:                         # nl: the moment's terms of second order
+            y[:, 3:] += pair_inertia.clamp_moment(
+                P, omega, s[:, MotionScalars.ALPHA], q, q_dot,
+                q_ddot + panel.damping.alpha * q_dot)
         return panel_to_frame(panel, y)
 
 
-def clamp_load_gradients(red, panel: Panel, omega: np.ndarray, s: np.ndarray) -> tuple:
+def clamp_load_gradients(red, panel: Panel, omega: np.ndarray, s: np.ndarray,
+                         state: tuple | None = None) -> tuple:
     """(dy/dq, dy/dq_dot, dy/dq_ddot), each (6, n), of :func:`clamp_loads` at one row of
-    motion (omega (3,), s (12 + applied loads,)), in panel components."""
+    motion (omega (3,), s (12 + applied loads,)), in panel components; on a basis with a
+    mode-pair inertia (nl) they depend on the coordinates, ``state`` = (q, q_dot, q_ddot)."""
     dq = np.tensordot(s[:12], red.load_q, axes=1)
     for c, f in enumerate(s[12:]):
         dq = dq + f * red.applied_q[c]
     dqd = np.tensordot(omega, red.load_qdot, axes=1) + panel.damping.alpha * red.load_qddot
-    return dq, dqd, red.load_qddot
+    P = getattr(red, "pair_inertia", None)
+    if P is None:
+        return dq, dqd, red.load_qddot
+    q, q_dot, q_ddot = state
+    alpha_R = panel.damping.alpha
+    second = pair_inertia.clamp_moment_gradients(P, omega, s[MotionScalars.ALPHA], q, q_dot,
+                                                 q_ddot + alpha_R * q_dot, alpha_R)
+    dqdd = red.load_qddot.copy()
+    for d, extra in zip((dq, dqd, dqdd), second):
+        d[3:] += extra
+    return dq, dqd, dqdd
 
 
 # --- frames and drive torques ------------------------------------------------------------------

@@ -14,13 +14,18 @@ int rho X x Phi = -A_M, and J1(q) e_k = -L_{alpha_k, M} q,
     H_O = (S0 + S q) x v_O + (J0 + J1(q)) omega - A_M q_dot          (panel components)
     H   = R H_O + r_O x R P                                            (ground)
 
-with v_O, omega, R, r_O the panel's motion (``motion.FrameMotion``).
+with v_O, omega, R, r_O the panel's motion (``motion.FrameMotion``). On a basis with a
+mode-pair inertia tensor (``nl``, whose clamp loads hold the moment's terms of second order
+in q) H_O takes those of second order too, J2(q) omega + int rho u x u_dot
+(``pair_inertia.momentum``): then it is exact, as the loads are. The kinetic energy is
+exact to second order (all its terms) in every model.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from flexdyn.kinematics import pair_inertia
 from flexdyn.kinematics.motion import MotionScalars, cross, frame_motion, panel_motion
 
 COLUMNS = ("system.H1", "system.H2", "system.H3", "system.energy")
@@ -53,6 +58,8 @@ def panel_momentum(red, motion, q: np.ndarray, q_dot: np.ndarray) -> np.ndarray:
     w, v = motion.omega, motion.velocity
     P = m * v + cross(w, S) + q_dot @ (-A[:3]).T
     H_O = cross(S, v) + w @ J0.T + J1w - q_dot @ A[3:].T
+    if getattr(red, "pair_inertia", None) is not None:
+        H_O = H_O + pair_inertia.momentum(red.pair_inertia, w, q, q_dot)
     R = motion.rotation
     return np.einsum("tij,tj->ti", R, H_O) + cross(motion.position,
                                                       np.einsum("tij,tj->ti", R, P))

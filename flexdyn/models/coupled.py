@@ -10,11 +10,12 @@ through the frame tree (``motion.frame_motion`` with the hinge's state): in ``kg
 follows the unknown rates and accelerations, in ``nl`` the cubic force's stiffening does.
 A panel's equations are its model's (:class:`PanelEquations`: ``modal_system.ReducedSystem``,
 ``nl.NonlinearPanel``), one implementation for every reduced model. The required torque is
-the drive torque of the prescribed case (``loads.drive_torques``), linear in the panels'
-coordinates through the clamp-load operators. Each step solves the system by Newton
-(``timestep.coupled``): the panels' own blocks and the torque's dependence on q exactly, its
-dependence on theta and its rates by differences of the residual, the applied torque's
-partials exactly (``expr.Expr.partials``).
+the drive torque of the prescribed case (``loads.drive_torques``): linear in the panels'
+coordinates through the clamp-load operators in ``linear``/``kg``, with the moment's terms of
+second order in q (the mode-pair inertia, ``kinematics.pair_inertia``) in ``nl``. Each step
+solves the system by Newton (``timestep.coupled``): the panels' own blocks and the torque's
+dependence on q exactly, its dependence on theta and its rates by differences of the
+residual, the applied torque's partials exactly (``expr.Expr.partials``).
 """
 
 from __future__ import annotations
@@ -134,10 +135,12 @@ class CoupledSystem:
         Ra = np.zeros((n, n))
         r0, motions, kin, _ = self._internal(t, d, v, a)
         for name, sl in self.slices.items():
+            omega, s = motions[name]
             Ra[sl, sl] = np.eye(sl.stop - sl.start)
             panel = self.scene.panels[name]
             W = load_weights(self.carrier, self.scene, kin, panel)
-            Ra[x, sl] = W @ self.systems[name].red.load_qddot
+            Ra[x, sl] = W @ loads.clamp_load_gradients(self.systems[name].red, panel, omega[0],
+                                                       s[0], (d[sl], v[sl], a[sl]))[2]
         k = x.stop - x.start
         A = np.repeat(a[None], k, axis=0)
         A[np.arange(k), x.start + np.arange(k)] += 1.0
@@ -157,7 +160,7 @@ class CoupledSystem:
             panel = self.scene.panels[name]
             W = load_weights(self.carrier, self.scene, kin, panel)
             gq, gqd, gqdd = loads.clamp_load_gradients(self.systems[name].red, panel, omega[0],
-                                                       s[0])
+                                                       s[0], (d[sl], v[sl], a[sl]))
             Rd[x, sl], Rv[x, sl], Ra[x, sl] = W @ gq, W @ gqd, W @ gqdd
         # the carrier's columns by differences, every shifted state in one evaluation
         k = x.stop - x.start

@@ -46,7 +46,7 @@ from flexdyn.output import atomic_write, world
 from flexdyn.input.scene import Panel
 
 SCALARS, PAIRS = MotionScalars.NAMES, MotionScalars.PAIRS  # the motion's one order
-CACHE_VERSION = 7
+CACHE_VERSION = 8
 CACHE_ENV = "FLEXDYN_CACHE_DIR"
 
 
@@ -217,6 +217,12 @@ def _affine_jacobian(fn, size: int = 12) -> np.ndarray:
     return np.column_stack([fn(e) - zero for e in np.eye(size)])
 
 
+def _linear_part(fn, size: int = 12) -> np.ndarray:
+    """(rows, size): the linear part of a quadratic function of a 12-vector, exactly
+    (central differences: fn(e) - fn(0) would add its quadratic term at e)."""
+    return np.column_stack([0.5 * (fn(e) - fn(-e)) for e in np.eye(size)])
+
+
 def _add_body_clamp_loads(out: dict, body, BV: np.ndarray) -> None:
     """A rigid body's Y_c, L_c, D_k, A (``fem.attachments.RigidBody.clamp_load``) on a
     basis whose region coordinates are BV (12, n)."""
@@ -225,7 +231,7 @@ def _add_body_clamp_loads(out: dict, body, BV: np.ndarray) -> None:
     z = np.zeros(12)
     for c in range(12):
         out["load_rigid"][c] += polarized(lambda m: body.clamp_load(m, z, z, z), c)
-        out["load_q"][c] += polarized(lambda m: _affine_jacobian(
+        out["load_q"][c] += polarized(lambda m: _linear_part(      # the moment arm u x a
             lambda y: body.clamp_load(m, y, z, z)), c) @ BV
     for k in range(3):
         m = MotionScalars.unit(6 + k)

@@ -477,8 +477,9 @@ def clamp_acceleration(basis, consistent: np.ndarray, stepped: np.ndarray) -> np
 
 def panel_clamp_loads(scene: Scene, panel: Panel, basis, traj: LoopResult) -> np.ndarray:
     """Clamp loads (rows, 6) of one panel at its output rows (FORMULATION.md section 7):
-    the inertia of (W) is linear in u, so on the basis they are the section-4 load operators
-    applied to q, q_dot, q_ddot (``loads.clamp_loads``)."""
+    the section-4 load operators on the basis applied to q, q_dot, q_ddot, and the moment's
+    terms of second order in q from the basis's mode-pair inertia (``loads.clamp_loads``):
+    the inertial load of (W) on the basis, exactly."""
     m = panel_motion(scene, panel, traj.t) if len(traj.t) else None
     if m is None:
         return np.zeros((0, 6))

@@ -42,7 +42,9 @@ static solution of each unit load case c). nl needs no K_G for its stiffness, bu
 Kelvin-Voigt damping does: beta K_t(q) q_dot counts the geometric stiffness of the stress
 with the material part, and sum_c s_c(t) K_G^c is that of the quasi-static stress of the
 motion, the centrifugal tension (``timestep.cubic._linear_operators`` subtracts it). The inertia of (W) is exactly
-linear in u: its operators are section 4's, projected onto V by ``reduce.reduce_panel``.
+linear in u: its operators are section 4's, projected onto V by ``reduce.reduce_panel``;
+its clamp moment's and momentum's terms of second order in q (the arm u times u's own
+acceleration) come from ``pair_inertia``, int rho V_i^a V_j^b dV (``kinematics.pair_inertia``).
 
 Everything is cached as ``.npz`` next to the ``kg`` operators (``PANEL-nl-KEY.npz``), keyed
 by ``reduce.operator_key`` plus the load cases and the basis options. The finite-element
@@ -60,16 +62,16 @@ from pathlib import Path
 
 import numpy as np
 
-from flexdyn.fem.modes import (Modes, PanelModel, build_panel_model, fix_sign, project_stiffness,
-                               solve_modes)
-from flexdyn.models.modal_operators import (SCALARS, StaticSolver, applied_operators,
-                                            cache_directory,
+from flexdyn.fem.modes import (Modes, PanelModel, build_panel_model, fix_sign, project,
+                               project_stiffness, solve_modes)
+from flexdyn.models.modal_operators import (SCALARS, StaticSolver, _bodies,
+                                            applied_operators, cache_directory,
                                             geometric_stiffness_of, load_operators, operator_key,
                                             read_cache, reduce_panel, save_operators, unit_loads,
                                             write_cache)
 from flexdyn.input.scene import Panel
 
-BASIS_VERSION = 3
+BASIS_VERSION = 4
 
 
 @dataclass(frozen=True)
@@ -129,6 +131,7 @@ class NonlinearBasis:
     applied_load: np.ndarray | None = None     # (L, m)
     applied_rigid: np.ndarray | None = None    # (L, 6)
     applied_q: np.ndarray | None = None        # (L, 6, m)
+    pair_inertia: np.ndarray | None = None     # (m, m, 3, 3) int rho V_i^a V_j^b dV
 
     def __post_init__(self):
         m, L = self.stiffness.shape[0], len(self.applied_names)
@@ -469,6 +472,26 @@ def internal_force_tensors(model: PanelModel, vectors: list) -> tuple[np.ndarray
     return _symmetrize(B), _symmetrize(C)
 
 
+def pair_inertia(model: PanelModel, vectors: list) -> np.ndarray:
+    """(m, m, 3, 3) P_ij^{ab} = int rho V_i^a V_j^b dV: V^T M^{ab} V, M^{ab} the mass of
+    components a, b (the inertia's measure of (W)), plus the point masses' sum_p w_p
+    (W_p B V)_i^a (W_p B V)_j^b (``fem.attachments``)."""
+    from flexdyn.fem import compat
+
+    f, m = model.forms, len(vectors)
+    P = np.zeros((m, m, 3, 3))
+    for a, b in itertools.combinations_with_replacement(range(3), 2):
+        A = compat.assemble_matrix(compat.compile_form(f.material.rho * f.v[a] * f.du[b] * f.dx),
+                                   [], diagonal=0.0)
+        P[:, :, a, b] = project(A, vectors, model.comm)
+        P[:, :, b, a] = P[:, :, a, b].T
+        A.destroy()
+    for body, BV in _bodies(model, vectors):
+        U = np.einsum("pij,jk->pik", body.Ws, BV)             # (points, 3, m)
+        P += np.einsum("p,pai,pbj->ijab", body.weights, U, U)
+    return P
+
+
 # --- the whole offline stage ----------------------------------------------------------------
 
 
@@ -487,6 +510,7 @@ def build_basis(model: PanelModel, modes: Modes, load_cases: tuple,
     statics = {name[len("static_"):]: u for name, u in candidates
                if name.startswith("static_") and name[len("static_"):] in SCALARS}
     prestress = geometric_stiffness_of(model, vectors, statics)   # K_G^c, no new solves
+    pairs = pair_inertia(model, vectors)
     t2 = time.perf_counter()
     m, n = len(vectors), len(modes.vectors)
     red = reduce_panel(model, Modes(panel.name, np.diag(K).copy(), vectors, np.zeros(m),
@@ -513,7 +537,7 @@ def build_basis(model: PanelModel, modes: Modes, load_cases: tuple,
         load_qddot=red.load_qddot,
         monitor_modes=red.monitor_modes, mode_peak=red.mode_peak,
         load_cases=tuple(c for c in SCALARS if c in load_cases), report=report,
-        n_dofs=modes.n_dofs, **applied,
+        n_dofs=modes.n_dofs, **applied, pair_inertia=pairs,
         timings={"static_solves": t1 - t0, "tensors": t2 - t1, "projections": t3 - t2})
 
 
@@ -532,7 +556,7 @@ def basis_path(panel: Panel, key: str, cache_dir: Path | None = None) -> Path:
 _ARRAYS = ("eigenvalues", "stiffness", "quadratic", "cubic", "prestress", "gyroscopic",
            "coupling", "spin",
            "load", "mode_peak", "load_rigid", "load_q", "load_qdot", "load_qddot",
-           "applied_load", "applied_rigid", "applied_q")
+           "applied_load", "applied_rigid", "applied_q", "pair_inertia")
 
 
 def save_basis(basis: NonlinearBasis, path: Path) -> None:
