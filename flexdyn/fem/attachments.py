@@ -22,7 +22,8 @@ and positive (a rank-12 term B^T M_y B added to M: a rigid body, never a negativ
 A point force P is spread the same way: its virtual work P . v_bar(X_k).
 
 Tractions and pressures are UFL integrals over a facet group (``ds``): a box's faces by
-name (located geometrically), a surface drawing's ``top`` and ``bottom`` (its mesh tags).
+name (located geometrically), a drawing's physical groups and a surface drawing's ``top``
+and ``bottom`` by their mesh tags (:func:`flexdyn.fem.drawn.face_groups`).
 Every applied load is dead (panel axes; a pressure along minus the undeformed normal).
 """
 
@@ -296,14 +297,13 @@ def _box_facets(model) -> object:
 
 
 def _face_measure(model, load: FaceLoad):
-    from flexdyn.fem.mesh_file import BOTTOM_TAG, TOP_TAG
-
-    if model.panel.geometry is None:
+    """ds over the load's facet group: a box's face by name, a drawing's facet tags."""
+    if load.tags is None:
         tags = model.__dict__.setdefault("_box_facets", _box_facets(model))
-        tag = BOX_FACE_TAGS[load.on]
-    else:
-        tags, tag = model.pmesh.facet_tags, {"top": TOP_TAG, "bottom": BOTTOM_TAG}[load.on]
-    return ufl.Measure("ds", domain=model.V.mesh, subdomain_data=tags)(tag)
+        ds = ufl.Measure("ds", domain=model.V.mesh, subdomain_data=tags)
+        return ds(BOX_FACE_TAGS[load.on])
+    ds = ufl.Measure("ds", domain=model.V.mesh, subdomain_data=model.pmesh.facet_tags)
+    return ds(tuple(int(t) for t in load.tags))
 
 
 def _face_unit_loads(model, load: FaceLoad) -> list[UnitLoad]:

@@ -3,21 +3,24 @@
 A surface drawing in the plane x3 = 0 is meshed in quadrangles and extruded here to
 |x3| <= thickness/2 in layers of hexahedra; a solid one is meshed as drawn (tetrahedra, or
 hexahedra where it recombines). Its clamp (physical groups of faces, or of outline curves
-for a surface) becomes ``CLAMPED_TAG``. :func:`inspect_geometry` checks a drawing against
-the panel's keys when the scene is read; :func:`build_drawn` makes the gmsh model that
-:func:`flexdyn.fem.mesh.write_mesh` writes (the cache rule, for boxes and drawings alike,
-is :mod:`flexdyn.fem.mesh`'s).
+for a surface) becomes ``CLAMPED_TAG``; the faces of its other such groups keep tags of
+their own for applied loads (:func:`face_groups`). :func:`inspect_geometry` checks a
+drawing against the panel's keys when the scene is read; :func:`build_drawn` makes the
+gmsh model that :func:`flexdyn.fem.mesh.write_mesh` writes (the cache rule, for boxes and
+drawings alike, is :mod:`flexdyn.fem.mesh`'s).
 """
 
 from __future__ import annotations
 
 import difflib
 import hashlib
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from flexdyn.fem.distance import segment_distance, triangle_distance
 from flexdyn.fem.mesh_file import BOTTOM_TAG, CLAMPED_TAG, TOP_TAG, VOLUME_TAG, start_gmsh
 from flexdyn.input.scene import Panel
 from flexdyn.input.schema import MAX_CELLS
@@ -27,8 +30,11 @@ from flexdyn.input.schema import MAX_CELLS
 # one cell type (dropping the others silently) and gives a facet one tag only. So the drawn
 # model is never handed to it: flexdyn meshes the drawing, checks the cells, and writes a new
 # discrete gmsh model with one body group (VOLUME_TAG) and facet groups that do not overlap
-# (CLAMPED_TAG; TOP_TAG and BOTTOM_TAG on the faces x3 = +-t/2 of an extruded surface).
+# (CLAMPED_TAG; TOP_TAG and BOTTOM_TAG on the faces x3 = +-t/2 of an extruded surface;
+# FACE_TAG_BASE + e on the faces of each drawn entity e of a group that can take loads,
+# ``face_groups``: a group is then the tuple of its entities' tags, never overlapping).
 
+FACE_TAG_BASE = 100
 GEOMETRY_SUFFIXES = (".geo", ".msh", ".step", ".stp", ".brep")
 # gmsh element types DOLFINx 0.5 takes (one per mesh): tetrahedra 4/10, hexahedra 8/27 nodes
 SOLID_CELLS = {4: 1, 11: 2, 5: 1, 12: 2}            # type -> geometry order
@@ -64,6 +70,7 @@ class GeometryInfo:
     upper: tuple
     measure: float
     premeshed: bool         # a .msh file: meshed as given
+    faces: dict             # what a load's `on` may name: ``face_groups``
 
 
 def file_digest(path: Path) -> str:
@@ -163,6 +170,46 @@ def _select(clamp: tuple, body: str | None) -> _Selection:
         raise GeometryError("clamp", f"{face}(s) {', '.join(map(str, off))} of the clamp "
                             f"are not on the boundary of the body")
     return _Selection(dim, sorted(body_tags), clamp_tags, groups)
+
+
+def face_groups(sel: _Selection, clamp: tuple) -> dict:
+    """What a load's ``on`` may name on the opened drawing: name -> the mesh's facet tags of
+    its faces (a tuple), or why a load may not act there (one line). A physical group one
+    dimension below the body (outline curves of a surface drawing: their extruded faces;
+    faces of a solid) takes loads when each of its entities bounds exactly one body entity
+    (the body's boundary, not a line or face between two of its parts) and none is clamped;
+    entity e's faces are the mesh's group FACE_TAG_BASE + e. A surface drawing's ``top`` and
+    ``bottom`` are its faces x3 = +-t/2."""
+    import gmsh
+
+    dim, face = sel.dim - 1, _DIM_NAMES[sel.dim - 1]
+    bounding = Counter(abs(t) for _, t in gmsh.model.getBoundary(
+        [(sel.dim, t) for t in sel.body], combined=False, oriented=False))
+    out = {"top": (TOP_TAG,), "bottom": (BOTTOM_TAG,)} if sel.dim == 2 else {}
+    for name, (gdim, entities) in sel.groups.items():
+        inner = sorted({e for e in entities if bounding[e] != 1})
+        clamped = sorted(set(entities) & set(sel.clamp))
+        if gdim != dim:
+            out.setdefault(name, f"physical group {name!r} holds {_DIM_NAMES[gdim]}s, not "
+                           f"{face}s: a load acts on {face}s of the body's boundary")
+        elif name in out:
+            out[name] = (f"the drawing's {face} group {name!r} has the name of the extruded "
+                         f"face x3 = {'+' if name == 'top' else '-'}t/2: rename it")
+        elif name in clamp or clamped:
+            out[name] = (f"{face}(s) {', '.join(map(str, clamped))} of {name!r} are the "
+                         "clamp's: a load there is carried by the frame directly")
+        elif inner:
+            out[name] = (f"{face}(s) {', '.join(map(str, inner))} of {name!r} are not on "
+                         "the boundary of the body")
+        else:
+            out[name] = tuple(FACE_TAG_BASE + e for e in sorted(set(entities)))
+    return out
+
+
+def loaded_entities(faces: dict) -> list:
+    """The drawing's entities whose faces the mesh keeps for loads (``face_groups``)."""
+    return sorted({t - FACE_TAG_BASE for tags in faces.values() if isinstance(tags, tuple)
+                   for t in tags if t >= FACE_TAG_BASE})
 
 
 def _set_size(size: float) -> None:
@@ -272,56 +319,15 @@ def _measure(dim: int, tags: list) -> float:
     return total
 
 
-def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(np,) distance of points p (np, d) from the nearest of the segments a-b (ns, d)."""
-    ab = b - a
-    out = np.full(len(p), np.inf)
-    for i in range(0, len(p), 2048):
-        q = p[i:i + 2048, None, :]
-        s = np.clip(((q - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-300), 0, 1)
-        out[i:i + 2048] = np.linalg.norm(q - a - s[..., None] * ab, axis=-1).min(axis=1)
-    return out
-
-
-def _point_triangle_distance(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
-    """(np,) distance of points p (np, 3) from the nearest of the triangles tri (nt, 3, 3):
-    the least of the distance to the plane inside the triangle and to its three edges."""
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    n = np.cross(b - a, c - a)
-    n = n / np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
-    edges = np.minimum.reduce([_point_segment_distance_all(p, u, v)
-                               for u, v in ((a, b), (b, c), (c, a))])
-    out = np.empty(len(p))
-    for i in range(0, len(p), 1024):
-        q = p[i:i + 1024, None, :]
-        h = ((q - a) * n).sum(-1)                     # signed height above the plane
-        f = q - h[..., None] * n                      # foot of the perpendicular
-        inside = np.ones(h.shape, dtype=bool)
-        for u, v in ((a, b), (b, c), (c, a)):
-            inside &= (np.cross(v - u, f - u) * n).sum(-1) >= -1e-12 * (
-                np.linalg.norm(v - u, axis=-1) ** 2)
-        plane = np.where(inside, np.abs(h), np.inf)
-        out[i:i + 1024] = np.minimum(plane, edges[i:i + 1024]).min(axis=1)
-    return out
-
-
-def _point_segment_distance_all(p, a, b) -> np.ndarray:
-    """(np, ns) distances of points p from each segment a-b."""
-    ab = b - a
-    q = p[:, None, :]
-    s = np.clip(((q - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-300), 0, 1)
-    return np.linalg.norm(q - a - s[..., None] * ab, axis=-1)
-
-
 def _clamp_distances(sel: _Selection, index: dict, x: np.ndarray, points: np.ndarray):
     """Distance of ``points`` from the clamp (in the plane for a surface drawing: its
     extruded faces span the thickness)."""
     kind, nodes = _elements(sel.dim - 1, sel.clamp)
     if sel.dim == 2:
         ends = np.vectorize(index.get)(nodes[:, :2])
-        return _point_segment_distance(points[:, :2], x[ends[:, 0], :2], x[ends[:, 1], :2])
+        return segment_distance(points[:, :2], x[ends[:, 0], :2], x[ends[:, 1], :2])
     tri = np.vectorize(index.get)(_triangles(kind, nodes))
-    return _point_triangle_distance(points, x[tri])
+    return triangle_distance(points, x[tri])
 
 
 def _body_nodes(sel: _Selection, index: dict, x: np.ndarray) -> np.ndarray:
@@ -425,7 +431,8 @@ def inspect_geometry(path: Path, clamp: tuple, body: str | None, thickness: floa
                 raise GeometryError(f"monitors.{name}", f"monitor ({', '.join(f'{v:g}' for v in point)})"
                                     f" lies outside the body drawn in {path.name}")
         return GeometryInfo("surface" if sel.dim == 2 else "solid", float(d.max()),
-                            tuple(far), tuple(lo), tuple(hi), measure, premeshed)
+                            tuple(far), tuple(lo), tuple(hi), measure, premeshed,
+                            face_groups(sel, tuple(clamp)))
     finally:
         gmsh.finalize()
 
@@ -469,10 +476,12 @@ def _local(tags: np.ndarray, used: np.ndarray) -> np.ndarray:
     return np.searchsorted(used, tags)
 
 
-def _extruded(sel: _Selection, thickness: float, layers: int, order: int) -> _CellMesh:
+def _extruded(sel: _Selection, thickness: float, layers: int, order: int,
+              loaded: list) -> _CellMesh:
     """The meshed surface drawing extruded to |x3| <= thickness/2 in ``layers`` layers of
     hexahedra (8 or 27 nodes), its quadrangles turned counter-clockwise about +x3 first;
-    facet groups: the clamp curves' extruded faces, the faces x3 = +-thickness/2."""
+    facet groups: the clamp curves' extruded faces, the faces x3 = +-thickness/2, and
+    FACE_TAG_BASE + e the extruded faces of each ``loaded`` curve e (``face_groups``)."""
     kind, quads = _elements(2, sel.body)
     _check_cells(sel, kind)
     index, x = _nodes()
@@ -492,41 +501,50 @@ def _extruded(sel: _Selection, thickness: float, layers: int, order: int) -> _Ce
     def at(local, level):
         return local + level * n2
 
-    line_kind, lines = _elements(1, sel.clamp)
-    ln = _local(lines, used)
+    def lift(table, nodes, k):
+        level = {"b": 2 * k, "m": 2 * k + 1, "t": 2 * k + 2}
+        return np.column_stack([at(nodes[:, i], level[s]) for i, s in table])
+
+    def sides(curves):          # the extruded faces of outline curves: (gmsh type, nodes)
+        line_kind, lines = _elements(1, curves)
+        ln = _local(lines, used)
+        if order == 1:
+            faces = [np.column_stack([at(ln[:, 0], k), at(ln[:, 1], k), at(ln[:, 1], k + 1),
+                                      at(ln[:, 0], k + 1)]) for k in range(layers)]
+        else:
+            faces = [lift(_QUAD9, ln, k) for k in range(layers)]
+        return QUAD_OF_LINE[line_kind], np.vstack(faces)
+
     if order == 1:
         cells = [np.hstack([at(q, k), at(q, k + 1)]) for k in range(layers)]
-        sides = [np.column_stack([at(ln[:, 0], k), at(ln[:, 1], k), at(ln[:, 1], k + 1),
-                                  at(ln[:, 0], k + 1)]) for k in range(layers)]
-        faces = q
     else:
-        def lift(table, nodes, k):
-            level = {"b": 2 * k, "m": 2 * k + 1, "t": 2 * k + 2}
-            return np.column_stack([at(nodes[:, i], level[s]) for i, s in table])
         cells = [lift(_HEX27, q, k) for k in range(layers)]
-        sides = [lift(_QUAD9, ln, k) for k in range(layers)]
-        faces = q
-    facet_kind = QUAD_OF_LINE[line_kind]
-    return _CellMesh(X, HEX_OF_QUAD[kind], np.vstack(cells), {
-        CLAMPED_TAG: (facet_kind, np.vstack(sides)),
-        TOP_TAG: (facet_kind, at(faces, steps)),
-        BOTTOM_TAG: (facet_kind, at(faces, 0))})
+    facets = {CLAMPED_TAG: sides(sel.clamp)}
+    facet_kind = facets[CLAMPED_TAG][0]
+    facets.update({TOP_TAG: (facet_kind, at(q, steps)), BOTTOM_TAG: (facet_kind, at(q, 0))})
+    facets.update({FACE_TAG_BASE + e: sides([e]) for e in loaded})
+    return _CellMesh(X, HEX_OF_QUAD[kind], np.vstack(cells), facets)
 
 
-def _solid(sel: _Selection) -> _CellMesh:
-    """The meshed solid drawing's body cells and clamp faces, its nodes renumbered."""
+def _solid(sel: _Selection, loaded: list) -> _CellMesh:
+    """The meshed solid drawing's body cells, its clamp faces and FACE_TAG_BASE + e the
+    faces of each ``loaded`` surface e (``face_groups``), its nodes renumbered."""
     kind, cells = _elements(3, sel.body)
     _check_cells(sel, kind)
-    facet_kind, faces = _elements(2, sel.clamp)
-    if facet_kind != _FACET_OF_CELL[kind]:
-        raise GeometryError("clamp", "the clamp's faces are not faces of the body's cells")
     index, x = _nodes()
     used = np.unique(cells)
-    if not np.all(np.isin(faces, used)):
-        raise GeometryError("clamp", "the clamp's mesh does not match the body's")
-    X = x[[index[int(t)] for t in used]]
-    return _CellMesh(X, kind, _local(cells, used), {CLAMPED_TAG: (facet_kind,
-                                                                 _local(faces, used))})
+
+    def faces(surfaces, key, what):
+        facet_kind, nodes = _elements(2, surfaces)
+        if facet_kind != _FACET_OF_CELL[kind]:
+            raise GeometryError(key, f"{what}'s faces are not faces of the body's cells")
+        if not np.all(np.isin(nodes, used)):
+            raise GeometryError(key, f"{what}'s mesh does not match the body's")
+        return facet_kind, _local(nodes, used)
+
+    facets = {CLAMPED_TAG: faces(sel.clamp, "clamp", "the clamp")}
+    facets.update({FACE_TAG_BASE + e: faces([e], "geometry", f"surface {e}") for e in loaded})
+    return _CellMesh(x[[index[int(t)] for t in used]], kind, _local(cells, used), facets)
 
 
 def _add_discrete_model(name: str, cm: _CellMesh) -> None:
@@ -558,7 +576,9 @@ def build_drawn(panel: Panel) -> None:
     sel = _select(g.clamp, g.body)
     order = m.geometry_order
     _mesh_drawing(sel, m.size, order, g.premeshed)
-    cm = (_extruded(sel, panel.thickness, m.layers, order) if sel.dim == 2 else _solid(sel))
+    loaded = loaded_entities(face_groups(sel, g.clamp))
+    cm = (_extruded(sel, panel.thickness, m.layers, order, loaded) if sel.dim == 2
+          else _solid(sel, loaded))
     if len(cm.cells) > MAX_CELLS:
         raise GeometryError("mesh.size", f"the mesh has {len(cm.cells)} cells "
                             f"(limit {MAX_CELLS})")

@@ -65,7 +65,7 @@ def mesh_parameters(panel: Panel) -> dict:
         return {"geometry": g.digest, "suffix": g.path.suffix.lower(), "clamp": list(g.clamp),
                 "body": g.body, "thickness": panel.thickness if g.kind == "surface" else None,
                 "size": m.size, "layers": m.layers if g.kind == "surface" else None,
-                "order": m.geometry_order, "version": 1}
+                "order": m.geometry_order, "version": 2}
     return {"length": panel.length, "width": panel.width, "thickness": panel.thickness,
             "nx": m.nx, "ny": m.ny, "layers": m.layers, "order": m.geometry_order,
             "grading": m.grading, "version": 2}

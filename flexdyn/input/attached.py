@@ -3,7 +3,8 @@ read from a panel's table into plain data objects (FORMULATION.md section 12).
 
 A point mass is a rigid body (mass, inertia about its point) bonded to the cells of the
 body within ``radius`` of its point; a point force is spread the same way; tractions and
-pressures act on a facet group. Every applied load is dead: its direction is fixed in the
+pressures act on a facet group (a box's faces by name, a drawing's physical groups).
+Every applied load is dead: its direction is fixed in the
 panel's axes (a pressure acts along the undeformed face's normal), its magnitude a given
 function of time (:mod:`flexdyn.input.expr`). Where a check needs the mesh (a point of a
 drawn panel in its body, cells within a radius), it is made when the panel's model is built
@@ -18,10 +19,9 @@ import numpy as np
 
 from flexdyn.input.expr import Expr
 
-# facet groups of a box by name (a drawn surface panel has "top" and "bottom"); the
-# clamp's names are refused for loads
+# facet groups of a box by name (a drawing's are its physical groups: ``drawn.face_groups``);
+# the clamp's names are refused for loads unless a drawing has a loadable group of the name
 BOX_FACES = ("tip", "top", "bottom", "side_neg", "side_pos")
-SURFACE_FACES = ("top", "bottom")
 CLAMP_NAMES = ("clamp", "root")
 
 
@@ -54,19 +54,22 @@ class PointLoad:
 @dataclass(frozen=True, eq=False)
 class FaceLoad:
     """A dead load on the facet group ``on``: a traction (N/m^2, panel axes, components
-    functions of t) or a pressure p(t) (N/m^2) along minus the undeformed outward normal."""
+    functions of t) or a pressure p(t) (N/m^2) along minus the undeformed outward normal.
+    ``tags``: on a drawing, the mesh's facet tags of the group (``drawn.face_groups``);
+    None on a box, whose faces are found by name."""
 
     name: str
     on: str
     traction: tuple[Expr, Expr, Expr] | None
     pressure: Expr | None
     where: str
+    tags: tuple | None = None
 
 
-def faces_of(panel_kind: str) -> tuple[str, ...]:
-    """The facet groups a load may name: a box's ``BOX_FACES``, a surface drawing's top and
-    bottom, none for a solid drawing (its drawn groups are not kept in the mesh yet)."""
-    return {"box": BOX_FACES, "surface": SURFACE_FACES}.get(panel_kind, ())
+def faces_of(panel_kind: str) -> dict:
+    """The facet groups a load may name on a box (``BOX_FACES``, found by name: no tags), as
+    ``read_applied`` takes them; a drawing's come from the drawing."""
+    return {name: None for name in BOX_FACES} if panel_kind == "box" else {}
 
 
 def time_functions(load) -> list[Expr]:
@@ -102,10 +105,13 @@ def read_masses(values: dict, box: tuple | None, loc) -> dict[str, PointMass]:
     return out
 
 
-def read_applied(values: dict, kind: str, box: tuple | None, loc) -> dict:
+def read_applied(values: dict, kind: str, box: tuple | None, loc,
+                 faces: dict | None = None) -> dict:
     """The panel's ``applied`` loads (checked values of ``schema.APPLIED``) as
-    :class:`PointLoad` / :class:`FaceLoad`; ``kind`` "box", "surface" or "solid" names the
-    facet groups a load may take (``faces_of``)."""
+    :class:`PointLoad` / :class:`FaceLoad`; ``faces`` the facet groups a load may take,
+    name -> mesh tags (None: found by name) or why not (a string): a drawing's
+    (``drawn.face_groups``), by default those of ``kind`` (``faces_of``)."""
+    faces = faces_of(kind) if faces is None else faces
     out = {}
     for name, v in (values or {}).items():
         where = loc.child(name)
@@ -117,7 +123,7 @@ def read_applied(values: dict, kind: str, box: tuple | None, loc) -> dict:
         if point:
             out[name] = _point_load(name, v, box, where)
         else:
-            out[name] = _face_load(name, v, kind, where)
+            out[name] = _face_load(name, v, faces, where)
     return out
 
 
@@ -134,23 +140,26 @@ def _point_load(name: str, v: dict, box: tuple | None, where) -> PointLoad:
     return PointLoad(name, v["at"], v["force"], v["radius"], str(where))
 
 
-def _face_load(name: str, v: dict, kind: str, where) -> FaceLoad:
+def _face_load(name: str, v: dict, faces: dict, where) -> FaceLoad:
     if v["on"] is None:
         raise where.child("on").error("missing required key 'on' (the facet group loaded)")
     if v["radius"] is not None:
         raise where.child("radius").error("only for a point force (`at`)")
-    faces = faces_of(kind)
-    if v["on"] in CLAMP_NAMES:
-        raise where.child("on").error(f"a load on the clamp ({v['on']!r}) is carried by the "
+    on = v["on"]
+    if on in CLAMP_NAMES and on not in faces:
+        raise where.child("on").error(f"a load on the clamp ({on!r}) is carried by the "
                                       "frame directly: it does not load the panel")
-    if v["on"] not in faces:
+    if on not in faces:
         import difflib
-        hint = difflib.get_close_matches(v["on"], faces, n=1)
+        known = [n for n, tags in faces.items() if not isinstance(tags, str)]
+        hint = difflib.get_close_matches(on, known, n=1)
         more = (f" (did you mean '{hint[0]}'?)" if hint else
-                f" (known: {', '.join(faces)})" if faces else
-                " (a solid drawing's groups are not kept for loads yet)")
-        raise where.child("on").error(f"unknown facet group {v['on']!r}{more}")
-    return FaceLoad(name, v["on"], v["traction"], v["pressure"], str(where))
+                f" (known: {', '.join(known)})" if known else
+                " (the drawing has no group a load can act on)")
+        raise where.child("on").error(f"unknown facet group {on!r}{more}")
+    if isinstance(faces[on], str):
+        raise where.child("on").error(faces[on])
+    return FaceLoad(name, on, v["traction"], v["pressure"], str(where), faces[on])
 
 
 def unit_functions(panel, names: tuple, t) -> np.ndarray:

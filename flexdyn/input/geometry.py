@@ -12,9 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from flexdyn.input import schema
+from flexdyn.input import attached, schema
 from flexdyn.input.scene import (Damping, Geometry, Loc, Material, MeshSpec, Panel,
-                                 _frozen, _orders, attachments, default_element)
+                                 _frozen, _orders, default_element)
 from flexdyn.input.values import only_with
 
 
@@ -38,7 +38,8 @@ def _inspect(path: str, digest: str, clamp: tuple, body: str | None,
 def drawn_panel(name: str, values: dict[str, Any], materials: dict[str, Material],
                  loc: Loc, base: Path) -> Panel:
     """A panel drawn in gmsh: its keys checked against the drawing (``drawn.inspect_geometry``,
-    the errors naming the key at fault), its length scale and default monitor from it."""
+    the errors naming the key at fault), its length scale and default monitor from it, its
+    applied loads' facet groups among the drawing's (``drawn.face_groups``)."""
     from flexdyn.fem.drawn import GeometryError, file_digest
 
     only_with(values, ("length", "width"), loc, "with `geometry` (the drawing gives the "
@@ -81,4 +82,6 @@ def drawn_panel(name: str, values: dict[str, Any], materials: dict[str, Material
     return Panel(name, values["frame"], values["origin"], values["rotation"], info.length,
                  width, thickness, materials[values["material"]], spec, monitors,
                  values["n_modes"], Damping(**values["damping"]), drawing,
-                 *attachments(values, info.kind, None, loc))
+                 attached.read_masses(values["masses"], None, loc.child("masses")),
+                 attached.read_applied(values["applied"], info.kind, None, loc.child("applied"),
+                                       faces=info.faces))

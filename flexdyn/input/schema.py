@@ -269,8 +269,9 @@ APPLIED = Table("[panels.NAME].applied.NAME", (
     Key("radius", "float", "a point force is spread over the cells within this distance of "
         "`at`, m", bounds=SIZE, default_doc="required with `at`"),
     Key("on", "string", "a load on a facet group: `tip` (x1 = length), `top`, `bottom` "
-        "(x3 = +-thickness/2), `side_neg`, `side_pos` (x2 = -+width/2) of a box; `top`, "
-        "`bottom` of a surface drawing"),
+        "(x3 = +-thickness/2), `side_neg`, `side_pos` (x2 = -+width/2) of a box; a "
+        "drawing's physical group of faces (of a surface drawing: of outline curves, their "
+        "extruded faces), and `top`, `bottom` (x3 = +-thickness/2) of a surface drawing"),
     Key("traction", "expr3", "force per area on `on`, panel axes, N/m^2: 3 expressions of t"),
     Key("pressure", "expr", "pressure on `on`, N/m^2, along minus the undeformed outward "
         "normal (positive pushes on the face)"),
@@ -278,7 +279,9 @@ APPLIED = Table("[panels.NAME].applied.NAME", (
     "model, its static correction in the bases of `nl` and `kg`.",
     rules=("exactly one of: `at` with `force` (and `radius`); `on` with `traction`; `on` "
            "with `pressure`",
-           "not on the clamp; `at` in the body, with a cell within `radius`"))
+           "not on the clamp; `at` in the body, with a cell within `radius`",
+           "a drawing's group `on` lies on the body's boundary (not between two of its "
+           "parts) and shares no face with the clamp"))
 
 PANEL = Table("[panels.NAME]", (
     Key("frame", "name", "the frame the panel is clamped to", required=True),
