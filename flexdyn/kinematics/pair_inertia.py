@@ -38,11 +38,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from flexdyn.kinematics.motion import cross
+
+_AX = ([1, 2, 0], [2, 0, 1])          # eps_cab N^ab = N[_AX] - N[_AX reversed]
+
 
 def axial(N: np.ndarray) -> np.ndarray:
     """(..., 3) eps_cab N^ab of (..., 3, 3) N: int rho u x w for N = int rho u w^T."""
-    return np.stack([N[..., 1, 2] - N[..., 2, 1], N[..., 2, 0] - N[..., 0, 2],
-                     N[..., 0, 1] - N[..., 1, 0]], axis=-1)
+    return N[..., _AX[0], _AX[1]] - N[..., _AX[1], _AX[0]]
 
 
 def products(P: np.ndarray, p: np.ndarray, *r: np.ndarray) -> list:
@@ -53,24 +56,28 @@ def products(P: np.ndarray, p: np.ndarray, *r: np.ndarray) -> list:
     return [np.einsum("tjk,tj->tk", X, x).reshape(-1, 3, 3) for x in r]
 
 
+def _trace(N: np.ndarray) -> np.ndarray:
+    return N[..., 0, 0] + N[..., 1, 1] + N[..., 2, 2]
+
+
 def field_inertia(N: np.ndarray) -> np.ndarray:
     """(..., 3, 3) J2 = tr(N) I - N of (..., 3, 3) N."""
-    return np.trace(N, axis1=-2, axis2=-1)[..., None, None] * np.eye(3) - N
+    return _trace(N)[..., None, None] * np.eye(3) - N
 
 
 def _mat_vec(A: np.ndarray, x: np.ndarray) -> np.ndarray:
-    return np.einsum("...ab,...b->...a", A, x)
+    """A x over the last axes (broadcast)."""
+    return (A @ x[..., None])[..., 0]
 
 
 def _rigid_terms(J: np.ndarray, omega: np.ndarray, alpha: np.ndarray) -> np.ndarray:
     """-(J alpha + omega x J omega): a rigid body's d'Alembert moment."""
-    return -(_mat_vec(J, alpha) + np.cross(omega, _mat_vec(J, omega)))
+    return -(_mat_vec(J, alpha) + cross(omega, _mat_vec(J, omega)))
 
 
 def _rate_terms(N: np.ndarray, omega: np.ndarray) -> np.ndarray:
     """-2 [omega tr N - N^T omega] of N = N(q, q') (the Coriolis force's moment arm u)."""
-    return -2.0 * (np.trace(N, axis1=-2, axis2=-1)[..., None] * omega
-                   - np.einsum("...ba,...b->...a", N, omega))
+    return -2.0 * (_trace(N)[..., None] * omega - _mat_vec(np.swapaxes(N, -1, -2), omega))
 
 
 def clamp_moment(P: np.ndarray, omega: np.ndarray, alpha: np.ndarray, q: np.ndarray,
