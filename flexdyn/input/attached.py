@@ -3,11 +3,11 @@ read from a panel's table into plain data objects (FORMULATION.md section 12).
 
 A point mass is a rigid body (mass, inertia about its point) bonded to the cells of the
 body within ``radius`` of its point; a point force is spread the same way; tractions and
-pressures act on a facet group (a box's faces by name, a drawing's physical groups).
-Every applied load is dead: its direction is fixed in the
-panel's axes (a pressure acts along the undeformed face's normal), its magnitude a given
-function of time (:mod:`flexdyn.input.expr`). Where a check needs the mesh (a point of a
-drawn panel in its body, cells within a radius), it is made when the panel's model is built
+pressures act on a facet group (a box's faces by name, a drawing's physical groups). Every
+applied load is dead: its direction is fixed in the panel's axes (a pressure acts along the
+undeformed face's normal), its magnitude a given function of time
+(:mod:`flexdyn.input.expr`). Where a check needs the mesh (a point of a drawn panel in its
+body, cells within a radius), it is made when the panel's model is built
 (:mod:`flexdyn.fem.attachments`), with the same one-line error naming the scene file's key.
 """
 
