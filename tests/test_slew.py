@@ -18,12 +18,16 @@ a sin^2(2 pi t / T) on the first half, antisymmetric about T/2):
 
 Compared with full: theta - theta_rigid (the flexible part of the hub's motion, a few mrad),
 theta_dot and the tip's in-plane deflection u2 (about 0.1 m): the largest difference of
-each, over the rows, within 2 % of full's peak of that quantity. Measured: kg 6.2e-4, 9.7e-6,
-9.8e-5; nl 3.4e-3, 4.9e-5, 2.9e-4 (peaks 5.97 mrad, 0.250 rad/s, 0.105 m). The same at dt =
-5 ms; with theta_f = 2 rad both grow 4x (kg 2.5e-3, nl 1.4e-2 on theta - theta_rigid): terms
-of second order in q times the rate, which the reduced models' carrier equations (first order
-in q) leave out; nl's basis carries the axial shortening, whose share of them a model
-linear in q then keeps without the bending's."""
+each, over the rows, within 2 % of full's peak of that quantity, nl's within 1e-4. Measured:
+kg 6.2e-4, 9.7e-6, 9.8e-5; nl 1.6e-6, 2.8e-7, 1.7e-6 (peaks 5.97 mrad, 0.250 rad/s,
+0.105 m); at dt = 5 ms kg the same, nl 5.3e-7, 8.4e-8, 5.0e-7; with theta_f = 2 rad kg
+grows 4x (2.5e-3 on theta - theta_rigid), nl does not (1.0e-6, 1.7e-7, 1.0e-6). kg's
+carrier equations are first order in q and leave out the clamp moment's terms of second
+order (the moment arm u times u's own acceleration); nl's hold them (the mode-pair
+inertia of its basis, ``kinematics.pair_inertia``). With its clamp loads first order in
+q like kg's, nl had 3.4e-3, 4.9e-5, 2.9e-4 (1.4e-2 at theta_f = 2 rad): its basis
+carries the axial shortening, whose share of those terms a model linear in q then keeps
+without the bending's."""
 
 from __future__ import annotations
 
@@ -43,7 +47,7 @@ HUB_RATIO = 0.5                                # I_hub / the beam's rigid inerti
 DT = 0.01                                      # s: 100 steps per coupled period (~1.1 s)
 MESH = {"nx": 10, "ny": 1, "layers": 1, "order": 2}
 N_MODES = 8                                    # 4 in-plane, 4 out-of-plane (square section)
-TOLERANCE = 0.02
+TOLERANCE = {"kg": 0.02, "nl": 1e-4}
 
 
 def beam_inertia(data: dict) -> float:
@@ -144,7 +148,7 @@ def test_full_slew_is_the_rigid_one_plus_a_flexible_part(slew_runs):
 @pytest.mark.parametrize("model", ["kg", "nl"])
 def test_reduced_slew_follows_full(slew_runs, model):
     """kg and nl against full on one mesh: theta - theta_rigid, theta_dot and the tip's
-    in-plane deflection within 2 % of full's peaks (module docstring)."""
+    in-plane deflection within 2 % of full's peaks, nl's within 1e-4 (module docstring)."""
     runs, _, _ = slew_runs
     full, reduced = runs["full"], runs[model]
     assert reduced["summary"]["stable"], reduced["summary"]["reason"]
@@ -158,9 +162,8 @@ def test_reduced_slew_follows_full(slew_runs, model):
                f"{reduced['summary']['wall_time_s']['online']:.3g} s, full "
                f"{full['summary']['wall_time_s']['online']:.3g} s")
     print(message)
-    assert d["error"] <= TOLERANCE, message
-    assert d["rate"] <= TOLERANCE, message
-    assert d["tip"] <= TOLERANCE, message
+    for key in ("error", "rate", "tip"):
+        assert d[key] <= TOLERANCE[model], message
 
 
 def test_slew_demo_runs_coarse(tmp_path, cache_env):
