@@ -118,7 +118,7 @@ def _setup(scene: Scene, opts: RunOptions, meta: dict | None, comm: MPI.Comm) ->
     probes = {name: MonitorProbe(m) for name, m in models.items()}
     clamp = FullLoads(scene, steppers, grid[2] * grid[0])  # clamp loads (issue 12)
     columns = output.monitor_columns(scene.panels.values()) + loads.load_columns(scene)
-    carriers = _carriers(scene, steppers, coeffs, clamp)
+    carriers = _carriers(scene, steppers, coeffs, clamp, grid[3], dt)
     columns += state_columns(scene) + (list(momentum.COLUMNS) if carriers else [])
     return FullRun(scene, opts, comm, out, coeffs, t_end, grid[0], grid[1], grid[2], models,
                    steppers, probes, clamp, columns, time.perf_counter() - t0, meta,
@@ -131,9 +131,6 @@ def _check_carrier_run(scene: Scene, opts: RunOptions, rtol, resume: bool) -> No
         return
     name = scene.dynamic_frames[0]
     where = f"{scene.path}: frames.{name}.{'free' if scene.frames[name].is_free else 'hinge'}"
-    if rtol is not None:
-        raise InputError(where, "the full model steps a dynamic frame at fixed steps only "
-                         "(give dt, not rtol)")
     if resume:
         raise InputError(where, "a full run with a dynamic frame cannot be resumed yet")
     for g in carrier_groups(scene):
@@ -143,13 +140,17 @@ def _check_carrier_run(scene: Scene, opts: RunOptions, rtol, resume: bool) -> No
                                  "couple point masses or applied loads to a dynamic frame")
 
 
-def _carriers(scene: Scene, steppers: dict, coeffs, clamp: FullLoads) -> list:
-    """One bordered stepper per torque-driven hinge (``full_carrier``)."""
+def _carriers(scene: Scene, steppers: dict, coeffs, clamp: FullLoads,
+              control: LevelControl | None, dt0: float) -> list:
+    """One bordered stepper per dynamic frame (``full_carrier``), error-controlled with
+    ``control``."""
     if not scene.dynamic_frames:
         return []
-    from flexdyn.models.full_carrier import CarrierStepper
+    from flexdyn.models.full_carrier import AdaptiveCarrierStepper, CarrierStepper
 
-    carriers = [CarrierStepper(scene, g, steppers, coeffs) for g in carrier_groups(scene)]
+    carriers = [CarrierStepper(scene, g, steppers, coeffs) if control is None else
+                AdaptiveCarrierStepper(scene, g, steppers, coeffs, control, dt0)
+                for g in carrier_groups(scene)]
     for c in carriers:
         c.attach_reactions(clamp.reactions)
     clamp.carriers = carriers
@@ -398,22 +399,30 @@ def _march_adaptive(run: FullRun, rec: _Recorder, clock: _Clock, i: int, flag: I
     while i < c.n_out and not rec.all_failed():
         i += 1
         target = i * c.ticks(0)
-        running = [(n, st) for n, st in run.steppers.items() if n not in rec.failed]
+        running = [(n, st) for n, st in run.steppers.items()
+                   if n not in rec.failed and n not in run.coupled]
         for name, st in running:
             try:
                 st.advance_to(target, run.scene)
             except NumericalError as exc:
                 rec.failed[name] = str(exc)
+        carriers = [cs for cs in run.carriers if cs.group.panels[0] not in rec.failed]
+        for cs in carriers:
+            try:
+                cs.advance_to(target)
+            except NumericalError as exc:
+                rec.failed.update({p: str(exc) for p in cs.group.panels})
         if rec.all_failed():
             break
         t = i * run.dt
         progress.update(t)
+        running = [st for n, st in running if n not in rec.failed] + [
+            cs for cs in carriers if cs.group.panels[0] not in rec.failed]
         with ExitStack() as stack:
-            for name, st in running:
-                if name not in rec.failed:
-                    stack.enter_context(st.state_at(target))
+            for st in running:
+                stack.enter_context(st.state_at(target))
             rec.record(t)
-        if any(st.tick != target for n, st in running if n not in rec.failed):
+        if any(st.tick != target for st in running):
             continue
         if flag.requested():
             raise _Interrupted(i)

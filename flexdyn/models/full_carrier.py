@@ -23,7 +23,10 @@ hinge's equation at the output's u, v, with each panel's acceleration from (W)).
 
 from __future__ import annotations
 
+import copy
 import math
+from contextlib import ExitStack, contextmanager
+from types import SimpleNamespace
 
 import numpy as np
 import ufl
@@ -36,6 +39,9 @@ from flexdyn.fem.newton import NewtonFailure
 from flexdyn.kinematics import loads
 from flexdyn.kinematics.carrier import CarrierGroup
 from flexdyn.kinematics.carrier_equations import coordinates, load_weights
+from flexdyn.timestep.control import default_atol
+from flexdyn.timestep.coupled import _step_ratio
+from flexdyn.timestep.hermite import hermite_into
 
 
 class LoadFunctional:
@@ -199,6 +205,13 @@ class CarrierStepper:
 
     def step(self, t: float, dt: float) -> None:
         """Advance every panel and the frame from t to t + dt; NewtonFailure if it fails."""
+        self._commit(self._solve(t, dt), dt)
+
+    def _solve(self, t: float, dt: float) -> np.ndarray:
+        """The bordered Newton iteration of the step t -> t + dt: the frame's accelerations
+        z at t + dt (every panel's unknown u_m converged; nothing committed) and the last
+        increments (``increments``: the panels' ||du||, the frame's coordinates');
+        NewtonFailure if it fails."""
         s = self.settings
         t_m = t + (1 - self.coeffs.alpha_f) * dt
         for st in self.steppers.values():
@@ -238,18 +251,22 @@ class CarrierStepper:
                 raise NewtonFailure("non-finite accelerations of the carrier")
             size = np.abs(dz).max() * self.coeffs.beta * dt * dt
             if converged and size <= s.rtol * max(np.abs(self.state[0]).max(), 1.0):
-                self._commit(z, dt)
-                return
+                self.increments = (math.sqrt(sum(x.norm() ** 2 for x in x1.values())),
+                                   float(np.linalg.norm(dz)) * self.coeffs.beta * dt * dt)
+                return z
             refresh = ((previous is not None and worst > s.refactor_ratio * previous)
                        or on_this >= s.refactor_after)
             previous = worst
         raise NewtonFailure(f"{s.max_iterations} iterations of the bordered system")
 
     def _commit(self, z, dt: float) -> None:
-        d1, v1, _ = self._at(z, dt)
         for st in self.steppers.values():
             st.problem.commit(st.problem.trial(dt))
             st.stats.accepted(dt)
+        self._commit_frame(z, dt)
+
+    def _commit_frame(self, z, dt: float) -> None:
+        d1, v1, _ = self._at(z, dt)
         self.coord.accept(d1)
         self.state = [d1, v1, z]
 
@@ -292,3 +309,129 @@ def _affine_root(f, k: int) -> np.ndarray:
     f0 = f(np.zeros(k))
     A = np.column_stack([f(np.eye(k)[j]) - f0 for j in range(k)])
     return np.linalg.solve(A, -f0)
+
+
+class AdaptiveCarrierStepper(CarrierStepper):
+    """Error-controlled steps of a dynamic frame and its full-order panels (FORMULATION.md
+    section 9): the steps of ``full_steps.LevelControl`` (powers of two of the output
+    interval, landing on the output times) chosen by the reduced coupled models' measure
+    (``timestep.coupled``): the panels' block, their fields' coordinates in their lowest
+    modes (``full_steps._ModalNorm``: the coordinates of ``kg``), and the frame's block,
+    its coordinates, each against its own peak with atol as the reduced models set it.
+    As for a panel alone (``full_steps.AdaptivePanelStepper``), a block's tolerance is
+    never below four times Newton's last increment in it. The panels' steppers
+    (``AdaptivePanelStepper``) keep their tick and previous state in step with the frame's,
+    so that their ``state_at`` interpolates the outputs inside a step."""
+
+    def __init__(self, scene, group: CarrierGroup, steppers: dict, coeffs, control, dt0: float):
+        super().__init__(scene, group, steppers, coeffs)
+        self.control = control
+        self.tick, self.level = 0, control.level_for(dt0)
+        self.no_grow, self.r_prev, self.peaks = False, 1.0, [0.0, 0.0]
+        self.previous = None     # (tick, frame state, coordinates) before the last step
+        sts = list(self.steppers.values())
+        self.atol = [default_atol(control.rtol, max(st.panel.length for st in sts),
+                                  max(st._norm.mode_peak for st in sts)),
+                     control.rtol * 1e-3 * float(np.sqrt(np.abs(self._rigid_inertia())).max())]
+
+    def _rigid_inertia(self) -> np.ndarray:
+        """diag dg/dz with the panels undeformed and at rest (the reduced models' R_a of
+        the frame's coordinates, whose square root scales them, ``models.coupled``)."""
+        d, v, _ = self.state
+        g = [self._g_at_rest(d, v, z) for z in np.vstack([np.zeros(self.k), np.eye(self.k)])]
+        return np.array([g[1 + j][j] - g[0][j] for j in range(self.k)])
+
+    def _g_at_rest(self, d, v, z) -> np.ndarray:
+        self._set_motion(0.0, self.coord.states(d, v, z), None)
+        return self._g(0.0, d, v, at_state=True)
+
+    def advance_to(self, target: int) -> None:
+        """Steps until the tick reaches ``target`` (it may pass it: :meth:`state_at`)."""
+        while self.tick < target:
+            self._trial()
+
+    def _trial(self) -> None:
+        """One trial step: accepted, or rejected with a smaller next step."""
+        c = self.control
+        level = c.aligned(self.tick, self.level)
+        dt, t = c.dt(level), self.tick * c.unit
+        try:
+            z = self._solve(t, dt)
+        except NewtonFailure as exc:
+            self._cut(t, dt, level, str(exc))
+            return
+        states = {n: st.problem.trial(dt) for n, st in self.steppers.items()}
+        r = self._ratio(states, z, dt)
+        accepted, next_level, no_grow, r_prev = c.after_trial(level, self.level, self.no_grow,
+                                                               r, self.r_prev)
+        if not accepted:
+            for st in self.steppers.values():
+                st.stats.rejected_steps += 1
+            self.level, self.no_grow = next_level, no_grow
+            return
+        if not math.isfinite(r):
+            raise NumericalError(", ".join(self.group.panels), t, f"non-finite state at dt = "
+                                 f"{dt:.3g} s (the panels coupled through frame {self.frame})")
+        self.previous = (self.tick, [x.copy() for x in self.state], copy.copy(self.coord))
+        for n, st in self.steppers.items():
+            st._accept(states[n], dt, c.ticks(level), st._norm(states[n][0]))
+        self._commit_frame(z, dt)
+        self.tick += c.ticks(level)
+        self.level, self.no_grow, self.r_prev = next_level, no_grow, r_prev
+
+    def _ratio(self, states: dict, z, dt: float) -> float:
+        """The trial's error ratio: ``timestep.coupled``'s over the two blocks (class
+        docstring), each block's atol raised so that its tolerance is at least its Newton
+        noise."""
+        da = [st._norm.coordinates(states[n][2] - st.a.x.array)
+              for n, st in self.steppers.items()] + [z - self.state[2]]
+        d1 = [st._norm.coordinates(states[n][0]) for n, st in self.steppers.items()]
+        d1.append(self._at(z, dt)[0])
+        da, d1 = np.concatenate(da), np.concatenate(d1)
+        n = len(da) - self.k
+        blocks = [np.arange(n), np.arange(n, n + self.k)]
+        c, factor = self.control, 4.0 * abs(1 - 1 / (6 * self.coeffs.beta))
+        atol = []
+        for b, idx in enumerate(blocks):
+            peak = max(self.peaks[b], float(np.linalg.norm(d1[idx])))
+            floor = factor * self.increments[b] * c.span / dt - c.rtol * peak
+            atol.append(max(self.atol[b], floor))
+        r = _step_ratio(SimpleNamespace(blocks=blocks), self.coeffs, dt, np.zeros_like(da), da,
+                        d1, self.peaks, c.rtol, atol, c.span)
+        return r if math.isfinite(r) else math.inf
+
+    def _cut(self, t: float, dt: float, level: int, cause: str) -> None:
+        """Newton failed: the next trial is half as long (NumericalError at the bound)."""
+        c, names = self.control, ", ".join(self.group.panels)
+        if level <= -c.sub_levels:
+            raise NumericalError(names, t, f"Newton did not converge ({cause}) at the smallest "
+                                 f"step (dt = {dt:.3g} s; the panels coupled through frame "
+                                 f"{self.frame})")
+        first = next(iter(self.steppers.values()))
+        for st in self.steppers.values():
+            st.stats.step_cuts += 1
+        first.warn(f"panels {names} (frame {self.frame}): Newton failed at t = {t:.6g} s "
+                   f"({cause}), retrying with dt = {dt / 2:.3g} s")
+        self.level, self.no_grow = level - 1, True
+
+    @contextmanager
+    def state_at(self, tick: int):
+        """While active, the panels' u, v and the frame's state are those at ``tick``
+        (inside the last step: cubic Hermite interpolants, the frame's attitude on the
+        step's first reference, as the reduced models' outputs)."""
+        if tick == self.tick or self.previous is None:
+            yield
+            return
+        t0, start, coord = self.previous
+        h, s = (self.tick - t0) * self.control.unit, (tick - t0) / (self.tick - t0)
+        out = [np.empty(self.k) for _ in range(3)]
+        hermite_into(s, h, *start, *self.state, *out)
+        saved = self.state, self.coord
+        with ExitStack() as stack:
+            for st in self.steppers.values():
+                stack.enter_context(st.state_at(tick))
+            self.state, self.coord = out, coord
+            try:
+                yield
+            finally:
+                self.state, self.coord = saved

@@ -170,6 +170,28 @@ class LevelControl:
         level = math.floor(math.log2(dt / self.h_out) + 1e-9)
         return max(-self.sub_levels, min(self.max_level, level))
 
+    def aligned(self, tick: int, level: int) -> int:
+        """``level`` lowered until a step from ``tick`` starts on a multiple of itself and
+        ends by the end of the run."""
+        while level > -self.sub_levels and (tick % self.ticks(level)
+                                            or tick + self.ticks(level) > self.end_tick):
+            level -= 1
+        return level
+
+    def after_trial(self, level: int, current: int, no_grow: bool, r: float,
+                    r_prev: float) -> tuple:
+        """The controller after a trial step at ``level`` (the controller's own level
+        ``current``) of error ratio r: (accepted, next level, no_grow, r_prev). A step above
+        the tolerance is redone at the level of ``retry_factor``; an accepted one doubles
+        the next when the PI controller's factor reaches GROWTH (not after a rejection)."""
+        if r > 1.0 and level > -self.sub_levels:
+            drop = 1 if not math.isfinite(r) else max(1, math.ceil(-math.log2(retry_factor(r))))
+            return False, max(-self.sub_levels, level - drop), True, r_prev
+        grow = level == current and not no_grow
+        if grow and next_factor(r, r_prev, GROWTH) >= GROWTH:   # the controller's step
+            current = min(current + 1, self.max_level)           # doubles it
+        return True, current, False, max(r, 1e-10)
+
 
 class AdaptivePanelStepper(PanelStepper):
     """Error-controlled steps of one panel (module docstring). The controller's state is
@@ -211,18 +233,10 @@ class AdaptivePanelStepper(PanelStepper):
         while self.tick < target:
             self._step(scene)
 
-    def _level_now(self) -> int:
-        """The controller's level, lowered until the step starts on a multiple of itself
-        and ends by the end of the run."""
-        c, level = self.control, self.level
-        while level > -c.sub_levels and (self.tick % c.ticks(level)
-                                         or self.tick + c.ticks(level) > c.end_tick):
-            level -= 1
-        return level
-
     def _step(self, scene: Scene) -> None:
         """One trial step: accepted, or rejected with a smaller next step."""
-        c, level = self.control, self._level_now()
+        c = self.control
+        level = c.aligned(self.tick, self.level)
         dt, t = c.dt(level), self.tick * c.unit
         motion = self._motion(scene, level)
         try:
@@ -231,18 +245,16 @@ class AdaptivePanelStepper(PanelStepper):
             self._cut(t, dt, level, str(exc))
             return
         r, u_max = self._error_ratio(state, dt)
-        if r > 1.0 and level > -c.sub_levels:
+        accepted, next_level, no_grow, r_prev = c.after_trial(level, self.level, self.no_grow,
+                                                               r, self.r_prev)
+        if not accepted:
             self.stats.rejected_steps += 1
-            drop = 1 if not math.isfinite(r) else max(1, math.ceil(-math.log2(retry_factor(r))))
-            self.level, self.no_grow = max(-c.sub_levels, level - drop), True
+            self.level, self.no_grow = next_level, no_grow
             return
         if not math.isfinite(r):
             raise NumericalError(self.panel.name, t, f"non-finite state at dt = {dt:.3g} s")
         self._accept(state, dt, c.ticks(level), u_max)
-        grow = level == self.level and not self.no_grow
-        if grow and next_factor(r, self.r_prev, GROWTH) >= GROWTH:   # the controller's step
-            self.level = min(self.level + 1, c.max_level)             # doubles it
-        self.r_prev, self.no_grow = max(r, 1e-10), False
+        self.level, self.no_grow, self.r_prev = next_level, no_grow, r_prev
 
     def _motion(self, scene: Scene, level: int, block: int = 64) -> np.ndarray:
         """The motion at t + (1 - af) dt of the step from the current tick at ``level``;
@@ -340,9 +352,13 @@ class _ModalNorm:
         self.Mphi = np.array(rows).reshape(len(rows), -1)   # (n, owned dofs)
         self.owned = self.Mphi.shape[1]
 
-    def __call__(self, field: np.ndarray) -> float:
+    def coordinates(self, field: np.ndarray) -> np.ndarray:
+        """Phi^T M field (every rank): the field's coordinates in the lowest modes."""
         proj = self.Mphi @ field[:self.owned]
         if self.comm.size > 1:
             self.comm.Allreduce(MPI.IN_PLACE, proj, op=MPI.SUM)
-        return float(np.linalg.norm(proj))
+        return proj
+
+    def __call__(self, field: np.ndarray) -> float:
+        return float(np.linalg.norm(self.coordinates(field)))
 
