@@ -7,13 +7,13 @@ for a surface) becomes ``CLAMPED_TAG``; the faces of its other such groups keep 
 their own for applied loads (:func:`face_groups`). :func:`inspect_geometry` checks a
 drawing against the panel's keys when the scene is read; :func:`build_drawn` makes the
 gmsh model that :func:`flexdyn.fem.mesh.write_mesh` writes (the cache rule, for boxes and
-drawings alike, is :mod:`flexdyn.fem.mesh`'s).
+drawings alike, is :mod:`flexdyn.fem.mesh`'s). The file itself (kinds, digest, opening) is
+:mod:`flexdyn.fem.drawing_file`'s.
 """
 
 from __future__ import annotations
 
 import difflib
-import hashlib
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +21,10 @@ from pathlib import Path
 import numpy as np
 
 from flexdyn.fem.distance import segment_distance, triangle_distance
-from flexdyn.fem.mesh_file import BOTTOM_TAG, CLAMPED_TAG, TOP_TAG, VOLUME_TAG, start_gmsh
+from flexdyn.fem.drawing_file import GEOMETRY_SUFFIXES, GeometryError, gmsh_error, \
+    open_drawing
+from flexdyn.fem.mesh_file import BOTTOM_TAG, CLAMPED_TAG, TOP_TAG, VOLUME_TAG, \
+    invalid_cells, start_gmsh
 from flexdyn.input.scene import Panel
 from flexdyn.input.schema import MAX_CELLS
 
@@ -35,7 +38,6 @@ from flexdyn.input.schema import MAX_CELLS
 # ``face_groups``: a group is then the tuple of its entities' tags, never overlapping).
 
 FACE_TAG_BASE = 100
-GEOMETRY_SUFFIXES = (".geo", ".msh", ".step", ".stp", ".brep")
 # gmsh element types DOLFINx 0.5 takes (one per mesh): tetrahedra 4/10, hexahedra 8/27 nodes
 SOLID_CELLS = {4: 1, 11: 2, 5: 1, 12: 2}            # type -> geometry order
 SURFACE_CELLS = {3: 1, 10: 2}                       # quadrangles 4/9 nodes (extruded)
@@ -44,15 +46,6 @@ QUAD_OF_LINE = {1: 3, 8: 10}
 # per tetrahedral cell, cells ~ TET_CELLS_PER_VOLUME volume / size^3 (regular tetrahedra)
 TET_CELLS_PER_VOLUME = 6 * 2 ** 0.5
 PROBE_DIVISIONS = 30       # the probe mesh (checks, length scale): bounding box / 30
-
-
-class GeometryError(ValueError):
-    """A problem with a drawn panel: ``key`` is the panel key at fault (``geometry``,
-    ``clamp``, ``body``, ``thickness``, ``mesh.size``, ``monitors.NAME``), ``reason`` one line."""
-
-    def __init__(self, key: str, reason: str):
-        self.key, self.reason = key, reason
-        super().__init__(f"{key}: {reason}")
 
 
 @dataclass(frozen=True)
@@ -71,28 +64,6 @@ class GeometryInfo:
     measure: float
     premeshed: bool         # a .msh file: meshed as given
     faces: dict             # what a load's `on` may name: ``face_groups``
-
-
-def file_digest(path: Path) -> str:
-    """sha256 of a file's content (the mesh cache key of a drawn panel)."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
-def _gmsh_error(exc: Exception) -> str:
-    text = " ".join(str(exc).split())
-    return text[:200] or type(exc).__name__
-
-
-def _open_drawing(path: Path) -> None:
-    """Open ``path`` in a started gmsh (STEP/BREP in metres)."""
-    import gmsh
-
-    gmsh.option.setString("Geometry.OCCTargetUnit", "M")
-    try:
-        gmsh.open(str(path))
-    except Exception as exc:     # gmsh raises plain Exceptions with its last error
-        raise GeometryError("geometry", f"gmsh cannot read {path.name}: {_gmsh_error(exc)}") \
-            from None
 
 
 @dataclass
@@ -246,7 +217,7 @@ def _mesh_drawing(sel: _Selection, size: float | None, order: int, premeshed: bo
                 gmsh.model.mesh.generate(2)
         gmsh.model.mesh.setOrder(order)
     except Exception as exc:
-        raise GeometryError("geometry", f"gmsh failed to mesh it: {_gmsh_error(exc)}") from None
+        raise GeometryError("geometry", f"gmsh failed to mesh it: {gmsh_error(exc)}") from None
 
 
 def _has_triangles(surfaces: list) -> bool:
@@ -391,7 +362,7 @@ def inspect_geometry(path: Path, clamp: tuple, body: str | None, thickness: floa
     premeshed = path.suffix.lower() == ".msh"
     start_gmsh()
     try:
-        _open_drawing(path)
+        open_drawing(path)
         sel = _select(tuple(clamp), body)
         lo, hi = (np.array(v) for v in _bounding_box(sel))
         scale = float(np.linalg.norm(hi - lo)) or 1.0
@@ -491,8 +462,6 @@ def _extruded(sel: _Selection, thickness: float, layers: int, order: int,
     c = xy[q[:, :4]]
     area2 = (c[:, :, 0] * np.roll(c[:, :, 1], -1, axis=1)
              - np.roll(c[:, :, 0], -1, axis=1) * c[:, :, 1]).sum(axis=1)
-    if np.any(area2 == 0.0):
-        raise GeometryError("geometry", "degenerate quadrangles in the surface mesh")
     q[area2 < 0] = q[area2 < 0][:, _FLIP[q.shape[1]]]
     n2, steps = len(used), order * layers
     z = np.linspace(-thickness / 2, thickness / 2, steps + 1)
@@ -570,12 +539,16 @@ def _add_discrete_model(name: str, cm: _CellMesh) -> None:
 
 def build_drawn(panel: Panel) -> None:
     """Mesh the panel's drawing (``panel.geometry``) and make the current gmsh model the
-    mesh DOLFINx is given (``_add_discrete_model``); GeometryError on bad cells."""
+    mesh DOLFINx is given (``_add_discrete_model``); GeometryError on cells DOLFINx cannot
+    take (their types) or that are inverted or degenerate (``mesh_file.invalid_cells``)."""
     g, m = panel.geometry, panel.mesh
-    _open_drawing(g.path)
+    open_drawing(g.path)
     sel = _select(g.clamp, g.body)
     order = m.geometry_order
     _mesh_drawing(sel, m.size, order, g.premeshed)
+    reason = invalid_cells(sel.dim, sel.body)
+    if reason:
+        raise GeometryError("geometry", f"{g.path.name}: {reason}")
     loaded = loaded_entities(face_groups(sel, g.clamp))
     cm = (_extruded(sel, panel.thickness, m.layers, order, loaded) if sel.dim == 2
           else _solid(sel, loaded))

@@ -1,5 +1,6 @@
 """What every panel mesh file is, box or drawing: its physical groups, the gmsh session it is
-written in, and the shape of its cells read back from it.
+written in, the cells' validity before a drawing's is written (``invalid_cells``) and the
+shape of its cells read back from it.
 
 A mesh file holds one volume group ``VOLUME_TAG`` (the body) and facet groups that do not
 overlap: ``CLAMPED_TAG`` (held by the frame), and for an extruded surface drawing
@@ -102,3 +103,55 @@ def file_cell_quality(path: Path) -> CellQuality:
     x = np.asarray(x, dtype=float).reshape(-1, 3)
     corners = 4 if kind in _TETRAHEDRA else 8
     return cell_quality(kind, x[index[cells[:, :corners]]])
+
+
+def invalid_cells(dim: int, entities: list) -> str | None:
+    """Why the meshed cells of dimension ``dim`` on ``entities`` of the current gmsh model
+    cannot be a panel's mesh, in one line, or None: the Jacobian determinant at every node
+    and the centre of each cell (gmsh's own, of any order). A solid's cells must have it
+    positive (gmsh's node order): negative somewhere is an inverted cell, |det| <= 1e-10
+    h^3 (h the cell's corner diagonal) a degenerate one of zero volume there. A surface's
+    quadrangles (extruded by flexdyn, which turns each counter-clockwise about +x3) may
+    have either sign, det(dx1, dx2 / du, dv), but one sign throughout: a change of sign
+    inside is a folded cell, zero a degenerate one."""
+    import gmsh
+
+    counts, first = {"inverted": 0, "degenerate": 0}, {}
+    total = 0
+    for tag in entities:
+        for kind in gmsh.model.mesh.getElementTypes(dim, tag):
+            _, _, _, n, local, corners = gmsh.model.mesh.getElementProperties(kind)
+            uvw = np.zeros((n + 1, 3))
+            uvw[:n, :dim] = np.asarray(local).reshape(n, dim)
+            uvw[n] = uvw[:corners].mean(axis=0)
+            elements = gmsh.model.mesh.getElementsByType(kind, tag)[0]
+            jac, det, x = gmsh.model.mesh.getJacobians(kind, uvw.ravel().tolist(), tag)
+            det, x = _signed_det(dim, jac, det, n + 1), np.asarray(x).reshape(-1, n + 1, 3)
+            h = np.linalg.norm(np.ptp(x[:, :corners], axis=1), axis=1)
+            s = det / np.maximum(h, 1e-300)[:, None] ** dim
+            if dim == 2:              # either orientation, one throughout
+                s = s * np.where(np.abs(s.max(axis=1)) >= np.abs(s.min(axis=1)), 1, -1)[:, None]
+            low = s.min(axis=1)
+            total += len(low)
+            for what, bad in (("inverted", low < -1e-10), ("degenerate", np.abs(low) <= 1e-10)):
+                counts[what] += int(bad.sum())
+                if bad.any() and what not in first:
+                    i = int(np.argmax(bad))
+                    first[what] = (int(elements[i]), x[i, n])
+    if not first:
+        return None
+    what = {"inverted": "inverted (negative Jacobian determinant" if dim == 3 else
+            "folded (the Jacobian determinant changes sign inside",
+            "degenerate": "degenerate (zero " + ("volume" if dim == 3 else "area")}
+    parts = [f"{counts[k]} of {total} cells are {what[k]}; the first, element {tag}, at "
+             f"({', '.join(f'{v:.4g}' for v in c)}))" for k, (tag, c) in first.items()]
+    return "; ".join(parts) + ": fix the mesh"
+
+
+def _signed_det(dim: int, jac, det, points: int) -> np.ndarray:
+    """(cells, points) Jacobian determinants: gmsh's signed one of a solid cell, the
+    in-plane det(dx1, dx2 / du, dv) of a surface cell (gmsh's own is unsigned there)."""
+    if dim == 3:
+        return np.asarray(det).reshape(-1, points)
+    J = np.asarray(jac).reshape(-1, points, 3, 3)        # by column: J[..., c, :] = dx/du_c
+    return J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]

@@ -40,7 +40,7 @@ def drawn_panel(name: str, values: dict[str, Any], materials: dict[str, Material
     """A panel drawn in gmsh: its keys checked against the drawing (``drawn.inspect_geometry``,
     the errors naming the key at fault), its length scale and default monitor from it, its
     applied loads' facet groups among the drawing's (``drawn.face_groups``)."""
-    from flexdyn.fem.drawn import GeometryError, file_digest
+    from flexdyn.fem.drawing_file import GeometryError, file_digest
 
     only_with(values, ("length", "width"), loc, "with `geometry` (the drawing gives the "
                "panel's shape; its length scale is its largest distance from the clamp)")

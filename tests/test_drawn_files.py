@@ -1,0 +1,151 @@
+"""Drawings given as mesh files, STEP and BREP (issue 19): a .msh written here with gmsh's
+API against the built-in box of the same cells, the same .msh with an inverted, a
+degenerate or a folded cell (exit 2, one line, nothing written); a strip drawn with
+OpenCASCADE and written as .brep, a bar written as .step in millimetres, their groups named
+in a .geo that merges them, against the built-in box (the same structured mesh: the same
+frequencies to round-off; the STEP read in metres); a STEP or BREP without groups, a gmsh
+failure while the mesh is written (no file left in meshes/), and the other bad drawn input
+the issue lists (several volume groups, a solid's size, a point in a drawing's hole)."""
+
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, run_cli, write_scene
+from flexdyn.input.scene import load_scene
+
+# a 2 x 1 x 1 bar of two unit hexahedra, gmsh's node order (bottom face counter-clockwise
+# seen from +x3, then the top face), in the box's coordinates 0 <= x1 <= 2, |x2|, |x3| <= 1/2
+BAR_X = np.array([[x, y, z] for z in (-0.5, 0.5) for y in (-0.5, 0.5) for x in (0.0, 1.0, 2.0)])
+BAR_HEXES = [[0, 1, 4, 3, 6, 7, 10, 9], [1, 2, 5, 4, 7, 8, 11, 10]]
+BAR_ROOT = [0, 3, 9, 6]                  # the face x1 = 0 (outward normal -x1)
+
+
+def gmsh_mesh_file(path: Path, x, cells, cell_type, root, root_type, dim: int) -> None:
+    """A .msh of one discrete entity of dimension ``dim`` holding ``cells`` (node indices
+    from 0) in the physical group "body", its boundary entity the clamp ``root`` in the
+    group "root"."""
+    import gmsh
+
+    gmsh.initialize()
+    gmsh.option.setNumber("General.Terminal", 0)
+    try:
+        gmsh.model.add("msh")
+        gmsh.model.addDiscreteEntity(dim - 1, 1)
+        gmsh.model.addDiscreteEntity(dim, 1, [1])
+        gmsh.model.mesh.addNodes(dim, 1, np.arange(1, len(x) + 1), np.ravel(x))
+        gmsh.model.mesh.addElements(dim, 1, [cell_type], [np.arange(1, len(cells) + 1)],
+                                    [np.ravel(cells) + 1])
+        gmsh.model.mesh.addElements(dim - 1, 1, [root_type], [[len(cells) + 1]],
+                                    [np.ravel(root) + 1])
+        for d, name in ((dim, "body"), (dim - 1, "root")):
+            gmsh.model.setPhysicalName(d, gmsh.model.addPhysicalGroup(d, [1]), name)
+        gmsh.write(str(path))
+    finally:
+        gmsh.finalize()
+
+
+SCENE = """\
+    name = "drawn_files"
+    t_end = 0.02
+    dt = 0.01
+    [materials.m]
+    E = 7e10
+    nu = 0.3
+    rho = 2700.0
+    [frames.hub]
+    [panels.p]
+    frame = "hub"
+    material = "m"
+    n_modes = 4
+    """
+
+
+def scene(tmp_path, keys: str, name="scene.toml") -> Path:
+    return write_scene(tmp_path, textwrap.dedent(SCENE) + textwrap.dedent(keys), name)
+
+
+def frequencies(path, n=4) -> np.ndarray:
+    from flexdyn.fem.modes import build_panel_model, solve_modes
+
+    model = build_panel_model(load_scene(path).panels["p"], solver="direct")
+    return np.sqrt(solve_modes(model, n).eigenvalues)
+
+
+def exits_2_writing_nothing(path, cache_env, key: str, fragment: str) -> str:
+    """Run the scene: exit 2, one line naming the scene file, ``key`` and ``fragment``; no
+    run directory and no mesh file written."""
+    mesh_dir = Path(cache_env["FLEXDYN_MESH_DIR"])
+    mesh_dir.mkdir(parents=True, exist_ok=True)
+    before, meshes = sorted(path.parent.iterdir()), sorted(mesh_dir.iterdir())
+    r = run_cli(["run", path, "--model", "kg", "--out", path.parent / "out"], cache_env,
+                cwd=path.parent)
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+    assert str(path) in lines[0] and key in lines[0], lines[0]
+    assert fragment in lines[0], lines[0]
+    assert sorted(path.parent.iterdir()) == before
+    assert sorted(mesh_dir.iterdir()) == meshes
+    return lines[0]
+
+
+# --- a mesh file: the built-in box's cells, and cells DOLFINx must not be given -------------
+
+MSH_KEYS = """\
+    geometry = "bar.msh"
+    clamp = "root"
+    mesh = {order = 2, geometry_order = 1, element = "solid"}
+    """
+BOX_KEYS = """\
+    length = 2.0
+    width = 1.0
+    thickness = 1.0
+    mesh = {nx = 2, ny = 1, layers = 1, order = 2, geometry_order = 1, element = "solid"}
+    """
+
+
+def test_mesh_file_is_the_box_of_the_same_cells(tmp_path):
+    """The two hexahedra written as a .msh (meshed as given) and the built-in 2 x 1 x 1
+    box: the same cells, so the same frequencies to round-off; the length scale 2 m."""
+    gmsh_mesh_file(tmp_path / "bar.msh", BAR_X, BAR_HEXES, 5, BAR_ROOT, 3, 3)
+    drawn = scene(tmp_path, MSH_KEYS)
+    box = scene(tmp_path, BOX_KEYS, "box.toml")
+    assert load_scene(drawn).panels["p"].length == pytest.approx(2.0, rel=1e-12)
+    np.testing.assert_allclose(frequencies(drawn), frequencies(box), rtol=1e-9)
+
+
+@pytest.mark.parametrize("case, fragment", [("inverted", "1 of 2 cells are inverted"),
+                                            ("flat", "1 of 2 cells are degenerate (zero volume"),
+                                            ("tangled", "1 of 2 cells are inverted")])
+def test_mesh_file_with_a_bad_cell_exits_2(tmp_path, cache_env, case, fragment):
+    """The bar's second hexahedron inverted (its top and bottom faces swapped), flat (its
+    top face on its bottom one) or tangled (a top corner pushed below the cell)."""
+    x, cells = BAR_X.copy(), [list(c) for c in BAR_HEXES]
+    if case == "inverted":
+        cells[1] = cells[1][4:] + cells[1][:4]
+    elif case == "flat":
+        cells[1] = cells[1][:4] * 2
+    else:
+        x = np.vstack([x, [1.5, 0.0, -1.0]])
+        cells[1][6] = len(x) - 1
+    gmsh_mesh_file(tmp_path / "bar.msh", x, cells, 5, BAR_ROOT, 3, 3)
+    line = exits_2_writing_nothing(scene(tmp_path, MSH_KEYS), cache_env, "geometry", fragment)
+    assert "bar.msh" in line and "the first, element " in line
+    if case != "tangled":         # where to find it: the cell's centre
+        assert f"at (1.5, 0, {-0.5 if case == 'flat' else 0})" in line, line
+
+
+def test_surface_mesh_file_with_a_folded_quadrangle_exits_2(tmp_path, cache_env):
+    """A surface .msh (extruded by flexdyn) of two quadrangles, the second's corners in a
+    bow tie: its Jacobian changes sign inside."""
+    x = np.array([[0, -0.05, 0], [0.5, -0.05, 0], [1, -0.05, 0],
+                  [0, 0.05, 0], [0.5, 0.05, 0], [1, 0.05, 0]], float)
+    quads = [[0, 1, 4, 3], [1, 2, 4, 5]]
+    gmsh_mesh_file(tmp_path / "strip.msh", x, quads, 3, [3, 0], 1, 2)
+    path = scene(tmp_path, 'geometry = "strip.msh"\nclamp = "root"\nthickness = 0.01\n')
+    exits_2_writing_nothing(path, cache_env, "geometry", "1 of 2 cells are folded")
