@@ -149,3 +149,107 @@ def test_surface_mesh_file_with_a_folded_quadrangle_exits_2(tmp_path, cache_env)
     gmsh_mesh_file(tmp_path / "strip.msh", x, quads, 3, [3, 0], 1, 2)
     path = scene(tmp_path, 'geometry = "strip.msh"\nclamp = "root"\nthickness = 0.01\n')
     exits_2_writing_nothing(path, cache_env, "geometry", "1 of 2 cells are folded")
+
+
+# --- STEP and BREP, drawn with OpenCASCADE here --------------------------------------------
+
+def write_occ(path: Path, draw) -> None:
+    """``draw(gmsh.model.occ)`` written to ``path`` (gmsh writes STEP in millimetres)."""
+    import gmsh
+
+    gmsh.initialize()
+    gmsh.option.setNumber("General.Terminal", 0)
+    try:
+        gmsh.model.add("occ")
+        draw(gmsh.model.occ)
+        gmsh.model.occ.synchronize()
+        gmsh.write(str(path))
+    finally:
+        gmsh.finalize()
+
+
+def structured_geo(cad: Path, counts: tuple) -> str:
+    """A .geo merging ``cad`` (read in metres) and meshing it as the built-in box meshes
+    itself: counts[i] elements on its curves along x_i, transfinite recombined surfaces
+    (and volume), the physical group "root" the entities at x1 = 0 one dimension below
+    the drawing's (curves of a surface, faces of a solid)."""
+    import gmsh
+
+    gmsh.initialize()
+    gmsh.option.setNumber("General.Terminal", 0)
+    gmsh.option.setString("Geometry.OCCTargetUnit", "M")
+    try:
+        gmsh.open(str(cad))
+        dim = max(d for d, _ in gmsh.model.getEntities())
+        boxes = {(d, t): np.array(gmsh.model.getBoundingBox(d, t))
+                 for d, t in gmsh.model.getEntities()}
+    finally:
+        gmsh.finalize()
+    along = {i: [t for (d, t), b in boxes.items() if d == 1
+                 and int(np.argmax(b[3:] - b[:3])) == i] for i in range(3)}
+    root = [t for (d, t), b in boxes.items() if d == dim - 1 and b[3] < 1e-6]
+    surfaces = [t for d, t in boxes if d == 2]
+    tags = lambda ts: ", ".join(map(str, ts))
+    lines = ['SetFactory("OpenCASCADE");', f'Merge "{cad.name}";']
+    lines += [f"Transfinite Curve{{{tags(along[i])}}} = {counts[i] + 1};"
+              for i in range(dim)]
+    lines += [f"Transfinite Surface{{{tags(surfaces)}}};", f"Recombine Surface{{{tags(surfaces)}}};"]
+    if dim == 3:
+        lines += ["Transfinite Volume{1};"]
+    lines += [f'Physical {"Surface" if dim == 3 else "Curve"}("root") = {{{tags(root)}}};']
+    return "\n".join(lines) + "\n"
+
+
+def test_brep_strip_is_the_box(tmp_path):
+    """A 1 x 0.1 m rectangle drawn with OpenCASCADE, written as .brep, its clamp named in a
+    .geo that merges it, extruded to 10 mm: the built-in 10 x 2 x 1 box's cells, so its
+    frequencies to round-off (1e-9). The .geo's cache key follows the .brep's content."""
+    from flexdyn.fem.drawing_file import file_digest
+    from flexdyn.fem.mesh import mesh_key
+
+    write_occ(tmp_path / "strip.brep", lambda occ: occ.addRectangle(0, -0.05, 0, 1.0, 0.1))
+    (tmp_path / "strip.geo").write_text(structured_geo(tmp_path / "strip.brep", (10, 2)))
+    keys = 'clamp = "root"\nthickness = 0.01\nmesh = {order = 2, element = "sri"}\n'
+    drawn = scene(tmp_path, 'geometry = "strip.geo"\n' + keys)
+    box = scene(tmp_path, BOX_KEYS.replace("2.0", "1.0").replace("1.0\n    thickness = 1.0",
+                                                                 "0.1\n    thickness = 0.01")
+                .replace("nx = 2", "nx = 10").replace("ny = 1", "ny = 2")
+                .replace("geometry_order = 1, element = \"solid\"", "element = \"sri\""),
+                "box.toml")
+    assert load_scene(box).panels["p"].width == 0.1
+    panel = load_scene(drawn).panels["p"]
+    assert panel.length == pytest.approx(1.0, rel=1e-12) and panel.geometry.kind == "surface"
+    np.testing.assert_allclose(frequencies(drawn), frequencies(box), rtol=1e-9)
+    digest, key = file_digest(tmp_path / "strip.geo"), mesh_key(panel)
+    write_occ(tmp_path / "strip.brep", lambda occ: occ.addRectangle(0, -0.05, 0, 1.1, 0.1))
+    assert file_digest(tmp_path / "strip.geo") != digest
+    assert mesh_key(load_scene(drawn).panels["p"]) != key
+
+
+def test_step_bar_in_millimetres_is_the_box_in_metres(tmp_path):
+    """A 1000 x 100 x 20 mm solid bar drawn with OpenCASCADE, written as .step (gmsh writes
+    millimetres, the file says so), its clamp face named in a .geo that merges it: read in
+    metres, a 1 m panel whose 10 x 2 x 1 hexahedra are the built-in box's, so its
+    frequencies to round-off (1e-9); read in millimetres they would be 1e-3 of them."""
+    write_occ(tmp_path / "bar.step", lambda occ: occ.addBox(0, -50, -10, 1000, 100, 20))
+    assert "SI_UNIT(.MILLI.,.METRE.)" in (tmp_path / "bar.step").read_text()
+    (tmp_path / "bar.geo").write_text(structured_geo(tmp_path / "bar.step", (10, 2, 1)))
+    element = 'mesh = {order = 2, geometry_order = 2, element = "solid"}\n'
+    drawn = scene(tmp_path, 'geometry = "bar.geo"\nclamp = "root"\n' + element)
+    box = scene(tmp_path, "length = 1.0\nwidth = 0.1\nthickness = 0.02\nmesh = {nx = 10, "
+                'ny = 2, layers = 1, order = 2, geometry_order = 2, element = "solid"}\n',
+                "box.toml")
+    panel = load_scene(drawn).panels["p"]
+    assert panel.geometry.kind == "solid"
+    assert panel.length == pytest.approx(1.0, rel=1e-9)
+    assert panel.thickness == pytest.approx(0.02, rel=1e-9)
+    np.testing.assert_allclose(frequencies(drawn), frequencies(box), rtol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["bar.step", "bar.brep"])
+def test_step_or_brep_without_groups_exits_2_saying_how(tmp_path, cache_env, name):
+    write_occ(tmp_path / name, lambda occ: occ.addBox(0, -0.05, -0.01, 1.0, 0.1, 0.02))
+    path = scene(tmp_path, f'geometry = "{name}"\nclamp = "root"\n')
+    line = exits_2_writing_nothing(path, cache_env, "clamp", "holds no physical groups")
+    assert f'Merge "{name}"' in line and 'Physical Surface("root")' in line
+    assert "it has 6 surfaces" in line

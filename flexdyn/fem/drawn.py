@@ -366,23 +366,22 @@ def inspect_geometry(path: Path, clamp: tuple, body: str | None, thickness: floa
         sel = _select(tuple(clamp), body)
         lo, hi = (np.array(v) for v in _bounding_box(sel))
         scale = float(np.linalg.norm(hi - lo)) or 1.0
-        if sel.dim == 2:
-            if thickness is None:
-                raise GeometryError("thickness", "a surface geometry needs thickness (it is "
-                                    "extruded to |x3| <= thickness/2)")
-            if max(abs(lo[2]), abs(hi[2])) > 1e-9 * scale:
-                raise GeometryError("geometry", "a surface geometry must lie in the plane "
-                                    f"x3 = 0 (its x3 spans {lo[2]:g} to {hi[2]:g})")
-            lo[2], hi[2] = -thickness / 2, thickness / 2
-        elif thickness is not None:
-            raise GeometryError("thickness", "not allowed with a solid geometry (its "
-                                "thickness is drawn)")
+        _thickness_rule(sel, thickness)
         if premeshed and size is not None:
             raise GeometryError("mesh.size", f"not allowed with a mesh file ({path.name} is "
                                 "meshed as given)")
         if not premeshed:
             _set_size(scale / PROBE_DIVISIONS)
         _mesh_drawing(sel, None, 1, premeshed)
+        index, x = _nodes()
+        body_x = _body_nodes(sel, index, x)
+        lo, hi = _snapped(lo, hi, body_x, 1e-6 * scale)
+        if sel.dim == 2:
+            if max(abs(lo[2]), abs(hi[2])) > 1e-9 * scale:
+                raise GeometryError("geometry", "a surface geometry must lie in the plane "
+                                    f"x3 = 0 (its x3 spans {lo[2]:g} to {hi[2]:g})")
+            lo[2], hi[2] = -thickness / 2, thickness / 2
+            body_x[:, 2] = 0.0
         measure = _measure(sel.dim, sel.body)
         if size is not None:
             cells = (layers * measure / size ** 2 if sel.dim == 2
@@ -390,10 +389,6 @@ def inspect_geometry(path: Path, clamp: tuple, body: str | None, thickness: floa
             if cells > MAX_CELLS:
                 raise GeometryError("mesh.size", f"size {size:g} would give about "
                                     f"{cells:.3g} cells (limit {MAX_CELLS})")
-        index, x = _nodes()
-        body_x = _body_nodes(sel, index, x)
-        if sel.dim == 2:
-            body_x[:, 2] = 0.0
         d = _clamp_distances(sel, index, x, body_x)
         far = body_x[int(np.argmax(d))].copy()
         tol, elements = 1e-9 * scale, _body_elements(sel)
@@ -406,6 +401,23 @@ def inspect_geometry(path: Path, clamp: tuple, body: str | None, thickness: floa
                             face_groups(sel, tuple(clamp)))
     finally:
         gmsh.finalize()
+
+
+def _thickness_rule(sel: _Selection, thickness: float | None) -> None:
+    if sel.dim == 2 and thickness is None:
+        raise GeometryError("thickness", "a surface geometry needs thickness (it is "
+                            "extruded to |x3| <= thickness/2)")
+    if sel.dim == 3 and thickness is not None:
+        raise GeometryError("thickness", "not allowed with a solid geometry (its "
+                            "thickness is drawn)")
+
+
+def _snapped(lo: np.ndarray, hi: np.ndarray, nodes: np.ndarray, tol: float) -> tuple:
+    """The drawing's bounding box without OpenCASCADE's tolerance (its boxes are the shape's
+    grown by 1e-7): each side at the body's farthest mesh node where one lies within
+    ``tol`` of it (a vertex; a curved side keeps the drawn box)."""
+    low, high = nodes.min(axis=0), nodes.max(axis=0)
+    return np.where(low - lo <= tol, low, lo), np.where(hi - high <= tol, high, hi)
 
 
 def _bounding_box(sel: _Selection) -> tuple:
