@@ -106,16 +106,26 @@ class GeneralizedAlphaProblem:
         """R at the current u_m (clamped entries zero)."""
         compat.assemble_vector(self.residual_form, self.bcs, b=self.R)
         if self.attached:
-            n = compat.owned_size(self.model.V)
-            um = self.um.x.array[:n]
-            _, v1, a1 = newmark_update(self.coeffs, um, self.u.x.array[:n], self.v.x.array[:n],
-                                       self.a.x.array[:n], self.dt_c.value)
-            c = self.coeffs
-            v_mid = (1 - c.alpha_f) * v1 + c.alpha_f * self.v.x.array[:n]
-            a_mid = (1 - c.alpha_m) * a1 + c.alpha_m * self.a.x.array[:n]
-            self.attached.add_residual(self.R, motion_of(self.motion), um, v_mid, a_mid,
+            self.attached.add_residual(self.R, motion_of(self.motion), *self.mid_state(),
                                        self.loads_now)
         return self.R
+
+    def mid_state(self) -> tuple:
+        """u_m, v_{n+1-af}, a_{n+1-am} (owned dof arrays) at the current u_m."""
+        n = compat.owned_size(self.model.V)
+        um = self.um.x.array[:n]
+        _, v1, a1 = newmark_update(self.coeffs, um, self.u.x.array[:n], self.v.x.array[:n],
+                                   self.a.x.array[:n], self.dt_c.value)
+        c = self.coeffs
+        v_mid = (1 - c.alpha_f) * v1 + c.alpha_f * self.v.x.array[:n]
+        a_mid = (1 - c.alpha_m) * a1 + c.alpha_m * self.a.x.array[:n]
+        return um, v_mid, a_mid
+
+    def mid_derivatives(self) -> tuple[float, float]:
+        """d v_{n+1-af} / d u_m and d a_{n+1-am} / d u_m (numbers: the Newmark relations)."""
+        c, dt = self.coeffs, float(self.dt_c.value)
+        _, v1, a1 = newmark_update(c, 1.0, 0.0, 0.0, 0.0, dt)
+        return (1 - c.alpha_f) * v1, (1 - c.alpha_m) * a1
 
     def jacobian(self) -> PETSc.Mat:
         """dR/du_m at the current u_m, assembled into ``J`` (1 on the clamped diagonal)."""
@@ -124,10 +134,7 @@ class GeneralizedAlphaProblem:
         else:
             compat.assemble_matrix_into(self.J, self.jacobian_form, self.bcs, diagonal=1.0)
         if self.attached and self.attached.att.bodies:
-            c, dt = self.coeffs, float(self.dt_c.value)
-            _, v1, a1 = newmark_update(c, 1.0, 0.0, 0.0, 0.0, dt)   # d/du_m of v_mid, a_mid
-            self.attached.add_jacobian(self.J, motion_of(self.motion), (1 - c.alpha_f) * v1,
-                                       (1 - c.alpha_m) * a1)
+            self.attached.add_jacobian(self.J, motion_of(self.motion), *self.mid_derivatives())
         return self.J
 
     def unknown(self) -> PETSc.Vec:

@@ -133,11 +133,6 @@ def _check_carrier_run(scene: Scene, opts: RunOptions, rtol, resume: bool) -> No
     where = f"{scene.path}: frames.{name}.{'free' if scene.frames[name].is_free else 'hinge'}"
     if resume:
         raise InputError(where, "a full run with a dynamic frame cannot be resumed yet")
-    for g in carrier_groups(scene):
-        for p in g.panels:
-            if scene.panels[p].masses or scene.panels[p].applied:
-                raise InputError(f"{scene.path}: panels.{p}", "the full model does not yet "
-                                 "couple point masses or applied loads to a dynamic frame")
 
 
 def _carriers(scene: Scene, steppers: dict, coeffs, clamp: FullLoads,

@@ -39,6 +39,7 @@ from flexdyn.fem.newton import NewtonFailure
 from flexdyn.kinematics import loads
 from flexdyn.kinematics.carrier import CarrierGroup
 from flexdyn.kinematics.carrier_equations import coordinates, load_weights
+from flexdyn.models.full_loads import AttachedLoad
 from flexdyn.timestep.control import default_atol
 from flexdyn.timestep.coupled import _step_ratio
 from flexdyn.timestep.hermite import hermite_into
@@ -65,20 +66,35 @@ class LoadFunctional:
         self.grad_form = compat.compile_form(ufl.derivative(step, p.um, f.v))
         self.state_form = compat.compile_form(state)
         self.grad = compat.create_vector(self.grad_form)
+        self.attached = AttachedLoad(p) if p.attached else None   # masses, applied loads
+        self.w = np.zeros(6)
 
     def set_weights(self, w: np.ndarray) -> None:
+        self.w = np.asarray(w, float)
         self.weights.force.value[:] = w[:3]
         self.weights.moment.value[:] = w[3:]
 
+    def _state(self) -> tuple:
+        """u, v, a at t_n (owned arrays)."""
+        n = compat.owned_size(self.problem.model.V)
+        return tuple(f.x.array[:n] for f in (self.problem.u, self.problem.v, self.problem.a))
+
     def value(self, at_state: bool = False) -> float:
         form = self.state_form if at_state else self.step_form
-        return compat.assemble_scalar(form, self.problem.comm)
+        value = compat.assemble_scalar(form, self.problem.comm)
+        if self.attached:
+            fields = self._state() if at_state else self.problem.mid_state()
+            value += self.attached.value(fields, self.w)
+        return value
 
     def gradient(self):
         """dg/du_m (clamped entries zero), a PETSc vector."""
         with self.grad.localForm() as local:
             local.set(0.0)
         compat.assemble_vector(self.grad_form, [], b=self.grad)
+        if self.attached:
+            self.attached.add_gradient(self.grad, self.problem.mid_state(), self.w,
+                                       *self.problem.mid_derivatives())
         compat.zero_constrained(self.grad, self.bcs)
         return self.grad
 

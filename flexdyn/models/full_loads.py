@@ -138,3 +138,54 @@ class FullLoads:
         if bad is not None:
             raise NumericalError(bad, t, "the clamp loads are not finite: " + not_finite_cause())
         return history_block(self.scene, kin, y)[0]
+
+
+class AttachedLoad:
+    """w . y of a full-order panel's point masses and applied loads (FORMULATION.md section
+    12): their share of the load the panel puts on its frame, for the frame's equations
+    (``full_carrier.LoadFunctional``, which adds it to the body's ``forms.clamp_load``).
+
+    Like the body's, it is minus their virtual work in the rigid virtual displacement
+    r_w = w_F + w_M x (X + u): w . y = -R_a . r_w, with R_a their share of the residual of
+    (W) at every dof (``attachments.FullTerms``: the masses' inertia and mass-proportional
+    damping, minus the applied loads) and r_w at the nodes. This is exact: r_w lies in the
+    finite-element space, an applied load's virtual-work vector F_l gives F_l . r_w =
+    int t . r_w (a point force's P . r_w at its point's affine motion), and a mass's
+    region coordinates of r_w are those of the rigid field (the affine projection commutes
+    with w_M x), so that -R_a . r_w = -sum_p w_p a_p . (w_F + w_M x r_p), the mass's
+    ``clamp_load``. Its derivative in u: -(dR_a/du)^T r_w - R_a,i x w_M at each node."""
+
+    def __init__(self, problem):
+        from flexdyn.fem import compat
+
+        V = problem.model.V
+        self.problem, self.terms, self.bcs = problem, problem.attached, problem.bcs
+        self.X = compat.owned_nodes(V)[0]
+        self.R, self.r = problem.R.duplicate(), problem.R.duplicate()
+
+    def _residual(self, fields: tuple, w: np.ndarray) -> None:
+        """R_a at the fields (u, v, a: owned arrays) for the problem's motion, and r_w."""
+        from flexdyn.fem.attachments import motion_of
+
+        self.R.set(0.0)
+        self.terms.add_residual(self.R, motion_of(self.problem.motion), *fields,
+                                self.problem.loads_now, constrained=False)
+        u = fields[0].reshape(-1, 3)
+        self.r.array = (w[:3] + cross(w[3:], self.X + u)).ravel()
+
+    def value(self, fields: tuple, w: np.ndarray) -> float:
+        self._residual(fields, w)
+        return -self.R.dot(self.r)
+
+    def add_gradient(self, grad, fields: tuple, w: np.ndarray, cv: float, ca: float) -> None:
+        """grad += d(w . y)/du_m at the step's fields (u_m, v_mid, a_mid), whose rates
+        change by cv, ca per unit u_m (``GeneralizedAlphaProblem.mid_derivatives``)."""
+        from flexdyn.fem.attachments import motion_of
+
+        self._residual(fields, w)
+        motion = motion_of(self.problem.motion)
+        for body, Mk in zip(self.terms.att.bodies, self.terms.masses):
+            S, Gc = body.acceleration_matrices(motion["omega"], motion["alpha"])
+            C = S + cv * (Gc + self.terms.alpha * Mk) + ca * Mk
+            grad.axpy(-1.0, body.region.adjoint(C.T @ body.region.values(self.r), grad))
+        grad.array = grad.array - cross(self.R.array.reshape(-1, 3), w[3:]).ravel()
