@@ -76,9 +76,11 @@ def frequencies(path, n=4) -> np.ndarray:
     return np.sqrt(solve_modes(model, n).eigenvalues)
 
 
-def exits_2_writing_nothing(path, cache_env, key: str, fragment: str) -> str:
+def exits_2_writing_nothing(path, cache_env, key: str, fragment: str,
+                            meshed: bool = False) -> str:
     """Run the scene: exit 2, one line naming the scene file, ``key`` and ``fragment``; no
-    run directory and no mesh file written."""
+    run directory and no mesh file written (``meshed``: a fault found on the mesh, which is
+    right and stays in the cache, whole: the panel's own mesh file and nothing else)."""
     mesh_dir = Path(cache_env["FLEXDYN_MESH_DIR"])
     mesh_dir.mkdir(parents=True, exist_ok=True)
     before, meshes = sorted(path.parent.iterdir()), sorted(mesh_dir.iterdir())
@@ -90,7 +92,14 @@ def exits_2_writing_nothing(path, cache_env, key: str, fragment: str) -> str:
     assert str(path) in lines[0] and key in lines[0], lines[0]
     assert fragment in lines[0], lines[0]
     assert sorted(path.parent.iterdir()) == before
-    assert sorted(mesh_dir.iterdir()) == meshes
+    new = sorted(set(mesh_dir.iterdir()) - set(meshes))
+    if meshed:
+        from flexdyn.fem.mesh import mesh_path
+
+        mesh = mesh_path(load_scene(path).panels["p"], mesh_dir)
+        assert mesh.exists()
+        new = [p for p in new if p != mesh]
+    assert new == []
     return lines[0]
 
 
@@ -253,3 +262,84 @@ def test_step_or_brep_without_groups_exits_2_saying_how(tmp_path, cache_env, nam
     line = exits_2_writing_nothing(path, cache_env, "clamp", "holds no physical groups")
     assert f'Merge "{name}"' in line and 'Physical Surface("root")' in line
     assert "it has 6 surfaces" in line
+
+
+# --- a gmsh failure while the mesh is written leaves nothing in meshes/ ---------------------
+
+def test_gmsh_failure_while_writing_leaves_no_mesh(tmp_path, monkeypatch):
+    """gmsh failing to mesh (an InputError naming the scene file and `geometry`) or dying
+    half-way through writing the file: the mesh directory is left as it was (the file is
+    written under a temporary name and renamed only when whole)."""
+    import gmsh
+
+    from flexdyn.errors import InputError
+    from flexdyn.fem.mesh import mesh_path, write_mesh
+
+    path = scene(tmp_path, f'geometry = "{ROOT / "meshes" / "plate_with_cutout.geo"}"\n'
+                 'clamp = "root"\nthickness = 0.01\nmesh = {size = 0.2}\n')
+    panel = load_scene(path).panels["p"]
+    out = tmp_path / "meshes"
+    out.mkdir()
+
+    def fail(*args, **kw):
+        raise Exception("Mesh generation error (simulated)")
+
+    with monkeypatch.context() as m:
+        m.setattr(gmsh.model.mesh, "generate", fail)
+        with pytest.raises(InputError) as err:
+            write_mesh(panel, out)
+    assert err.value.where.endswith("panels.p.geometry") and str(path) in err.value.where
+    assert "gmsh failed to mesh it: Mesh generation error" in err.value.reason
+    assert list(out.iterdir()) == []
+    real_write = gmsh.write
+
+    def half_write(name):
+        real_write(name)
+        Path(name).write_bytes(Path(name).read_bytes()[:1000])
+        raise Exception("Disk full (simulated)")
+
+    with monkeypatch.context() as m:
+        m.setattr(gmsh, "write", half_write)
+        with pytest.raises(Exception, match="Disk full"):
+            write_mesh(panel, out)
+    assert list(out.iterdir()) == []
+    written = write_mesh(panel, out)                 # and then a whole one
+    assert written == mesh_path(panel, out) and list(out.iterdir()) == [written]
+
+
+# --- more bad drawings: exit 2, one line, nothing written ------------------------------------
+
+TWO_GROUPS = """\
+    SetFactory("OpenCASCADE");
+    Box(1) = {0, -0.05, -0.01, 1, 0.1, 0.02};
+    Physical Volume("spar") = {1};
+    Physical Volume("skin") = {1};
+    Physical Surface("root") = {1};
+    """
+PLATE = ROOT / "meshes" / "plate_with_cutout.geo"
+HOLE = "[0.6, 0.0, 0.0]"            # the centre of the plate's cutout (XC, YC; R = 0.15)
+BAD = {
+    # name: (geometry file text or None, panel keys, key in the message, fragment[, found
+    # on the mesh: a point force or mass off the body, which the mesh's cells decide])
+    "overlapping volume groups": (TWO_GROUPS, 'geometry = "g.geo"\nclamp = "root"',
+                                  "body", 'name the panel\'s with body = "..."'),
+    "a solid's size": (None, f'geometry = "{ROOT / "meshes" / "swept_blade.geo"}"\n'
+                       'clamp = "root"\nmesh = {size = 0.001}', "mesh.size",
+                       "limit 2000000"),
+    "force in the hole": (None, f'geometry = "{PLATE}"\nclamp = "root"\nthickness = 0.01\n'
+                          'mesh = {size = 0.2}\n'
+                          f'applied = {{f = {{at = {HOLE}, force = [0, 0, 1], radius = 0.05}}}}',
+                          "applied.f.at", "outside the body", True),
+    "mass in the hole": (None, f'geometry = "{PLATE}"\nclamp = "root"\nthickness = 0.01\n'
+                         'mesh = {size = 0.2}\n'
+                         f'masses = {{m = {{at = {HOLE}, mass = 1.0, radius = 0.1}}}}',
+                         "masses.m.radius", "no body within radius 0.1", True),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_drawn_input_exits_2(tmp_path, cache_env, case):
+    text, keys, key, fragment, *meshed = BAD[case]
+    if text is not None:
+        (tmp_path / "g.geo").write_text(textwrap.dedent(text))
+    exits_2_writing_nothing(scene(tmp_path, keys + "\n"), cache_env, key, fragment, *meshed)
