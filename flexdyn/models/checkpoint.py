@@ -60,14 +60,24 @@ def _panel_meta(st) -> dict:
 
 
 def write_checkpoint(path: Path, comm: MPI.Comm, scene: Scene, opts: RunOptions, step: int,
-                     t: float, dt: float, steppers: dict, stats: dict) -> None:
+                     t: float, dt: float, steppers: dict, stats: dict,
+                     carriers: list = ()) -> None:
     """All ranks: gather owned u, v, a (and the Jacobian's defining state) to rank 0, which
-    writes ``checkpoint.npz`` through a temporary file and a rename."""
+    writes ``checkpoint.npz`` through a temporary file and a rename. ``carriers``
+    (``full_carrier.CarrierStepper``): each dynamic frame's state and the Schur
+    complement its panels' steps use, under ``carriers`` and ``PANEL/carrier_*``."""
     arrays = {}
     meta = {"version": CHECKPOINT_VERSION, "scene": scene.name, "step": step, "t": t, "dt": dt,
             "ranks": comm.size, "options": _options_dict(opts), "panels": {}, "stats": stats}
+    owned = {name: st.owned_state() for name, st in steppers.items()}
+    if carriers:
+        meta["carriers"] = {}
+        for c in carriers:
+            meta["carriers"][c.frame], extra = c.checkpoint_state()
+            for name, values in extra.items():
+                owned[name].update(values)
     for name, st in steppers.items():
-        for key, local in st.owned_state().items():
+        for key, local in owned[name].items():
             full = _gather_owned(comm, local)
             if comm.rank == 0:
                 arrays[f"{name}/{key}"] = full
@@ -96,13 +106,23 @@ def read_checkpoint_meta(path: Path, comm: MPI.Comm) -> dict:
     return meta
 
 
-def load_checkpoint_state(path: Path, comm: MPI.Comm, meta: dict, steppers: dict) -> None:
-    """Every rank: its owned part of each panel's state, and the Jacobian re-made."""
+def load_checkpoint_state(path: Path, comm: MPI.Comm, meta: dict, steppers: dict,
+                          carriers: list = ()) -> None:
+    """Every rank: its owned part of each panel's state, and the Jacobian re-made; each
+    dynamic frame's state (``carriers``, as :func:`write_checkpoint` wrote them)."""
     if meta["ranks"] != comm.size:
         raise InputError(str(path), f"written with {meta['ranks']} MPI processes; resume with "
                          f"the same number (mpirun -n {meta['ranks']})")
     z = np.load(path, allow_pickle=False) if comm.rank == 0 else None
     try:
+        for c in carriers:
+            info = meta.get("carriers", {}).get(c.frame)
+            if info is None:
+                raise InputError(str(path), f"frame {c.frame}'s state is not in the checkpoint")
+            c.load_checkpoint_state(info, {name: {
+                key: _scatter_owned(comm, z[f"{name}/{key}"] if z is not None else None,
+                                    compat.owned_size(st.model.V)) for key in c.schur_keys(info)}
+                for name, st in c.steppers.items()})
         for name, st in steppers.items():
             info = meta["panels"].get(name)
             if info is None or info["n_dofs"] != st.model.n_dofs:

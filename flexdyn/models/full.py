@@ -38,7 +38,7 @@ from flexdyn import output
 from flexdyn.models.checkpoint import (CHECKPOINT, CHECKPOINT_SECONDS, CHECKPOINT_STEPS,
                                        InterruptFlag, load_checkpoint_state, resume_options,
                                        trim_xdmf, write_checkpoint)
-from flexdyn.errors import InputError, NumericalError
+from flexdyn.errors import NumericalError
 from flexdyn.timestep.alpha import GeneralizedAlpha
 from flexdyn.timestep.grid import default_dt, step_count
 from flexdyn.fem.modes import MonitorProbe, PanelModel, build_panel_model, solve_modes
@@ -100,7 +100,6 @@ def _setup(scene: Scene, opts: RunOptions, meta: dict | None, comm: MPI.Comm) ->
     """Options resolved, panel models and steppers built (the offline stage)."""
     setup = driver.begin(scene, replace(opts, model="full"))
     t_end, rtol, out, rho_inf = setup.t_end, setup.rtol, setup.out, setup.rho_inf
-    _check_carrier_run(scene, opts, rtol, meta is not None)
     coeffs = GeneralizedAlpha.from_rho_inf(rho_inf)
     t0 = time.perf_counter()
     models = {p.name: build_panel_model(p, comm, opts.solver) for p in scene.panels.values()}
@@ -124,15 +123,6 @@ def _setup(scene: Scene, opts: RunOptions, meta: dict | None, comm: MPI.Comm) ->
                    steppers, probes, clamp, columns, time.perf_counter() - t0, meta,
                    control=grid[3], dt0=dt, carriers=carriers)
 
-
-def _check_carrier_run(scene: Scene, opts: RunOptions, rtol, resume: bool) -> None:
-    """What the full model cannot yet do with a torque-driven hinge: exit 2, one line."""
-    if not scene.dynamic_frames:
-        return
-    name = scene.dynamic_frames[0]
-    where = f"{scene.path}: frames.{name}.{'free' if scene.frames[name].is_free else 'hinge'}"
-    if resume:
-        raise InputError(where, "a full run with a dynamic frame cannot be resumed yet")
 
 
 def _carriers(scene: Scene, steppers: dict, coeffs, clamp: FullLoads,
@@ -190,7 +180,7 @@ def _start(run: FullRun) -> int:
             c.initial_acceleration()
         return 0
     meta, comm = run.meta, run.comm
-    load_checkpoint_state(run.checkpoint_path, comm, meta, run.steppers)
+    load_checkpoint_state(run.checkpoint_path, comm, meta, run.steppers, run.carriers)
     run.prior = meta.get("stats", {})
     for name, st in run.steppers.items():
         for k, v in run.prior.get("newton", {}).get(name, {}).items():
@@ -337,7 +327,7 @@ def _stats(run: FullRun, rec: _Recorder, clock: _Clock) -> dict:
 
 def _checkpoint(run: FullRun, rec: _Recorder, clock: _Clock, step: int, t: float) -> None:
     write_checkpoint(run.checkpoint_path, run.comm, run.scene, run.opts, step, t, run.dt,
-                     run.steppers, _stats(run, rec, clock))
+                     run.steppers, _stats(run, rec, clock), run.carriers)
 
 
 def _step_all(run: FullRun, rec: _Recorder, k: int, motions: dict, k0: int) -> None:
@@ -376,12 +366,12 @@ def _march(run: FullRun, rec: _Recorder, clock: _Clock, step: int, flag: Interru
                 break
             t = step * dt
             progress.update(t)
-            if flag.requested():
-                raise _Interrupted(step)
             if step % run.every == 0 or step == n_steps:
                 rec.record(t)
                 if clock.checkpoint_due(run.comm, step, step == n_steps):
                     _checkpoint(run, rec, clock, step, t)
+            if flag.requested():         # after the step's row: a resumed run goes on from it
+                raise _Interrupted(step)
     return step
 
 

@@ -122,10 +122,10 @@ class CarrierStepper:
         """Every panel's motion constants at time t for the frame's state, and the weights
         of its loads in the frame's equations (-E^T T_p)."""
         kin = loads.LoadKinematics.create(self.scene, np.array([t]), states=states)
-        self._weights = {}
+        self._weights, self._motions = {}, {}
         for name, st in self.steppers.items():
             panel = self.scene.panels[name]
-            m = motion_at(self.scene, panel, t, states)[0]
+            m = self._motions[name] = motion_at(self.scene, panel, t, states)[0]
             if dt is None:
                 st.problem.set_motion(m)
             else:
@@ -196,8 +196,8 @@ class CarrierStepper:
 
     def _border(self, t_m: float, z, dt: float, R: dict, g) -> None:
         """Factorize each panel's Jacobian and form the Schur complement's pieces at z."""
-        for st in self.steppers.values():
-            st.newton.factorize(np.zeros(9), dt)
+        for n, st in self.steppers.items():   # at the motion of z (a checkpoint's restore)
+            st.newton.factorize(self._motions[n], dt)
         c = self._gradients()
         S = np.empty((self.k, self.k))
         x2 = {n: [] for n in self.steppers}
@@ -295,6 +295,53 @@ class CarrierStepper:
                                  f"{exc} (the panels coupled through frame {self.frame})") \
                 from None
 
+    # --- checkpoint state -----------------------------------------------------------------
+
+    def checkpoint_state(self) -> tuple[dict, dict]:
+        """(meta, {panel: {key: owned array}}): the frame's state and attitude reference,
+        the Schur complement in use (S, its dt; each panel's c_i and x2_j): with the
+        panels' states and Jacobians (``PanelStepper.owned_state``) what ``--resume``
+        needs to go on bit for bit."""
+        meta = {"state": [x.tolist() for x in self.state],
+                "reference": {k: np.asarray(getattr(self.coord, k)).tolist()
+                              for k in REFERENCE if hasattr(self.coord, k)},
+                "schur_dt": self._dt, "S": None}
+        arrays = {}
+        if self.schur is not None:
+            c, x2, S = self.schur
+            meta["S"] = S.tolist()
+            n = {p: compat.owned_size(st.model.V) for p, st in self.steppers.items()}
+            arrays = {p: {**{f"carrier_c{i}": v.array[:n[p]].copy() for i, v in enumerate(c[p])},
+                          **{f"carrier_x{j}": v.array[:n[p]].copy() for j, v in enumerate(x2[p])}}
+                      for p in self.steppers}
+        return meta, arrays
+
+    def schur_keys(self, meta: dict) -> list:
+        """The array keys :meth:`checkpoint_state` wrote per panel for this ``meta``."""
+        if meta.get("S") is None:
+            return []
+        return [f"carrier_c{i}" for i in range(self.k)] + [f"carrier_x{j}" for j in range(self.k)]
+
+    def load_checkpoint_state(self, meta: dict, arrays: dict) -> None:
+        """The inverse of :meth:`checkpoint_state` (``arrays``: this rank's owned parts)."""
+        self.state = [np.array(x, float) for x in meta["state"]]
+        for k, value in meta["reference"].items():
+            setattr(self.coord, k, np.array(value, float))
+        if meta["S"] is None:
+            self.schur, self._dt = None, None
+            return
+        vectors = {}
+        for p, st in self.steppers.items():
+            vectors[p] = []
+            for key in self.schur_keys(meta):
+                v = st.problem.R.duplicate()
+                v.set(0.0)
+                v.array = arrays[p][key]
+                vectors[p].append(v)
+        c = {p: v[:self.k] for p, v in vectors.items()}
+        x2 = {p: v[self.k:] for p, v in vectors.items()}
+        self.schur, self._dt = (c, x2, np.array(meta["S"], float)), float(meta["schur_dt"])
+
     # --- outputs --------------------------------------------------------------------------
 
     def attach_reactions(self, reactions: dict) -> None:
@@ -327,6 +374,9 @@ def _affine_root(f, k: int) -> np.ndarray:
     return np.linalg.solve(A, -f0)
 
 
+REFERENCE = ("R_ref", "x_ref", "d_ref")   # a free body's attitude reference (carrier_equations)
+
+
 class AdaptiveCarrierStepper(CarrierStepper):
     """Error-controlled steps of a dynamic frame and its full-order panels (FORMULATION.md
     section 9): the steps of ``full_steps.LevelControl`` (powers of two of the output
@@ -349,6 +399,18 @@ class AdaptiveCarrierStepper(CarrierStepper):
         self.atol = [default_atol(control.rtol, max(st.panel.length for st in sts),
                                   max(st._norm.mode_peak for st in sts)),
                      control.rtol * 1e-3 * float(np.sqrt(np.abs(self._rigid_inertia())).max())]
+
+    def checkpoint_state(self) -> tuple[dict, dict]:
+        meta, arrays = super().checkpoint_state()
+        meta["control"] = {"tick": self.tick, "level": self.level, "no_grow": self.no_grow,
+                           "r_prev": self.r_prev, "peaks": list(self.peaks)}
+        return meta, arrays
+
+    def load_checkpoint_state(self, meta: dict, arrays: dict) -> None:
+        super().load_checkpoint_state(meta, arrays)
+        c = meta["control"]
+        self.tick, self.level, self.no_grow = int(c["tick"]), int(c["level"]), bool(c["no_grow"])
+        self.r_prev, self.peaks, self.previous = float(c["r_prev"]), list(c["peaks"]), None
 
     def _rigid_inertia(self) -> np.ndarray:
         """diag dg/dz with the panels undeformed and at rest (the reduced models' R_a of
