@@ -17,7 +17,9 @@ t_k = k dt (a halved step keeps the grid, and with it the output times), or, wit
 (error-controlled steps, FORMULATION.md section 9), each panel steps on its own between
 output times (:class:`flexdyn.models.full_steps.AdaptivePanelStepper`). A panel that fails stops
 alone (empty cells after its last row); the clamp loads come from
-:class:`flexdyn.models.full_loads.FullLoads`.
+:class:`flexdyn.models.full_loads.FullLoads`. The panels a dynamic frame carries step
+together with it (:mod:`flexdyn.models.full_carrier`), at fixed or error-controlled steps,
+and resume like the others.
 """
 
 from __future__ import annotations

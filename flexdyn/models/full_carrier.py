@@ -17,8 +17,11 @@ already has: J_p x1_p = -R_p, J_p x2_p = dR_p/dz, dz = -(g + sum c_p . x1_p) /
 (dg/dz - sum c_p . x2_p), du_p = x1_p - x2_p dz (one extra back-substitution per panel
 per Jacobian), c_p = dg/du_m assembled from the derivative of the load functional,
 dR_p/dz and dg/dz by a difference in z (R and g are affine in z's acceleration and
-quadratic in its rate). Fixed steps; the outputs' theta_ddot is the consistent one (the
-hinge's equation at the output's u, v, with each panel's acceleration from (W)).
+quadratic in its rate). A panel's point masses and applied loads add their share to y_p
+(``full_loads.AttachedLoad``). Fixed steps (:class:`CarrierStepper`) or error-controlled
+ones (:class:`AdaptiveCarrierStepper`); the outputs' theta_ddot is the consistent one (the
+hinge's equation at the output's u, v, with each panel's acceleration from (W)). What a
+checkpoint needs to go on bit for bit: :meth:`CarrierStepper.checkpoint_state`.
 """
 
 from __future__ import annotations
