@@ -358,6 +358,33 @@ def linear_solver(A: PETSc.Mat, V, method: str = "auto", kind: str = "newton",
     return _factor_solver(A, V.mesh.comm, factor, prefix)
 
 
+# MUMPS's INFOG(1) when a workspace it sized from its analysis ran out: delayed pivots of a
+# badly conditioned matrix (a very thin panel's Newton matrix, thickness/length 1e-5) need
+# more than the estimate's 20 % margin (ICNTL(14))
+_MUMPS_WORKSPACE = (-8, -9, -11, -12, -14, -15, -17, -20)
+
+
+def factorize(ksp: PETSc.KSP, attempts: int = 4) -> None:
+    """Set up (factorize) ksp's operator now; with MUMPS, refactorize with a workspace
+    margin four times larger while it reports one too small (``_MUMPS_WORKSPACE``). A
+    factorization that still fails is left failed: the solve reports it."""
+    ksp.setUp()
+    pc = ksp.getPC()
+    if solver_method(ksp) != "direct" or pc.getFactorSolverType() != "mumps":
+        return
+    margin = 20
+    for _ in range(attempts):
+        if pc.getFactorMatrix().getMumpsInfog(1) not in _MUMPS_WORKSPACE:
+            return
+        margin *= 4
+        A, P = ksp.getOperators()
+        pc.reset()
+        pc.setOperators(A, P)
+        pc.setFactorSetUpSolverType()
+        pc.getFactorMatrix().setMumpsIcntl(14, margin)
+        ksp.setUp()
+
+
 def solver_method(ksp: PETSc.KSP) -> str:
     """``direct`` or ``iterative``: what a KSP from ``linear_solver`` is."""
     return "direct" if ksp.getType() == "preonly" else "iterative"
