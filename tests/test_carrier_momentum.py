@@ -84,13 +84,16 @@ def test_nl_momentum_and_energy_after_pulse(tmp_path):
     """nl, whose clamp loads hold the moment's terms of second order in q (the mode-pair
     inertia) and whose H_O holds them too (``kinematics.pair_inertia``): after the pulse the
     exact angular momentum and energy on its basis are conserved to generalized-alpha's
-    accuracy, H3 about as dt^2 (9.9e-7, 2.5e-7 at dt = 1, 0.5 ms), the energy faster
-    (6.7e-4, 4.3e-5), where with the first-order loads the energy kept a change of
+    accuracy, H3 as dt^2 (3.9e-6, 9.9e-7, 2.5e-7 at dt = 2, 1, 0.5 ms), the energy faster
+    (1.0e-2, 6.7e-4, 4.3e-5), where with the first-order loads the energy kept a change of
     8e-4 of itself at either step. A short run (0.08 s, about a period, after the pulse) on
-    4 modes and 2 modal derivatives (m = 10)."""
+    4 modes and 2 modal derivatives (m = 10). At dt = 2 ms the coupled Newton's iteration on
+    its reused Jacobian stops contracting in some steps, which it then redoes from the
+    predictor with the Jacobian refreshed at every iterate (``timestep.coupled.Stepper``;
+    without that the run stopped at t = 0.109 s)."""
     text = (PULSE.replace("t_end = 1.2", "t_end = 0.12").replace("n_modes = 6", "n_modes = 4"))
-    changes = []
-    for dt in (1e-3, 5e-4):
+    changes, retries = [], []
+    for dt in (2e-3, 1e-3, 5e-4):
         path = write_scene(tmp_path, text.format(dt=dt, A=A, T=T), name=f"pulse{dt}.toml")
         opts = RunOptions(model="nl", out=tmp_path / f"nl{dt}", plots=False, quiet=True,
                           model_options={"modal_derivatives": 2})
@@ -101,9 +104,12 @@ def test_nl_momentum_and_energy_after_pulse(tmp_path):
         H3 = data[after, 1 + cols.index("system.H3")]
         rate = data[after, 1 + cols.index("hub.theta_dot")]
         assert rate.max() - rate.min() > 0.01 * rate.mean(), "no momentum exchange to test"
-        np.testing.assert_allclose(H3, IMPULSE, rtol=3e-6)
+        np.testing.assert_allclose(H3, IMPULSE, rtol=1e-5 if dt > 1e-3 else 3e-6)
         changes.append((result.summary["angular_momentum"]["max_relative_change"],
                         result.summary["energy"]["max_relative_change"]))
-    (H_coarse, E_coarse), (H_fine, E_fine) = changes
+        retries.append(result.summary["integration"]["beam"]["newton_retries"])
+    (H_2, E_2), (H_coarse, E_coarse), (H_fine, E_fine) = changes
     assert H_coarse < 2e-6 and H_fine < 0.35 * H_coarse, changes
-    assert E_fine < 0.25 * E_coarse and E_fine < 1e-4, changes
+    assert 0.2 < H_coarse / H_2 < 0.35, changes          # dt^2 from 2 ms on
+    assert E_fine < 0.25 * E_coarse and E_fine < 1e-4 and E_coarse < 0.25 * E_2, changes
+    assert retries[0] > 0, retries                        # the 2 ms run needed the retries

@@ -8,7 +8,8 @@ iterates on one Jacobian are Anderson-accelerated (Walker & Ni 2011: the last fe
 increments combined by least squares, which recovers most of what the Jacobian's age loses
 at the cost of a few dot products). The Jacobian is refreshed when the step dt changes (the
 Jacobian depends on dt), when the increments stop contracting, or when their observed
-contraction predicts more than ``refactor_after`` iterations on it in the step: at 2.5-20k
+contraction predicts more than ``refactor_after`` iterations on it in the step (the rule of
+:mod:`flexdyn.timestep.reuse`, shared with the coupled steps): at 2.5-20k
 dofs a factorization and the Jacobian's assembly cost some 40 iterations
 (bench/bench_full_plate2.py), so reuse pays while the iteration converges at all.
 Convergence is on the increment, ||du|| <= rtol ||u|| + atol (the residual criterion never
@@ -32,6 +33,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from flexdyn.fem import compat
+from flexdyn.timestep.reuse import refresh_due
 
 
 @dataclass
@@ -162,11 +164,9 @@ class ModifiedNewton:
             if du_norm <= s.rtol * u_norm + self.atol:
                 self.last_increment = du_norm
                 return
-            ratio = du_norm / previous if previous else 0.0
-            refresh = (s.full_newton or ratio > s.refactor_ratio
-                       or on_this_jacobian >= s.refactor_after
-                       or on_this_jacobian + _iterations_left(
-                           du_norm, s.rtol * u_norm + self.atol, ratio) > s.refactor_after)
+            refresh = s.full_newton or refresh_due(du_norm, previous, s.rtol * u_norm + self.atol,
+                                                   on_this_jacobian, s.refactor_ratio,
+                                                   s.refactor_after)
             previous = du_norm
         raise NewtonFailure(f"{s.max_iterations} iterations, last |du|/|u| = "
                             f"{du_norm / max(u_norm, 1e-300):.2e}")
@@ -191,16 +191,6 @@ class ModifiedNewton:
         saved.copy(x)
         p.update_ghosts()
         saved.destroy()
-
-
-def _iterations_left(du_norm: float, tol: float, ratio: float) -> float:
-    """Iterations still needed at the contraction ``ratio`` (linear convergence) for the
-    increment to fall from ``du_norm`` below ``tol``; 0 before a ratio is known."""
-    if ratio <= 0.0:
-        return 0.0
-    if ratio >= 1.0:
-        return math.inf
-    return math.ceil(math.log(tol / du_norm) / math.log(ratio))
 
 
 class _Anderson:

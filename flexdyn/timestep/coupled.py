@@ -3,12 +3,18 @@ that answers back (FORMULATION.md section 10), whose coordinates (a hinge angle,
 the panels' in one implicit system.
 
 The balance holds at t_{k+1-alpha_f} with d, v weighted by alpha_f and a by alpha_m
-(:mod:`flexdyn.timestep.alpha`); each step solves for a_{k+1} by Newton with the Jacobian
-(1 - alpha_m) R_a + (1 - alpha_f) (gamma h R_v + beta h^2 R_d), refreshed when an iteration
-contracts slowly. Error-controlled steps use the one error control of
-:mod:`flexdyn.timestep.control`, applied to each block of coordinates (the panels' modal
-coordinates, the carrier's angle) against its own peak, so that a large rigid rotation does
-not loosen the control of the panels' vibration. Outputs between step ends are Hermite
+(:mod:`flexdyn.timestep.alpha`); each step solves for a_{k+1} by modified Newton with the
+Jacobian (1 - alpha_m) R_a + (1 - alpha_f) (gamma h R_v + beta h^2 R_d), kept across
+iterations and steps and refreshed by the full model's rule (:mod:`flexdyn.timestep.reuse`:
+an iteration that contracts slowly, or predicts too many iterations on it). Where the
+iteration on a Jacobian of another iterate stops contracting (an increment larger than the
+one before), does not converge or leaves the finite numbers, the step is redone from its
+predictor by Newton with the Jacobian refreshed at every iterate, before it fails: within
+one step the Jacobian of a strongly bent panel can change too much for the old one to
+converge (``nl`` at dt = 2 ms in tests/test_carrier_momentum.py). Error-controlled steps
+use the one error control of :mod:`flexdyn.timestep.control`, applied to each block of
+coordinates (the panels' modal coordinates, the carrier's angle) against its own peak, so
+that a large rigid rotation does not loosen the control of the panels' vibration. Outputs between step ends are Hermite
 interpolants (:mod:`flexdyn.timestep.hermite`); the model computes their consistent
 accelerations.
 """
@@ -26,6 +32,7 @@ from flexdyn.timestep.control import (GROWTH, error_ratio, local_error, next_fac
                                       retry_factor, tolerance)
 from flexdyn.timestep.grid import step_count
 from flexdyn.timestep.hermite import hermite_into
+from flexdyn.timestep.reuse import refresh_due
 
 
 class ImplicitSystem(Protocol):
@@ -65,29 +72,38 @@ class StepFailure(Exception):
 
 NEWTON_RTOL = 1e-10
 MAX_ITERATIONS = 30
-REFRESH_RATE = 0.2      # an iteration contracting more slowly than this refreshes J
+# the shared refresh rule's numbers (``timestep.reuse``): a Jacobian costs a few residuals
+REFRESH_RATIO = 0.2     # an iteration contracting more slowly than this refreshes J
+REFRESH_AFTER = 8       # ... as does one predicting more iterations than this on it
 
 
 def consistent_acceleration(system: ImplicitSystem, t: float, d: np.ndarray, v: np.ndarray,
                             a: np.ndarray | None = None, Ra: np.ndarray | None = None) -> tuple:
     """(a, R_a) with R(t, d, v, a) = 0: Newton on R_a (``system.mass_jacobian``; R is affine
-    in a), starting from ``a`` with ``Ra`` if given (refreshed when it stops contracting)."""
+    in a), starting from ``a`` with ``Ra`` if given (refreshed by ``reuse.refresh_due``)."""
     a = np.zeros(system.size) if a is None else a.copy()
-    previous = math.inf
+    previous, on_jacobian = None, 0
     for _ in range(MAX_ITERATIONS):
         if Ra is None:
             Ra = system.mass_jacobian(t, d, v, a)
+            previous, on_jacobian = None, 0
         da = np.linalg.solve(Ra, -system.residual(t, d, v, a))
         a += da
+        on_jacobian += 1
         if not np.isfinite(a).all():
             raise StepFailure(t, "the accelerations are not finite")
-        size = np.linalg.norm(da)
-        if size <= NEWTON_RTOL * max(np.linalg.norm(a), 1e-300):
+        size, tol = np.linalg.norm(da), NEWTON_RTOL * max(np.linalg.norm(a), 1e-300)
+        if size <= tol:
             return a, Ra
-        if size > REFRESH_RATE * previous:
+        if refresh_due(size, previous, tol, on_jacobian, REFRESH_RATIO, REFRESH_AFTER):
             Ra = None
         previous = size
     raise StepFailure(t, "no consistent acceleration (Newton did not converge)")
+
+
+class _Stalled(Exception):
+    """Modified Newton on a Jacobian from another iterate stopped contracting, did not
+    converge, or left the finite numbers: the step is redone by Newton proper."""
 
 
 @dataclass
@@ -98,38 +114,67 @@ class Stepper:
     coef: GeneralizedAlpha
     iterations: int = 0
     factorizations: int = 0
+    retries: int = 0        # steps redone with the Jacobian refreshed at every iterate
     _J: np.ndarray | None = field(default=None, repr=False)
     _h: float | None = field(default=None, repr=False)
 
     def step(self, t: float, h: float, d, v, a) -> tuple:
-        """(d1, v1, a1) after the step t -> t + h."""
+        """(d1, v1, a1) after the step t -> t + h: modified Newton on the Jacobian kept from
+        earlier iterations (``reuse.refresh_due`` refreshes it); when the iteration stops
+        contracting or does not converge on a Jacobian of another iterate, the step again
+        from its predictor with the Jacobian refreshed at every iterate, before a failure."""
+        try:
+            return self._newton(t, h, d, v, a, every=False)
+        except _Stalled:
+            self.retries += 1
+            self._J = None
+            return self._newton(t, h, d, v, a, every=True)
+
+    def _newton(self, t: float, h: float, d, v, a, every: bool) -> tuple:
+        """One Newton from the predictor: the Jacobian refreshed at every iterate (``every``)
+        or by the rule; a modified one that fails raises :class:`_Stalled`."""
         c, sys = self.coef, self.system
         am, af, beta, gamma = c.alpha_m, c.alpha_f, c.beta, c.gamma
         dp = d + h * v + h * h * (0.5 - beta) * a
         vp = v + h * (1.0 - gamma) * a
         tm = t + (1.0 - af) * h
         a1 = a.copy()
-        previous = math.inf
-        for it in range(MAX_ITERATIONS):
+        previous, on_jacobian, reused = None, 0, False
+        for _ in range(MAX_ITERATIONS):
             d1, v1 = dp + h * h * beta * a1, vp + h * gamma * a1
             args = (tm, (1 - af) * d1 + af * d, (1 - af) * v1 + af * v, (1 - am) * a1 + am * a)
-            if self._J is None or self._h != h:
-                Ra, Rv, Rd = sys.jacobians(*args)
-                self._J = (1 - am) * Ra + (1 - af) * (gamma * h * Rv + beta * h * h * Rd)
-                self._h = h
-                self.factorizations += 1
-            r = sys.residual(*args)
+            try:
+                if self._J is None or self._h != h or every:
+                    Ra, Rv, Rd = sys.jacobians(*args)
+                    self._J = (1 - am) * Ra + (1 - af) * (gamma * h * Rv + beta * h * h * Rd)
+                    self._h = h
+                    self.factorizations += 1
+                    previous, on_jacobian = None, 0
+                reused = reused or on_jacobian > 0
+                r = sys.residual(*args)
+            except StepFailure:
+                if reused and not every:
+                    raise _Stalled from None
+                raise
             da = np.linalg.solve(self._J, -r)
             a1 = a1 + da
             self.iterations += 1
+            on_jacobian += 1
             size = np.linalg.norm(da * sys.scale) * beta * h * h
             if not (np.isfinite(size) and np.isfinite(a1).all()):
+                if reused and not every:
+                    raise _Stalled
                 raise StepFailure(tm, "Newton's iterates are not finite")
-            if size <= NEWTON_RTOL * (np.linalg.norm(d1 * sys.scale) + 1e-300):
+            tol = NEWTON_RTOL * (np.linalg.norm(d1 * sys.scale) + 1e-300)
+            if size <= tol:
                 return dp + h * h * beta * a1, vp + h * gamma * a1, a1
-            if size > REFRESH_RATE * previous:
+            if not every and previous is not None and size > previous:
+                raise _Stalled               # it stopped contracting on a reused Jacobian
+            if refresh_due(size, previous, tol, on_jacobian, REFRESH_RATIO, REFRESH_AFTER):
                 self._J = None
             previous = size
+        if reused and not every:
+            raise _Stalled
         raise StepFailure(tm, f"Newton did not converge in {MAX_ITERATIONS} iterations")
 
 
@@ -240,5 +285,6 @@ def integrate_coupled(system: ImplicitSystem, t_end: float, dt: float, d0, v0, *
                 r_prev = max(r, 1e-10)
     except StepFailure as exc:
         failure = exc
-    stats.update(newton_iterations=stepper.iterations, jacobians=stepper.factorizations)
+    stats.update(newton_iterations=stepper.iterations, jacobians=stepper.factorizations,
+                 newton_retries=stepper.retries)
     return out.trajectory(failure, stats)
