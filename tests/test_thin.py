@@ -88,3 +88,27 @@ def test_nodal_unknowns_refused_with_the_cause():
         solve_modes(model, 2)
     text = str(err.value)
     assert "panel strip" in text and "ill-conditioned" in text, text
+
+
+def test_full_model_at_thickness_1e_minus_5_follows_kg(tmp_path):
+    """The full model at thickness / length 1e-5 (the strip on 10 x 1 Q2, a hub turning by
+    1e-4 rad in 10 s: deflections of 3e-4 L, the linear regime): its Newton matrix, whose
+    condition grows as (omega_thickness dt)^2 ~ 1e15, needs a larger MUMPS workspace than
+    the analysis estimates (compat.factorize; without it the first step stopped, exit 3),
+    and its answer equals kg's, whose modes are Euler-Bernoulli's here (the test above),
+    to 1.6e-4 at the tip."""
+    from conftest import column, run_stable, write_scene
+
+    text = (DEMOS / "extreme" / "thin_panel.toml").read_text()
+    for old, new in (("thickness = 1.0e-4", "thickness = 1.0e-5"), ("nx = 20", "nx = 10"),
+                     ('rate = "spinup(5, 10)"', 'rate = "spinup(5.0e-5, 10)"'),
+                     ("t_end = 15.0", "t_end = 10.0"), ("output_dt = 0.01", "output_dt = 0.5")):
+        assert old in text, old
+        text = text.replace(old, new)
+    path = write_scene(tmp_path, text)
+    runs = {m: run_stable(path, m, tmp_path / m, dt=0.1) for m in ("kg", "full")}
+    for name, tol in (("strip.tip.u3", 1e-3), ("strip.mid.u3", 3e-3)):
+        kg, full = (column(runs[m], name) for m in ("kg", "full"))
+        peak = np.abs(kg).max()
+        assert peak > 1e-4, peak
+        assert np.abs(full - kg).max() <= tol * peak, (name, np.abs(full - kg).max() / peak)

@@ -121,6 +121,7 @@ class ModifiedNewton:
     def factorize(self, motion: np.ndarray, dt: float) -> None:
         """Assemble and factorize the Jacobian at the current unknown for (motion, dt)."""
         self.ksp.setOperators(self.problem.jacobian())
+        compat.factorize(self.ksp)
         self.problem.unknown().copy(self.jac_u)
         self.jac_motion, self.jac_dt = np.array(motion, dtype=float), float(dt)
         self.stats.jacobian_factorizations += 1
