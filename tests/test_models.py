@@ -80,7 +80,7 @@ def test_rtol_steps_kg_with_error_control(tiny, tmp_path):
 def test_nl_run_renders_its_rebuilt_basis(runs):
     """An nl run keeps modal_PANEL.npz; its enriched basis is rebuilt from the basis options
     and reproduces the run's monitor values (no mismatch warning) in fields_PANEL.xdmf."""
-    from flexdyn.reports.fields import read_modal, reconstruct_fields
+    from flexdyn.models.fields import read_modal, reconstruct_fields
 
     out = runs["nl"].out
     modal = read_modal(out / "modal_beam.npz")

@@ -66,7 +66,7 @@ def bent(tmp_path_factory):
     """The panel, its FE model, the nl basis, its vectors rebuilt, and a bent state."""
     from flexdyn.fem.modes import build_panel_model, project_stiffness, solve_modes
     from flexdyn.models.nl_basis import BasisOptions, build_basis
-    from flexdyn.reports.fields import enriched_vectors
+    from flexdyn.models.fields import enriched_vectors
 
     path = write_scene(tmp_path_factory.mktemp("bent"), BEAM)
     panel = load_scene(path).panels["beam"]

@@ -54,7 +54,7 @@ def toy_online(scene, opts, setup, off):
 
 
 def toy_coordinates(scene, opts, out, off, runs, t_stop):
-    from flexdyn.reports.fields import write_modal
+    from flexdyn.models.fields import write_modal
 
     for name, r in runs.items():
         write_modal(out, off.panels[name], r.t, r.q)

@@ -3,7 +3,7 @@ K_G): its offline stage and online loop per panel, behind the model protocol of
 :mod:`flexdyn.models` (the driver, :mod:`flexdyn.models.driver`, owns the sequence and the files).
 
 A reduced run directory adds ``modal_PANEL.npz`` (the modal coordinates q) and, with
-``fields``, ``fields_PANEL.xdmf`` (u = Phi q, :mod:`flexdyn.reports.fields`).
+``fields``, ``fields_PANEL.xdmf`` (u = Phi q, :mod:`flexdyn.models.fields`).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from flexdyn.kinematics import loads
 from flexdyn.models.driver import (Offline, PanelTrajectory, RunOptions, Setup, check_step_count,
                                    n_modes, output_every)
 from flexdyn.errors import NumericalError
-from flexdyn.reports.fields import write_modal
+from flexdyn.models.fields import write_modal
 from flexdyn.timestep.integrate import integrate
 from flexdyn.kinematics.motion import active_scalars, not_finite_cause
 from flexdyn.models.modal_operators import reduced_operators
@@ -109,7 +109,7 @@ def write_coordinates(scene: Scene, opts: RunOptions, out, off: Offline, runs: d
         write_modal(out, off.panels[r.name], r.t, r.q)
     if not opts.fields:
         return []
-    from flexdyn.reports.fields import write_reduced_fields
+    from flexdyn.models.fields import write_reduced_fields
     return write_reduced_fields(scene, off.panels, {r.name: (r.t, r.q) for r in runs.values()},
                                 out, t_stop)
 

@@ -434,7 +434,7 @@ def write_coordinates(scene: Scene, opts: RunOptions, out, off: Offline, runs: d
                       t_stop: float) -> list:
     """``modal_PANEL.npz`` (q and how to rebuild V: ``flexdyn render``) and, with
     ``--fields``, ``fields_PANEL.xdmf`` (u = V q); the fields' warnings."""
-    from flexdyn.reports.fields import modal_path, panel_field, read_modal, write_modal
+    from flexdyn.models.fields import modal_path, panel_field, read_modal, write_modal
 
     warnings, options = [], basis_options(opts)
     for name, tr in runs.items():

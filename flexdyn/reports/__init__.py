@@ -1,2 +1,2 @@
 """Reports and pictures: check, compare, sweeps, mesh convergence, Campbell
-diagrams, plots, fields and rendering."""
+diagrams, plots and rendering."""

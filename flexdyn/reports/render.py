@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from flexdyn.errors import InputError
-from flexdyn.reports.fields import field_path, modal_path, stale_fields
+from flexdyn.models.fields import field_path, modal_path, stale_fields
 from flexdyn.kinematics.carrier import replayed_scene
 from flexdyn.kinematics.motion import frame_motion, panel_motion
 from flexdyn.input.scene import Scene, load_scene
@@ -296,7 +296,7 @@ def render(directory: Path, out: Path, t: float | None = None, scale: float | No
     kind = out.suffix.lower()
     if kind not in (".png", ".gif"):
         raise InputError("--out", f"expected a .png or .gif file, not {out.name!r}")
-    if "dolfinx" in sys.modules:  # VTK next to DOLFINx aborts (see flexdyn.reports.fields)
+    if "dolfinx" in sys.modules:  # VTK next to DOLFINx aborts (see flexdyn.models.fields)
         return _render_in_subprocess(directory, out, t, scale, size, frames, scene_file)
     run = load_run(directory, scene_file, rebuild_fields(Path(directory), scene_file))
     times = run.times
@@ -344,7 +344,7 @@ def rebuild_fields(directory: Path, scene_file: Path | None = None) -> Path:
 
         target = Path(tempfile.mkdtemp(prefix="flexdyn-fields-"))
         atexit.register(shutil.rmtree, target, True)
-    cmd = [sys.executable, "-m", "flexdyn.reports.fields", str(directory), str(target)]
+    cmd = [sys.executable, "-m", "flexdyn.models.fields", str(directory), str(target)]
     cmd += [str(scene_file)] if scene_file is not None else []
     result = subprocess.run(cmd, env=_package_env(), capture_output=True, text=True)
     if result.returncode != 0:

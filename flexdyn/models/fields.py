@@ -9,7 +9,7 @@ cluster of equal eigenvalues (a square beam's two bending directions), found fro
 monitor values (``ReducedPanel.monitor_modes``), so u at a monitor equals the monitor's
 column of ``history.csv``. Each panel's field goes to ``fields_PANEL.xdmf`` (+ ``.h5``): the
 mesh and u in the panel's own axes, m, one step per output time. XDMF writing is
-collective: every rank calls the writers. ``python -m flexdyn.reports.fields RUN_DIR [DIR]``
+collective: every rank calls the writers. ``python -m flexdyn.models.fields RUN_DIR [DIR]``
 rebuilds a run's fields into DIR (default RUN_DIR).
 """
 
@@ -273,12 +273,12 @@ def reconstruct_fields(run_dir: Path, directory: Path | None = None,
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m flexdyn.reports.fields RUN_DIR [DIR [SCENE]]``: rebuild a reduced run's fields."""
+    """``python -m flexdyn.models.fields RUN_DIR [DIR [SCENE]]``: rebuild a reduced run's fields."""
     from flexdyn.errors import FlexdynError
 
     args = list(sys.argv[1:] if argv is None else argv)
     if not 1 <= len(args) <= 3:
-        print("usage: python -m flexdyn.reports.fields RUN_DIR [DIR [SCENE]]", file=sys.stderr)
+        print("usage: python -m flexdyn.models.fields RUN_DIR [DIR [SCENE]]", file=sys.stderr)
         return 2
     try:
         for warning in reconstruct_fields(*map(Path, args)):
