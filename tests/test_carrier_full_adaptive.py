@@ -6,8 +6,8 @@ a small fixed step (the error of the order of rtol, smaller at a tenth of it) an
 
 The scene: the spin-up beam's panel (10 m, EI = 14000 N m^2, rho A = 1.2 kg/m) on four
 quadratic elements, clamped on the axis of a hub with half the beam's rigid inertia, turned
-from rest by a smooth rest-to-rest torque (a sin^2 bang-bang, 0.05 rad for a rigid beam in
-1 s), then 0.5 s of coast."""
+from rest by a smooth rest-to-rest torque (a sin^2 bang-bang, 0.01 rad for a rigid beam in
+1 s), then 0.2 s of coast."""
 
 from __future__ import annotations
 
@@ -16,13 +16,13 @@ import pytest
 
 from conftest import column as col, run_stable as run, write_scene
 
-T_SLEW, I_HUB, I_BEAM, THETA_F = 1.0, 200.0, 400.0, 0.05
+T_SLEW, I_HUB, I_BEAM, THETA_F = 1.0, 200.0, 400.0, 0.01
 A = 8 * THETA_F / T_SLEW ** 2 * (I_HUB + I_BEAM)   # the torque's amplitude, N m
 S = f"sin(2*pi*t/{T_SLEW})"
 
 SLEW = f"""
 name = "slew_rtol"
-t_end = 1.5
+t_end = 1.2
 dt = 0.01
 output_dt = 0.02
 [materials.beam_material]
@@ -67,9 +67,9 @@ def _error(result, reference, name: str) -> float:
 
 
 def test_error_follows_the_tolerance(runs):
-    """Measured (theta, theta_dot, tip u2): rtol 1e-2 -> 7.3e-4, 2.0e-3, 1.4e-3 (353
-    steps); rtol 1e-3 -> 6.8e-5, 2.2e-4, 1.3e-4 (1099 steps; kg's 524). The fixed
-    reference at dt = 1 ms is ~3e-5 from converged (2 ms is 8.6e-5 from it)."""
+    """Measured (theta, theta_dot, tip u2, of their peaks): rtol 1e-2 -> 2.3e-3, 2.0e-3,
+    2.7e-3 (152 steps); rtol 1e-3 -> 2.2e-4, 1.4e-4, 2.1e-4 (560 steps; kg's 311), against
+    1200 fixed steps."""
     _, res = runs
     ref = res["full_ref"]
     for name in COLUMNS:
@@ -83,9 +83,9 @@ def test_error_follows_the_tolerance(runs):
 
 
 def test_kg_and_full_with_rtol_differ_as_at_fixed_steps(runs):
-    """kg - full with rtol = 1e-3 against kg - full at 1 ms fixed steps (3.5 % of the
-    tip's peak: kg's four modes on this coarse mesh): the same to the error control's
-    accuracy."""
+    """kg - full with rtol = 1e-3 against kg - full at 1 ms fixed steps (4.6e-3, 3.5e-3,
+    5.2e-3 of the peaks: the beam deflects by 1.6 % of its length, kg's terms of second
+    order in q): the same to 3.5e-4, 5.7e-4, 4.8e-4, the two runs' error control."""
     _, res = runs
     for name in COLUMNS:
         fixed = col(res["kg_ref"], name) - col(res["full_ref"], name)

@@ -61,7 +61,7 @@ def test_resume_under_a_torque_driven_hinge(tmp_path, env, monkeypatch):
 
 
 def test_resume_of_error_controlled_steps(tmp_path, env, monkeypatch):
-    """rtol = 1e-2 on the slew's first 0.4 s (78 steps, 13 Jacobians), stopped at the
+    """rtol = 1e-2 on the slew's first 0.4 s (39 steps, 5 Jacobians), stopped at the
     eighth output."""
     _same(*_stopped_and_resumed(tmp_path, monkeypatch, SLEW, 8, t_end=0.4, rtol=1e-2))
 
