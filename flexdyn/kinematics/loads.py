@@ -112,8 +112,8 @@ def reduced_clamp_loads(system, t: np.ndarray, q: np.ndarray, q_dot: np.ndarray)
 def clamp_loads(red, panel: Panel, omega: np.ndarray, s: np.ndarray, q: np.ndarray,
                 q_dot: np.ndarray, q_ddot: np.ndarray) -> np.ndarray:
     """Clamp loads (nt, 6) in frame components of a panel on a basis whose load operators
-    ``red`` holds (``reduce.clamp_load_operators``), from the motion (omega, s) and the
-    coordinates: y = sum_c s_c (Y_c + L_c q) + sum_k omega_k D_k q_dot
+    ``red`` (a ``models.modal_operators.ProjectedPanel``) holds, from the motion (omega, s)
+    and the coordinates: y = sum_c s_c (Y_c + L_c q) + sum_k omega_k D_k q_dot
     + A (q_ddot + alpha q_dot) (``reduce`` module docstring; alpha q_dot: the
     mass-proportional damping force), plus ``pair_inertia.clamp_moment`` on a basis with a
     mode-pair inertia tensor ``red.pair_inertia`` (nl)."""
@@ -126,7 +126,7 @@ def clamp_loads(red, panel: Panel, omega: np.ndarray, s: np.ndarray, q: np.ndarr
             y += f[:, c:c + 1] * (red.applied_rigid[c] + q @ red.applied_q[c].T)
         for k in np.nonzero(np.any(omega != 0, axis=0))[0]:
             y += omega[:, k:k + 1] * (q_dot @ red.load_qdot[k].T)
-        P = getattr(red, "pair_inertia", None)
+        P = red.pair_inertia
         if P is not None:                         # nl: the moment's terms of second order
             y[:, 3:] += pair_inertia.clamp_moment(
                 P, omega, s[:, MotionScalars.ALPHA], q, q_dot,
@@ -143,7 +143,7 @@ def clamp_load_gradients(red, panel: Panel, omega: np.ndarray, s: np.ndarray,
     for c, f in enumerate(s[12:]):
         dq = dq + f * red.applied_q[c]
     dqd = np.tensordot(omega, red.load_qdot, axes=1) + panel.damping.alpha * red.load_qddot
-    P = getattr(red, "pair_inertia", None)
+    P = red.pair_inertia
     if P is None:
         return dq, dqd, red.load_qddot
     q, q_dot, q_ddot = state

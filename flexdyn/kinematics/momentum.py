@@ -58,7 +58,7 @@ def panel_momentum(red, motion, q: np.ndarray, q_dot: np.ndarray) -> np.ndarray:
     w, v = motion.omega, motion.velocity
     P = m * v + cross(w, S) + q_dot @ (-A[:3]).T
     H_O = cross(S, v) + w @ J0.T + J1w - q_dot @ A[3:].T
-    if getattr(red, "pair_inertia", None) is not None:
+    if red.pair_inertia is not None:
         H_O = H_O + pair_inertia.momentum(red.pair_inertia, w, q, q_dot)
     R = motion.rotation
     return np.einsum("tij,tj->ti", R, H_O) + cross(motion.position,

@@ -6,7 +6,7 @@ rebuilt later (``flexdyn render`` does it on demand, :func:`reconstruct_fields`)
 cached operators hold no mode shapes, so the modes are solved again on the same mesh with
 the same count and aligned to the ones the run used: a sign per mode, a rotation within a
 cluster of equal eigenvalues (a square beam's two bending directions), found from the
-monitor values (``ReducedPanel.monitor_modes``), so u at a monitor equals the monitor's
+monitor values (``ProjectedPanel.monitor_modes``), so u at a monitor equals the monitor's
 column of ``history.csv``. Each panel's field goes to ``fields_PANEL.xdmf`` (+ ``.h5``): the
 mesh and u in the panel's own axes, m, one step per output time. XDMF writing is
 collective: every rank calls the writers. ``python -m flexdyn.models.fields RUN_DIR [DIR]``
@@ -26,7 +26,7 @@ import numpy as np
 if TYPE_CHECKING:
     from mpi4py import MPI
 
-    from flexdyn.models.modal_operators import ReducedPanel
+    from flexdyn.models.modal_operators import ProjectedPanel
     from flexdyn.input.scene import Scene
 
 # DOLFINx is imported inside the writers, not here: ``render`` imports this module for
@@ -47,7 +47,7 @@ def modal_path(out: Path, panel: str) -> Path:
     return Path(out) / f"modal_{panel}.npz"
 
 
-def write_modal(out: Path, red: ReducedPanel, t: np.ndarray, q: np.ndarray,
+def write_modal(out: Path, red: ProjectedPanel, t: np.ndarray, q: np.ndarray,
                 eigenvalues: np.ndarray | None = None, basis: dict | None = None) -> None:
     """Keep a panel's coordinates q (rows, m) at the output times t (rank 0 writes, through
     a temporary file and a rename). ``eigenvalues``: of the m basis vectors (default the
@@ -96,7 +96,7 @@ def align_modes(cached: dict, fresh: dict, eigenvalues: np.ndarray) -> tuple[np.
     Parameters
     ----------
     cached, fresh
-        Monitor name -> (3, n) mode values, as in ``ReducedPanel.monitor_modes``.
+        Monitor name -> (3, n) mode values, as in ``ProjectedPanel.monitor_modes``.
     eigenvalues
         The modes' eigenvalues (sorted): T is block diagonal over their clusters, a sign
         for a single mode, the orthogonal Procrustes rotation for a cluster of equal ones.
@@ -220,7 +220,7 @@ def enriched_vectors(model, basis: dict) -> tuple[list, list]:
     return list(modes.vectors) + enrich, [np.arange(n), np.arange(n, m)]
 
 
-def write_reduced_fields(scene: Scene, reduced: dict[str, ReducedPanel], histories: dict,
+def write_reduced_fields(scene: Scene, reduced: dict[str, ProjectedPanel], histories: dict,
                          out: Path, t_stop: float, comm: MPI.Comm | None = None) -> list[str]:
     """``fields_PANEL.xdmf`` of every panel of a reduced run (``--fields``).
 

@@ -50,50 +50,73 @@ CACHE_VERSION = 8
 CACHE_ENV = "FLEXDYN_CACHE_DIR"
 
 
-@dataclass
-class ReducedPanel:
-    """Fixed reduced matrices of one panel (plain numpy), in panel components."""
+@dataclass(kw_only=True)
+class ProjectedPanel:
+    """What every reduced model projects on its basis V of one panel (plain numpy, panel
+    components; ``size`` columns): the motion's operators of section 4, the clamp loads'
+    (section 7) and the applied loads' (section 12). ``kg``/``linear`` specialize it on the
+    modes (:class:`ReducedPanel`), ``nl`` on its enriched basis
+    (``nl_basis.NonlinearBasis``); the loads, momentum and field writers take either."""
 
     panel: str
     key: str
-    eigenvalues: np.ndarray          # (n,)  K_r = diag
-    gyroscopic: np.ndarray           # (3, n, n)  G_k (omega_k = 1)
-    coupling: np.ndarray             # (3, n, n)  S_k (alpha_k = 1)
-    spin: np.ndarray                 # (6, n, n)  W_c for the omega-product cases
-    load: np.ndarray                 # (12, n)    Q_c
-    geometric: np.ndarray            # (12, n, n) K_G^c (zero where not computed)
+    eigenvalues: np.ndarray          # (n,) of the vibration modes, (rad/s)^2
+    gyroscopic: np.ndarray           # (3, size, size)  G_k (omega_k = 1)
+    coupling: np.ndarray             # (3, size, size)  S_k (alpha_k = 1)
+    spin: np.ndarray                 # (6, size, size)  W_c for the omega-product cases
+    load: np.ndarray                 # (12, size)    Q_c
+    geometric: np.ndarray            # (12, size, size) K_G^c (zero where not computed)
     load_cases: tuple                # scalars whose K_G^c was computed
     load_rigid: np.ndarray           # (12, 6)    Y_c: rigid-body clamp loads (F, M_O)
-    load_q: np.ndarray               # (12, 6, n) L_c
-    load_qdot: np.ndarray            # (3, 6, n)  D_k (omega_k = 1)
-    load_qddot: np.ndarray           # (6, n)     A
-    monitor_modes: dict              # monitor -> (3, n) mode values at the point
-    mode_peak: np.ndarray            # (n,) max |phi_i| over the mesh
+    load_q: np.ndarray               # (12, 6, size) L_c
+    load_qdot: np.ndarray            # (3, 6, size)  D_k (omega_k = 1)
+    load_qddot: np.ndarray           # (6, size)     A
+    monitor_modes: dict              # monitor -> (3, size) basis values at the point
+    mode_peak: np.ndarray            # (size,) max |V_i| over the mesh
     n_dofs: int
-    modal_residuals: np.ndarray
-    static_residuals: dict
     timings: dict = field(default_factory=dict)
     from_cache: bool = False
     applied_names: tuple = ()        # the unit applied loads (fem.attachments.UnitLoad)
-    applied_load: np.ndarray | None = None        # (L, n)    Phi^T F_l
+    applied_load: np.ndarray | None = None        # (L, size)    V^T F_l
     applied_rigid: np.ndarray | None = None       # (L, 6)    their (F, M_O) at rest
-    applied_q: np.ndarray | None = None           # (L, 6, n) the moment arm of u
-    applied_geometric: np.ndarray | None = None   # (L, n, n) K_G of their static stress
+    applied_q: np.ndarray | None = None           # (L, 6, size) the moment arm of u
+    pair_inertia: np.ndarray | None = None  # (size, size, 3, 3) int rho V_i^a V_j^b dV: the
+    # clamp loads' second-order terms (nl's; None: loads first order in q, like kg's equations)
 
     def __post_init__(self):
-        n, L = len(self.eigenvalues), len(self.applied_names)
-        for name, shape in (("applied_load", (L, n)), ("applied_rigid", (L, 6)),
-                            ("applied_q", (L, 6, n)), ("applied_geometric", (L, n, n))):
+        m, L = self.size, len(self.applied_names)
+        for name, shape in (("applied_load", (L, m)), ("applied_rigid", (L, 6)),
+                            ("applied_q", (L, 6, m))):
             if getattr(self, name) is None:
                 setattr(self, name, np.zeros(shape))
 
     @property
-    def n(self) -> int:
-        return len(self.eigenvalues)
+    def size(self) -> int:
+        """The basis' column count (``n`` of the modal models, ``m`` of nl's)."""
+        return self.load.shape[1]
 
     @property
     def frequencies_hz(self) -> np.ndarray:
         return np.sqrt(np.maximum(self.eigenvalues, 0)) / (2 * np.pi)
+
+
+@dataclass(kw_only=True)
+class ReducedPanel(ProjectedPanel):
+    """The modal models' operators: V the n vibration modes (K_r = diag(eigenvalues))."""
+
+    modal_residuals: np.ndarray
+    static_residuals: dict
+    applied_geometric: np.ndarray | None = None   # (L, n, n) K_G of their static stress
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.applied_geometric is None:
+            L = len(self.applied_names)
+            self.applied_geometric = np.zeros((L, self.n, self.n))
+
+    @property
+    def n(self) -> int:
+        return len(self.eigenvalues)
 
 
 def cache_directory() -> Path:

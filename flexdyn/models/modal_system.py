@@ -33,7 +33,7 @@ class ReducedSystem:
         # applied loads f_l(t) (FORMULATION.md section 12) are scalars after the motion's 12:
         # Q gets f_l Phi^T F_l, kg's K also f_l K_G^l (the geometric stiffness of their static
         # stress, like K_G^c of the motion's unit loads)
-        applied = getattr(red, "applied_names", ())
+        applied = red.applied_names
         self._loads = (np.concatenate([red.load, red.applied_load]) if len(applied)
                        else red.load)
         self.n_applied = len(applied)

@@ -114,7 +114,7 @@ class NonlinearPanel:
         self.basis, self.scene, self.panel = basis, scene, panel
         b = basis
         rayleigh = panel.damping.alpha * np.eye(b.m) + panel.damping.beta * b.stiffness
-        prestress = -panel.damping.beta * b.prestress
+        prestress = -panel.damping.beta * b.geometric
         damping = (np.concatenate([rayleigh[None], prestress]) if np.any(prestress)
                    else rayleigh[None])
         loads = (np.concatenate([b.load, b.applied_load]) if len(b.applied_names)

@@ -37,7 +37,7 @@ finite-element assembly per pair and triple (tests/test_nl_tensors.py checks the
 those assemblies). B and C are fully symmetric (they are derivatives of the strain energy);
 the computed values are symmetrized to enforce it to round-off.
 
-``prestress`` (12, m, m) is kg's K_G^c on V (``reduce``: the geometric stiffness of the
+``geometric`` (12, m, m) is kg's K_G^c on V (``reduce``: the geometric stiffness of the
 static solution of each unit load case c). nl needs no K_G for its stiffness, but its
 Kelvin-Voigt damping does: beta K_t(q) q_dot counts the geometric stiffness of the stress
 with the material part, and sum_c s_c(t) K_G^c is that of the quasi-static stress of the
@@ -64,14 +64,14 @@ import numpy as np
 
 from flexdyn.fem.modes import (Modes, PanelModel, build_panel_model, fix_sign, project,
                                project_stiffness, solve_modes)
-from flexdyn.models.modal_operators import (SCALARS, StaticSolver, _bodies,
+from flexdyn.models.modal_operators import (SCALARS, ProjectedPanel, StaticSolver, _bodies,
                                             applied_operators, cache_directory,
                                             geometric_stiffness_of, load_operators, operator_key,
                                             read_cache, reduce_panel, save_operators, unit_loads,
                                             write_cache)
 from flexdyn.input.scene import Panel
 
-BASIS_VERSION = 4
+BASIS_VERSION = 5
 
 
 @dataclass(frozen=True)
@@ -94,59 +94,26 @@ class BasisOptions:
     drop_tolerance: float = 1e-6
 
 
-@dataclass
-class NonlinearBasis:
-    """The nl model's reduced operators of one panel (plain numpy, panel components).
+@dataclass(kw_only=True)
+class NonlinearBasis(ProjectedPanel):
+    """The nl model's reduced operators of one panel (``modal_operators.ProjectedPanel``
+    on V, ``geometric`` the K_G^c of the load cases loaded).
 
     Coordinates: the n vibration modes first, then the Ritz vectors of the enrichment.
     ``stiffness`` is V^T K_e V (diagonal up to round-off), ``quadratic`` B (m, m, m) and
-    ``cubic`` C (m, m, m, m) of the internal force; ``gyroscopic``, ``coupling``, ``spin``,
-    ``load``, ``monitor_modes``, ``mode_peak`` as in ``reduce.ReducedPanel`` on V.
+    ``cubic`` C (m, m, m, m) of the internal force, ``pair_inertia`` int rho V_i^a V_j^b
+    (its clamp loads' second-order terms, ``kinematics.pair_inertia``).
     """
 
-    panel: str
-    key: str
     n_modes: int
-    eigenvalues: np.ndarray      # (n,) of the vibration modes, (rad/s)^2
     stiffness: np.ndarray        # (m, m)
     quadratic: np.ndarray        # (m, m, m)
     cubic: np.ndarray            # (m, m, m, m)
-    prestress: np.ndarray        # (12, m, m) K_G^c on V (zero for cases not loaded)
-    gyroscopic: np.ndarray       # (3, m, m)
-    coupling: np.ndarray         # (3, m, m)
-    spin: np.ndarray             # (6, m, m)
-    load: np.ndarray             # (12, m)
-    load_rigid: np.ndarray       # (12, 6)    clamp loads (reduce.clamp_load_operators)
-    load_q: np.ndarray           # (12, 6, m)
-    load_qdot: np.ndarray        # (3, 6, m)
-    load_qddot: np.ndarray       # (6, m)
-    monitor_modes: dict          # monitor -> (3, m)
-    mode_peak: np.ndarray        # (m,)
-    load_cases: tuple
     report: dict
-    n_dofs: int
-    timings: dict = field(default_factory=dict)
-    from_cache: bool = False
-    applied_names: tuple = ()      # unit applied loads (reduce.applied_operators on V)
-    applied_load: np.ndarray | None = None     # (L, m)
-    applied_rigid: np.ndarray | None = None    # (L, 6)
-    applied_q: np.ndarray | None = None        # (L, 6, m)
-    pair_inertia: np.ndarray | None = None     # (m, m, 3, 3) int rho V_i^a V_j^b dV
-
-    def __post_init__(self):
-        m, L = self.stiffness.shape[0], len(self.applied_names)
-        for name, shape in (("applied_load", (L, m)), ("applied_rigid", (L, 6)),
-                            ("applied_q", (L, 6, m))):
-            if getattr(self, name) is None:
-                setattr(self, name, np.zeros(shape))
 
     @property
     def m(self) -> int:
-        return self.stiffness.shape[0]
-
-    @property
-    def frequencies_hz(self) -> np.ndarray:
-        return np.sqrt(np.maximum(self.eigenvalues, 0)) / (2 * np.pi)
+        return self.size
 
 
 # --- enrichment vectors -------------------------------------------------------------------
@@ -509,7 +476,7 @@ def build_basis(model: PanelModel, modes: Modes, load_cases: tuple,
     B, C = internal_force_tensors(model, vectors)
     statics = {name[len("static_"):]: u for name, u in candidates
                if name.startswith("static_") and name[len("static_"):] in SCALARS}
-    prestress = geometric_stiffness_of(model, vectors, statics)   # K_G^c, no new solves
+    geometric = geometric_stiffness_of(model, vectors, statics)   # K_G^c, no new solves
     pairs = pair_inertia(model, vectors)
     t2 = time.perf_counter()
     m, n = len(vectors), len(modes.vectors)
@@ -531,7 +498,7 @@ def build_basis(model: PanelModel, modes: Modes, load_cases: tuple,
     return NonlinearBasis(
         panel=panel.name, key=basis_key(panel, n, load_cases, options), n_modes=n,
         eigenvalues=np.asarray(modes.eigenvalues, float), stiffness=K, quadratic=B, cubic=C,
-        prestress=prestress,
+        geometric=geometric,
         gyroscopic=red.gyroscopic, coupling=red.coupling, spin=red.spin, load=red.load,
         load_rigid=red.load_rigid, load_q=red.load_q, load_qdot=red.load_qdot,
         load_qddot=red.load_qddot,
@@ -553,7 +520,7 @@ def basis_path(panel: Panel, key: str, cache_dir: Path | None = None) -> Path:
     return (cache_dir or cache_directory()) / f"{panel.name}-nl-{key}.npz"
 
 
-_ARRAYS = ("eigenvalues", "stiffness", "quadratic", "cubic", "prestress", "gyroscopic",
+_ARRAYS = ("eigenvalues", "stiffness", "quadratic", "cubic", "geometric", "gyroscopic",
            "coupling", "spin",
            "load", "mode_peak", "load_rigid", "load_q", "load_qdot", "load_qddot",
            "applied_load", "applied_rigid", "applied_q", "pair_inertia")
