@@ -26,6 +26,7 @@ chains; for root frames given by body rates it is integrated by 4th-order Magnus
 
 from __future__ import annotations
 
+import functools
 import weakref
 from dataclasses import dataclass
 
@@ -56,7 +57,7 @@ class MotionScalars:
     def products(cls, omega: np.ndarray) -> np.ndarray:
         """w_k w_l (nt, 6) in ``PAIRS`` order from omega (nt, 3)."""
         w = np.atleast_2d(omega)
-        return np.stack([w[:, k] * w[:, l] for k, l in cls.PAIRS], axis=1)
+        return w[:, _PAIR_K] * w[:, _PAIR_L]
 
     @classmethod
     def of(cls, acc_origin: np.ndarray, alpha: np.ndarray, omega: np.ndarray) -> np.ndarray:
@@ -114,14 +115,15 @@ class FrameMotion:
 
 
 def cross(a, b) -> np.ndarray:
-    """a x b over the last axis (broadcast): np.cross without its general-axis overhead,
-    which dominates the motion of one time (the coupled models' Newton steps)."""
+    """a x b over the last axis (broadcast): a_(i+1) b_(i+2) - a_(i+2) b_(i+1) by index
+    arrays, without np.cross's general-axis overhead, which dominates the motion of one time
+    (the coupled models' Newton steps)."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    out = np.empty(a.shape if a.shape == b.shape else np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
-    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
-    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-    return out
+    return a[..., _NEXT] * b[..., _AFTER] - a[..., _AFTER] * b[..., _NEXT]
+
+
+_NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])   # i + 1, i + 2 (mod 3)
+_PAIR_K, _PAIR_L = (np.array(k) for k in zip(*MotionScalars.PAIRS))
 
 
 @dataclass
@@ -140,10 +142,22 @@ class FreeState:
 
 def rotation_about(axis: np.ndarray, theta: np.ndarray) -> np.ndarray:
     """Rodrigues: rotation matrices (nt, 3, 3) by angles theta about the unit axis."""
-    n = np.asarray(axis, dtype=float)
-    N = np.array([[0, -n[2], n[1]], [n[2], 0, -n[0]], [-n[1], n[0], 0]])
+    N, NN = _axis_matrices(tuple(np.asarray(axis, dtype=float).tolist()))
     th = np.asarray(theta, dtype=float)[:, None, None]
-    return np.eye(3) + np.sin(th) * N + (1 - np.cos(th)) * (N @ N)
+    return _EYE + np.sin(th) * N + (1 - np.cos(th)) * NN
+
+
+_EYE = np.eye(3)
+_EYE.flags.writeable = False
+
+
+@functools.lru_cache(maxsize=64)
+def _axis_matrices(n: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """The cross-product matrix N of the axis n and N N (read-only, kept per axis)."""
+    N = np.array([[0, -n[2], n[1]], [n[2], 0, -n[0]], [-n[1], n[0], 0]])
+    NN = N @ N
+    N.flags.writeable = NN.flags.writeable = False
+    return N, NN
 
 
 def rotation_vector(phi: np.ndarray) -> np.ndarray:
@@ -263,8 +277,6 @@ def child_motion(parent: FrameMotion, offset: np.ndarray, rotation0: np.ndarray,
     nt = len(t)
     if hinge is None:
         R = relative_rotation(rotation0, None, t)
-        th_d = th_dd = np.zeros(nt)
-        n = np.zeros(3)
     else:
         theta, th_d, th_dd = (hinge_angle(hinge, t) if angles is None else
                               (np.broadcast_to(x, (nt,)) for x in angles))
@@ -274,16 +286,18 @@ def child_motion(parent: FrameMotion, offset: np.ndarray, rotation0: np.ndarray,
     w_p, al_p, a_p = parent.omega, parent.alpha, parent.acc_origin
     p = np.broadcast_to(offset, (nt, 3))
     w_in = np.einsum("tij,tj->ti", RT, w_p)
-    omega = w_in + th_d[:, None] * n
-    alpha = (np.einsum("tij,tj->ti", RT, al_p) + th_dd[:, None] * n
-             + cross(w_in, th_d[:, None] * n))
-    a_abs = a_p + cross(al_p, p) + cross(w_p, cross(w_p, p))
+    omega, alpha = w_in, np.einsum("tij,tj->ti", RT, al_p)   # a fixed child's
+    if hinge is not None:
+        omega = w_in + th_d[:, None] * n
+        alpha = alpha + th_dd[:, None] * n + cross(w_in, th_d[:, None] * n)
+    w_p_x_p = cross(w_p, p)
+    a_abs = a_p + cross(al_p, p) + cross(w_p, w_p_x_p)
     acc = np.einsum("tij,tj->ti", RT, a_abs)
     rot_g = parent.rotation @ R
     pos_g = parent.position + np.einsum("tij,tj->ti", parent.rotation, p)
     gravity = None if parent.gravity is None else np.einsum("tij,tj->ti", RT, parent.gravity)
     velocity = None if parent.velocity is None else np.einsum(
-        "tij,tj->ti", RT, parent.velocity + cross(w_p, p))
+        "tij,tj->ti", RT, parent.velocity + w_p_x_p)
     return FrameMotion(t, omega, alpha, acc, rot_g, pos_g, gravity, velocity)
 
 

@@ -64,6 +64,7 @@ class CoupledSystem:
         self.size = int(ends[-1]) + k
         self.blocks = [np.arange(self.x.start), np.arange(self.x.start, self.size)]
         self.scale = np.ones(self.size)
+        self._last = None        # the last state's _internal (key: t and the state's bytes)
         d0, v0 = self.initial()
         Ra = self.jacobians(0.0, d0, v0, np.zeros(self.size))[0]
         self.scale[self.x] = np.sqrt(np.maximum(np.abs(np.diag(Ra)[self.x]), 1e-300))
@@ -113,9 +114,36 @@ class CoupledSystem:
         return R, first, kin.row(0), parts
 
     def _internal(self, t, d, v, a) -> tuple:
-        """:meth:`_rows` of one state: (r, motions, kinematics, the panels' blocks)."""
+        """:meth:`_rows` of one state: (r, motions, kinematics, the panels' blocks); the last
+        state's kept (a Jacobian's base row is the next residual's)."""
+        key = (t, d.tobytes(), v.tobytes(), a.tobytes())
+        if self._last is not None and self._last[0] == key:
+            return self._last[1]
         R, motions, kin, parts = self._rows(t, d[None], v[None], a[None])
-        return R[0], motions, kin, parts
+        return self._keep(key, (R[0], motions, kin, parts))
+
+    def _keep(self, key: tuple, internal: tuple) -> tuple:
+        self._last = (key, internal)
+        return internal
+
+    def _with_shifts(self, t, d, v, a, which: tuple, relative: bool = True) -> tuple:
+        """:meth:`_rows` of the state and of it shifted in each carrier coordinate of d, v or
+        a (``which``: 0, 1, 2) by 1e-7 of it (at least 1e-7; by 1 unless ``relative``), in
+        one evaluation: (the state's :meth:`_internal`, the shifted rows' residuals, the
+        shifts)."""
+        x, k = self.x, self.x.stop - self.x.start
+        Z = [np.repeat(z[None], 1 + len(which) * k, axis=0) for z in (d, v, a)]
+        steps = []
+        for block, w in enumerate(which):
+            z = (d, v, a)[w]
+            for j in range(k):
+                step = 1e-7 * max(1.0, abs(z[x.start + j])) if relative else 1.0
+                Z[w][1 + block * k + j, x.start + j] += step
+                steps.append(step)
+        R, motions, kin, parts = self._rows(t, *Z)
+        internal = self._keep((t, d.tobytes(), v.tobytes(), a.tobytes()),
+                              (R[0], motions, kin, parts))
+        return internal, R[1:], steps
 
     def applied(self, t, d, v, partials: bool = True) -> tuple:
         try:
@@ -133,7 +161,7 @@ class CoupledSystem:
         q_ddot operators, its columns by differences (the accelerations enter linearly)."""
         n, x = self.size, self.x
         Ra = np.zeros((n, n))
-        r0, motions, kin, _ = self._internal(t, d, v, a)
+        (r0, motions, kin, _), shifted, _ = self._with_shifts(t, d, v, a, (2,), False)
         for name, sl in self.slices.items():
             omega, s = motions[name]
             Ra[sl, sl] = np.eye(sl.stop - sl.start)
@@ -141,18 +169,15 @@ class CoupledSystem:
             W = load_weights(self.carrier, self.scene, kin, panel)
             Ra[x, sl] = W @ loads.clamp_load_gradients(self.systems[name].red, panel, omega[0],
                                                        s[0], (d[sl], v[sl], a[sl]))[2]
-        k = x.stop - x.start
-        A = np.repeat(a[None], k, axis=0)
-        A[np.arange(k), x.start + np.arange(k)] += 1.0
-        shifted = self._rows(t, np.repeat(d[None], k, axis=0), np.repeat(v[None], k, axis=0),
-                             A)[0]
         Ra[:, x] = (shifted - r0).T
         return Ra
 
     def jacobians(self, t, d, v, a) -> tuple:
         n, x = self.size, self.x
         Ra, Rv, Rd = np.zeros((n, n)), np.zeros((n, n)), np.zeros((n, n))
-        r0, motions, kin, parts = self._internal(t, d, v, a)
+        # the carrier's columns by differences, the state and every shifted one in one
+        # evaluation
+        (r0, motions, kin, parts), shifted, steps = self._with_shifts(t, d, v, a, (0, 1, 2))
         for name, sl in self.slices.items():
             omega, s = motions[name]
             Ra[sl, sl] = np.eye(sl.stop - sl.start)
@@ -162,16 +187,7 @@ class CoupledSystem:
             gq, gqd, gqdd = loads.clamp_load_gradients(self.systems[name].red, panel, omega[0],
                                                        s[0], (d[sl], v[sl], a[sl]))
             Rd[x, sl], Rv[x, sl], Ra[x, sl] = W @ gq, W @ gqd, W @ gqdd
-        # the carrier's columns by differences, every shifted state in one evaluation
         k = x.stop - x.start
-        D, V, A = (np.repeat(z[None], 3 * k, axis=0) for z in (d, v, a))
-        steps = []
-        for which, (Z, z) in enumerate(((D, d), (V, v), (A, a))):
-            for j in range(k):
-                step = 1e-7 * max(1.0, abs(z[x.start + j]))
-                Z[which * k + j, x.start + j] += step
-                steps.append(step)
-        shifted = self._rows(t, D, V, A)[0]
         for which, J in enumerate((Rd, Rv, Ra)):
             for j in range(k):
                 i = which * k + j

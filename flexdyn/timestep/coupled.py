@@ -36,7 +36,7 @@ from flexdyn.timestep.reuse import refresh_due
 
 
 class ImplicitSystem(Protocol):
-    """R(t, d, v, a) = 0 of N coordinates, with its partial Jacobians."""
+    """R(t, d, v, a) = 0 of N coordinates, affine in a, with its partial Jacobians."""
 
     size: int
     scale: np.ndarray      # (N,) weights that make the coordinates comparable (Newton's norm)
@@ -78,27 +78,17 @@ REFRESH_AFTER = 8       # ... as does one predicting more iterations than this o
 
 
 def consistent_acceleration(system: ImplicitSystem, t: float, d: np.ndarray, v: np.ndarray,
-                            a: np.ndarray | None = None, Ra: np.ndarray | None = None) -> tuple:
-    """(a, R_a) with R(t, d, v, a) = 0: Newton on R_a (``system.mass_jacobian``; R is affine
-    in a), starting from ``a`` with ``Ra`` if given (refreshed by ``reuse.refresh_due``)."""
-    a = np.zeros(system.size) if a is None else a.copy()
-    previous, on_jacobian = None, 0
-    for _ in range(MAX_ITERATIONS):
-        if Ra is None:
-            Ra = system.mass_jacobian(t, d, v, a)
-            previous, on_jacobian = None, 0
-        da = np.linalg.solve(Ra, -system.residual(t, d, v, a))
-        a += da
-        on_jacobian += 1
-        if not np.isfinite(a).all():
-            raise StepFailure(t, "the accelerations are not finite")
-        size, tol = np.linalg.norm(da), NEWTON_RTOL * max(np.linalg.norm(a), 1e-300)
-        if size <= tol:
-            return a, Ra
-        if refresh_due(size, previous, tol, on_jacobian, REFRESH_RATIO, REFRESH_AFTER):
-            Ra = None
-        previous = size
-    raise StepFailure(t, "no consistent acceleration (Newton did not converge)")
+                            a: np.ndarray | None = None) -> np.ndarray:
+    """a with R(t, d, v, a) = 0. R is affine in a (the accelerations enter the panels'
+    equations, the motion and the loads linearly), so one solve on R_a at the state
+    (``system.mass_jacobian``, whose columns by differences are exact for an affine R)
+    from ``a`` (default 0) gives it to round-off."""
+    a = np.zeros(system.size) if a is None else a
+    Ra = system.mass_jacobian(t, d, v, a)
+    a = a - np.linalg.solve(Ra, system.residual(t, d, v, a))
+    if not np.isfinite(a).all():
+        raise StepFailure(t, "the accelerations are not finite")
+    return a
 
 
 class _Stalled(Exception):
@@ -213,7 +203,6 @@ class _Outputs:
         self.system, self.times, self.k = system, times, 0
         self.t, self.d, self.v, self.a, self.records = [], [], [], [], []
         self.a_step = []     # generalized-alpha's a (interpolated) at the rows
-        self.Ra = None       # the last output's R_a, reused while it contracts
 
     @property
     def done(self) -> bool:
@@ -221,7 +210,7 @@ class _Outputs:
 
     def add(self, t: float, d, v, a_step) -> None:
         """An output row from the step's (interpolated) d, v and a; its consistent a."""
-        a, self.Ra = consistent_acceleration(self.system, t, d, v, a_step, self.Ra)
+        a = consistent_acceleration(self.system, t, d, v, a_step)
         self.t.append(t), self.d.append(d), self.v.append(v), self.a.append(a)
         self.a_step.append(a if a_step is None else a_step)
         self.records.append(self.system.record(t, d, v, a))
