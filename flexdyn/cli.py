@@ -202,6 +202,14 @@ def _compare_and_check(command) -> None:
     p.add_argument("--n", type=_count, default=None, help="modes per panel")
     _model_options(p)
     p.add_argument("--dt", type=_positive("--dt"), default=None, help="the step you plan to use (s)")
+    p.add_argument("--run", type=Path, default=None, metavar="DIR",
+                   help="a dynamic frame moves as finished run DIR of this scene recorded "
+                   "it (default: from its initial state, steadily)")
+    p.add_argument("--omega-max", type=_positive("--omega-max"), default=None, metavar="W",
+                   help="also check every rate of a dynamic frame up to W rad/s (a hinge "
+                   "about its axis, a free body about any axis), before any run")
+    p.add_argument("--alpha-max", type=_positive("--alpha-max"), default=None, metavar="A",
+                   help="with --omega-max: and every angular acceleration up to A rad/s^2")
     p.add_argument("--no-cache", action="store_true")
     _solver_argument(p)
     p.add_argument("--json", action="store_true")
@@ -294,9 +302,14 @@ def cmd_init(args) -> int:
 
 def cmd_check(args, scene) -> int:
     from flexdyn.reports.check import check_scene, format_report
+    from flexdyn.reports.check_motion import Bound
 
+    bound = None
+    if args.omega_max is not None or args.alpha_max is not None:
+        bound = Bound(args.omega_max or 0.0, args.alpha_max or 0.0)
     report = check_scene(scene, n=args.n, use_cache=not args.no_cache, dt=args.dt or scene.dt,
-                         model_options=model_options(args), solver=args.solver)
+                         model_options=model_options(args), solver=args.solver,
+                         run_dir=args.run, bound=bound)
     say(json.dumps(report, indent=2) if args.json else format_report(report))
     return 0
 

@@ -7,7 +7,9 @@ shape (aspect ratio and smallest scaled Jacobian: a box's from its dimensions, a
 from its mesh), and the residual norms of the modal and static solves; with warnings for
 anything that will spoil a result. The mesh's discretization error is estimated from one
 refinement (a box's nx and ny doubled, a drawing's mesh.size halved): the change of the
-lowest frequencies.
+lowest frequencies. A dynamic frame's motion is its initial state's, a run's
+(``--run DIR``), and/or every state of a bound on its rates (``--omega-max``,
+``--alpha-max``): :mod:`flexdyn.reports.check_motion`.
 """
 
 from __future__ import annotations
@@ -23,6 +25,9 @@ from flexdyn.kinematics.motion import MotionScalars, active_scalars, panel_motio
 from flexdyn.models.modal_operators import reduced_operators
 from flexdyn.models.modal_system import ReducedSystem, definiteness
 from flexdyn.input.scene import Scene
+from flexdyn.errors import InputError
+from flexdyn.reports.check_motion import Bound, BoundSamples, carrier_of, lowest, \
+    run_motion, spin_axes
 
 
 def critical_spin(red, axis: np.ndarray) -> float | None:
@@ -40,19 +45,17 @@ def critical_spin(red, axis: np.ndarray) -> float | None:
 
 def check_scene(scene: Scene, n: int | None = None, use_cache: bool = True,
                 dt: float | None = None, model_options: dict | None = None,
-                solver: str = "auto") -> dict:
+                solver: str = "auto", run_dir=None, bound: Bound | None = None) -> dict:
     """Per panel: the stiffness's definiteness with and without K_G over the run, the step
     that resolves the modes, mesh and solver quality, and the nl model's basis
-    (:func:`nl_view`); the warnings they give."""
-    t_end = scene.t_end
-    report = {"scene": scene.name, "t_end": t_end, "panels": {}, "warnings": []}
-    report["warnings"] += [f"frames.{f}: its motion follows from dynamics (a "
-                           f"{'free body' if scene.frames[f].is_free else 'torque-driven hinge'}"
-                           "), so it is known only after a run; the stiffness is checked at "
-                           "its initial state, moving steadily, and the K_G load cases cover "
-                           "every motion its freedom allows" for f in scene.dynamic_frames]
-    cases_of = {p.name: active_scalars(scene, p, t_end) for p in scene.panels.values()}
-    scene = initial_scene(scene, t_end)
+    (:func:`nl_view`); the warnings they give. A dynamic frame moves as run ``run_dir``
+    recorded it, else from its initial state; ``bound``: also at every state it allows."""
+    report = {"scene": scene.name, "t_end": scene.t_end, "panels": {}, "warnings": [],
+              "motion": {}}
+    cases_of = {p.name: active_scalars(scene, p, scene.t_end) for p in scene.panels.values()}
+    dynamic = scene
+    scene, t_end = _dynamic_motion(scene, run_dir, bound, report)
+    report["t_end"] = t_end
     for panel in scene.panels.values():
         cases = cases_of[panel.name]
         red = reduced_operators(panel, n or panel.n_modes, cases, use_cache=use_cache,
@@ -64,9 +67,79 @@ def check_scene(scene: Scene, n: int | None = None, use_cache: bool = True,
                                                   entry["time_of_peak_spin"], use_cache, solver)
         entry["nl"] = nl_view(panel, red.n, cases, model_options or {})
         entry["warnings"] = _panel_warnings(panel, red, entry, with_kg, without, dt)
+        if bound is not None and carrier_of(dynamic, panel.name):
+            entry["bound"] = bound_entry(dynamic, panel, red, bound, t_end)
+            entry["warnings"] += _bound_warnings(panel, entry["bound"])
         report["panels"][panel.name] = entry
         report["warnings"] += entry["warnings"]
     return report
+
+
+def _dynamic_motion(scene: Scene, run_dir, bound: Bound | None, report: dict):
+    """The scene with its dynamic frames prescribed (as run ``run_dir`` recorded them, else
+    moving steadily from their initial state) and the time it is checked over; what the
+    report says of it."""
+    kinds = {f: "free body" if scene.frames[f].is_free else "torque-driven hinge"
+             for f in scene.dynamic_frames}
+    if bound is not None and not kinds:
+        raise InputError("--omega-max", "the scene has no dynamic frame: its motion is "
+                         "prescribed and checked as given (drop --omega-max, --alpha-max)")
+    if run_dir is not None:
+        run = run_motion(scene, run_dir)
+        report["motion"] = {f: dict(run.info, kind=k, source="run") for f, k in kinds.items()}
+        report["warnings"] += run.warnings
+        return run.scene, run.t_end
+    report["motion"] = {f: {"kind": k, "source": "initial state"} for f, k in kinds.items()}
+    if bound is None:
+        report["warnings"] += [
+            f"frames.{f}: its motion follows from dynamics (a {k}), so it is known only "
+            "after a run; the stiffness is checked at its initial state, moving steadily "
+            "(give --run DIR for a run's motion, or --omega-max W for a bound on its rates), "
+            "and the K_G load cases cover every motion its freedom allows"
+            for f, k in kinds.items()]
+    return initial_scene(scene, scene.t_end), scene.t_end
+
+
+def bound_entry(scene: Scene, panel, red, bound: Bound, t_end: float) -> dict:
+    """The lowest eigenvalue of the effective stiffness with and without K_G over every
+    state the bound allows the panel's dynamic frame (``check_motion.BoundSamples``), and
+    the lowest spin of the frame alone at which the model without K_G loses definiteness
+    (about a hinge's axis; the worst of a free body's sampled directions)."""
+    frame = carrier_of(scene, panel.name)
+    samples = BoundSamples(scene, frame, panel, red, bound, t_end)
+    spins = [(critical_spin(red, a), a) for a in spin_axes(samples)]
+    spins = [c for c in spins if c[0] is not None]
+    crit = min(spins, key=lambda c: c[0]) if spins else (None, None)
+    floor = -1e-9 * max(red.eigenvalues[0], 1e-300)     # as modal_system.definiteness
+    kg, linear = lowest(samples, True), lowest(samples, False)
+    return {"frame": frame, "omega_max": bound.omega_max, "alpha_max": bound.alpha_max,
+            "bound": bound.text(), "kind": "free body" if samples.free else "hinge",
+            "states": len(samples.values), "times": len(samples.times),
+            "kg": dict(kg, definite=bool(kg["min_eigenvalue"] >= floor)),
+            "linear": dict(linear, definite=bool(linear["min_eigenvalue"] >= floor)),
+            "critical_spin_linear_rad_s": crit[0],
+            "critical_axis_panel": None if crit[1] is None else
+            (crit[1] / np.linalg.norm(crit[1])).tolist()}
+
+
+def _bound_warnings(panel, b: dict) -> list:
+    """What :func:`bound_entry` warns about: a stiffness indefinite at a state of the bound."""
+    out, where = [], f"with frame {b['frame']} within {b['bound']}"
+    if not b["kg"]["definite"]:
+        out.append(f"panel {panel.name}: {where}, the effective stiffness with K_G is "
+                   f"indefinite at {b['kg']['state_text']} (lowest eigenvalue "
+                   f"{b['kg']['min_eigenvalue']:.4g} (rad/s)^2, mode {b['kg']['mode'] + 1}): "
+                   "the motion-induced loads overcome its stiffness (loaded past buckling, or "
+                   "spun faster than a frequency that K_G does not raise)")
+    if not b["linear"]["definite"]:
+        crit = b["critical_spin_linear_rad_s"]
+        about = "its axis" if b["kind"] == "hinge" else "the worst axis"
+        out.append(f"panel {panel.name}: {where}, the effective stiffness without K_G is "
+                   f"indefinite at {b['linear']['state_text']} (lowest eigenvalue "
+                   f"{b['linear']['min_eigenvalue']:.4g} (rad/s)^2)"
+                   + (f", above a spin of {crit:.4g} rad/s about {about}" if crit else "")
+                   + ": no geometric stiffness is included (use --model kg)")
+    return out
 
 
 MESH_ERROR_MODES = 3      # the frequencies whose change under refinement estimates the error
@@ -139,6 +212,8 @@ def _panel_entry(scene, panel, red, cases, with_kg, without, t_end: float) -> di
         "min_eigenvalue_kg": with_kg.min_eigenvalue, "time_of_min_kg": with_kg.time_of_min,
         "min_eigenvalue_linear": without.min_eigenvalue,
         "time_of_min_linear": without.time_of_min,
+        "first_negative_kg": with_kg.first_negative,
+        "first_negative_linear": without.first_negative,
         "max_spin_rad_s": spin_max,
         "time_of_peak_spin": float(t[i]) if spin_max > 0 else None,
         "spin_axis": axis.tolist() if axis is not None else None,
@@ -233,8 +308,29 @@ def _error_text(e: dict) -> str:
     return f"{100 * err['estimate']:.2g} % (against {err['refined_text']})"
 
 
+def _motion_line(frame: str, m: dict) -> str:
+    if m["source"] == "run":
+        return (f"frame {frame} ({m['kind']}): the motion run {m['run']} recorded (model "
+                f"{m['model']}, 0..{m['t_recorded']:.4g} s, {m['rows']} rows)")
+    return f"frame {frame} ({m['kind']}): its initial state, moving steadily"
+
+
+def _bound_lines(b: dict) -> list:
+    crit = b["critical_spin_linear_rad_s"]
+    about = "its axis" if b["kind"] == "hinge" else "the worst axis"
+    return [f"  bound {b['bound']} of frame {b['frame']} ({b['states']} states x "
+            f"{b['times']} times):",
+            f"    lowest eigenvalue with K_G {b['kg']['min_eigenvalue']:.4g} (rad/s)^2 at "
+            f"{b['kg']['state_text']}",
+            f"    lowest eigenvalue without  {b['linear']['min_eigenvalue']:.4g} (rad/s)^2 at "
+            f"{b['linear']['state_text']}",
+            "    without K_G definiteness is lost above "
+            + (f"{crit:.4g} rad/s about {about}" if crit else "no spin rate of the frame")]
+
+
 def format_report(report: dict) -> str:
     lines = [f"check {report['scene']} over 0..{report['t_end']:.4g} s"]
+    lines += [_motion_line(f, m) for f, m in report.get("motion", {}).items()]
     for name, e in report["panels"].items():
         crit = e["critical_spin_linear_rad_s"]
         lines += [
@@ -254,7 +350,7 @@ def format_report(report: dict) -> str:
             f"  residuals: modal {e['modal_residual_max']:.2g}, static "
             + (", ".join(f"{k} {v:.2g}" for k, v in e["static_residuals"].items()) or "-"),
             "  nl basis                               " + _nl_line(e["nl"]),
-        ]
+        ] + (_bound_lines(e["bound"]) if "bound" in e else [])
     for w in report["warnings"]:
         lines.append(f"warning: {w}")
     if not report["warnings"]:
