@@ -445,10 +445,38 @@ def add_low_rank(A, vectors: list, C: np.ndarray, scale: float = 1.0) -> None:
     if not len(cols):
         return
     block = np.ascontiguousarray(scale * (Bm[:, local].T @ C @ Bc))                  # (owned support, support)
-    A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
+    _make_room(A, local, cols)
     if len(local):
         A.setValues((local + start).astype(PETSc.IntType), cols, block, addv=PETSc.InsertMode.ADD)
     A.assemble()
+
+
+def _make_room(A, local: np.ndarray, cols: np.ndarray) -> None:
+    """Preallocate the assembled AIJ matrix A anew for its pattern and the block of its
+    owned rows ``local`` (from its first row) by global ``cols``, keeping its values, unless
+    the block is in the pattern already (collective). PETSc would otherwise reallocate A
+    at each row of the block it inserts: minutes for a region of a thousand dofs."""
+    indptr, indices, values = A.getValuesCSR()
+    rows = np.split(indices, indptr[1:-1])
+    missing = any(not np.isin(cols, rows[i], assume_unique=True).all() for i in local)
+    if not A.getComm().tompi4py().allreduce(missing, op=_mpi_lor()):
+        return
+    vals = np.split(values, indptr[1:-1])
+    for i in local:
+        merged = np.union1d(rows[i], cols)
+        v = np.zeros(len(merged), dtype=values.dtype)
+        v[np.searchsorted(merged, rows[i])] = vals[i]
+        rows[i], vals[i] = merged, v
+    counts = np.array([len(r) for r in rows], dtype=indptr.dtype)
+    A.setPreallocationCSR((np.concatenate([[0], np.cumsum(counts)]).astype(indptr.dtype),
+                           np.concatenate(rows).astype(indices.dtype),
+                           np.concatenate(vals)))
+
+
+def _mpi_lor():
+    from mpi4py import MPI
+
+    return MPI.LOR
 
 
 # --- the full model ---------------------------------------------------------------------------
