@@ -209,7 +209,8 @@ def _compare_and_check(command) -> None:
                    help="also check every rate of a dynamic frame up to W rad/s (a hinge "
                    "about its axis, a free body about any axis), before any run")
     p.add_argument("--alpha-max", type=_positive("--alpha-max"), default=None, metavar="A",
-                   help="with --omega-max: and every angular acceleration up to A rad/s^2")
+                   help="also every angular acceleration of a dynamic frame up to A rad/s^2 "
+                   "(with --omega-max: at each of its rates)")
     p.add_argument("--no-cache", action="store_true")
     _solver_argument(p)
     p.add_argument("--json", action="store_true")

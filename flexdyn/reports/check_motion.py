@@ -65,7 +65,8 @@ def _same_scene(scene: Scene, summary: dict, where: str) -> None:
 
     path = summary.get("scene_path")
     if path is None or Path(path).resolve() != Path(scene.path).resolve():
-        raise InputError(f"{where}: scene_path", f"a run of {path}, not of {scene.path}")
+        raise InputError(f"{where}: scene_path", f"a run of {path}, not of "
+                         f"{Path(scene.path).resolve()}")
     model = summary.get("model")
     if model not in models.names():
         raise InputError(f"{where}: model", f"{model!r} is none of the models "
@@ -193,6 +194,7 @@ class BoundSamples:
             if _constant(s.reshape(ANGLES, -1, s.shape[1]).transpose(0, 2, 1).reshape(
                     ANGLES, -1)):
                 self.values = self.values[:len(self.values) // ANGLES]
+        self.values = np.unique(self.values, axis=0)     # a zero bound repeats its states
 
     def state(self, v: np.ndarray) -> dict:
         """``frame_motion``'s states of the frame at the sample values v (rows)."""
