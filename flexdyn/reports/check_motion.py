@@ -189,11 +189,11 @@ class BoundSamples:
         self.times = np.linspace(0.0, t_end, TIMES)
         if _constant(self.scalars(np.repeat(self.values[-1:], TIMES, 0), self.times)[1]):
             self.times = self.times[:1]
+        self.angles = not self.free      # the angle matters (the blocks of ANGLES differ)
         if not self.free:
             s = self.scalars(self.values, np.zeros(len(self.values)))[1]
-            if _constant(s.reshape(ANGLES, -1, s.shape[1]).transpose(0, 2, 1).reshape(
-                    ANGLES, -1)):
-                self.values = self.values[:len(self.values) // ANGLES]
+            if _constant(s.reshape(ANGLES, -1)):
+                self.values, self.angles = self.values[:len(self.values) // ANGLES], False
         self.values = np.unique(self.values, axis=0)     # a zero bound repeats its states
 
     def state(self, v: np.ndarray) -> dict:
@@ -230,9 +230,10 @@ class BoundSamples:
     def text(self, row: int) -> str:
         v = self.values[row]
         if self.free:
-            return (f"omega = [{', '.join(f'{x:.3g}' for x in v[:3])}] rad/s, alpha = "
-                    f"[{', '.join(f'{x:.3g}' for x in v[3:])}] rad/s^2")
-        return f"theta_dot = {v[1]:.4g} rad/s, theta_ddot = {v[2]:.4g} rad/s^2"
+            return (f"omega = [{', '.join(f'{x + 0.0:.3g}' for x in v[:3])}] rad/s, alpha = "
+                    f"[{', '.join(f'{x + 0.0:.3g}' for x in v[3:])}] rad/s^2")
+        angle = f"theta = {v[0]:.4g} rad, " if self.angles else ""
+        return f"{angle}theta_dot = {v[1]:.4g} rad/s, theta_ddot = {v[2]:.4g} rad/s^2"
 
 
 def _constant(s: np.ndarray) -> bool:
@@ -272,7 +273,8 @@ def lowest(samples: BoundSamples, with_kg: bool) -> dict:
         lam, vec = np.linalg.eigh(0.5 * (K + np.swapaxes(K, 1, 2)))
         i = int(np.argmin(lam[:, 0]))
         if lam[i, 0] < best[0]:
-            best = (float(lam[i, 0]), int(r[i]), float(t[i]), int(np.argmax(np.abs(vec[i, :, 0]))))
+            mode = int(np.argmax(np.abs(vec[i, :, 0])))
+            best = (float(lam[i, 0]), int(r[i]), float(t[i]), mode)
     return {"min_eigenvalue": best[0], "state": samples.describe(best[1], best[2]),
             "state_text": samples.text(best[1]), "mode": best[3]}
 
@@ -285,7 +287,8 @@ def spin_axes(samples: BoundSamples) -> np.ndarray:
         dirs = _axes(DIRECTIONS, True)
         values = np.hstack([np.vstack([np.zeros((1, 3)), dirs]), np.zeros((len(dirs) + 1, 3))])
     else:
-        values = np.array([[samples.f.hinge.theta0, 0.0, 0.0], [samples.f.hinge.theta0, 1.0, 0.0]])
+        theta0 = samples.f.hinge.theta0
+        values = np.array([[theta0, 0.0, 0.0], [theta0, 1.0, 0.0]])
     omega = samples.scalars(values, np.zeros(len(values)))[0]
     return omega[1:] - omega[0]
 
