@@ -140,6 +140,19 @@ class FreeState:
     velocity_rate: np.ndarray
 
 
+def rows_of(x, shape: tuple) -> np.ndarray:
+    """np.broadcast_to(x, shape), a read-only view, without its overhead where x has the
+    shape already or is one row of it (the motion of one time: the coupled steps)."""
+    x = np.asarray(x)
+    if x.shape != shape:
+        if len(shape) < 2 or shape[0] != 1 or x.shape != shape[1:]:
+            return np.broadcast_to(x, shape)
+        x = x[None]
+    view = x.view()
+    view.flags.writeable = False
+    return view
+
+
 def rotation_about(axis: np.ndarray, theta: np.ndarray) -> np.ndarray:
     """Rodrigues: rotation matrices (nt, 3, 3) by angles theta about the unit axis."""
     N, NN = _axis_matrices(tuple(np.asarray(axis, dtype=float).tolist()))
@@ -231,7 +244,7 @@ def _root_motion(frame: Frame, t: np.ndarray, gravity: np.ndarray,
     free body (``angles``: its :class:`FreeState`).
     ``gravity`` (ground coordinates) enters as the origin acceleration -g."""
     nt = len(t)
-    g = np.broadcast_to(np.asarray(gravity, dtype=float), (nt, 3))
+    g = rows_of(np.asarray(gravity, dtype=float), (nt, 3))
     if isinstance(angles, FreeState):
         return _free_motion(t, angles, g)
     if frame.recorded is not None:                 # a free body replayed as it was run
@@ -244,7 +257,7 @@ def _root_motion(frame: Frame, t: np.ndarray, gravity: np.ndarray,
         return FrameMotion(t, omega, alpha, acc + cross(omega, vel) - g_b, rotation,
                            position, g_b, vel)
     zeros = np.zeros((nt, 3))
-    ground = FrameMotion(t, zeros, zeros, -g, np.broadcast_to(np.eye(3), (nt, 3, 3)), zeros,
+    ground = FrameMotion(t, zeros, zeros, -g, rows_of(_EYE, (nt, 3, 3)), zeros,
                          g, zeros)
     return child_motion(ground, frame.origin, frame.rotation, frame.hinge, t, angles)
 
@@ -252,9 +265,9 @@ def _root_motion(frame: Frame, t: np.ndarray, gravity: np.ndarray,
 def _free_motion(t: np.ndarray, st: FreeState, g: np.ndarray) -> FrameMotion:
     """A free body's FrameMotion from its state: a_O = dV/dt + omega x V - g_B."""
     shape = (len(t), 3)
-    omega, alpha, vel, vel_rate, position = (np.broadcast_to(x, shape) for x in (
+    omega, alpha, vel, vel_rate, position = (rows_of(x, shape) for x in (
         st.omega, st.alpha, st.velocity, st.velocity_rate, st.position))
-    R = np.broadcast_to(st.rotation, (len(t), 3, 3))
+    R = rows_of(st.rotation, (len(t), 3, 3))
     g_b = np.einsum("tji,tj->ti", R, g)
     return FrameMotion(t, omega, alpha, vel_rate + cross(omega, vel) - g_b, R, position, g_b,
                        vel)
@@ -265,7 +278,7 @@ def relative_rotation(rotation0: np.ndarray, hinge, t: np.ndarray,
     """R = C0 Rot(n, theta(t)), child-to-parent (nt, 3, 3); C0 alone without a hinge
     (``angles``: theta, theta_dot, theta_ddot of a hinge whose motion is not prescribed)."""
     if hinge is None:
-        return np.broadcast_to(rotation0, (len(t), 3, 3))
+        return rows_of(rotation0, (len(t), 3, 3))
     theta = hinge_angle(hinge, t)[0] if angles is None else angles[0]
     return rotation0 @ rotation_about(hinge.axis, np.broadcast_to(theta, np.shape(t)))
 
@@ -279,17 +292,18 @@ def child_motion(parent: FrameMotion, offset: np.ndarray, rotation0: np.ndarray,
         R = relative_rotation(rotation0, None, t)
     else:
         theta, th_d, th_dd = (hinge_angle(hinge, t) if angles is None else
-                              (np.broadcast_to(x, (nt,)) for x in angles))
+                              (rows_of(x, (nt,)) for x in angles))
         n = hinge.axis
         R = rotation0 @ rotation_about(n, theta)
     RT = np.swapaxes(R, 1, 2)
     w_p, al_p, a_p = parent.omega, parent.alpha, parent.acc_origin
-    p = np.broadcast_to(offset, (nt, 3))
+    p = rows_of(offset, (nt, 3))
     w_in = np.einsum("tij,tj->ti", RT, w_p)
     omega, alpha = w_in, np.einsum("tij,tj->ti", RT, al_p)   # a fixed child's
     if hinge is not None:
-        omega = w_in + th_d[:, None] * n
-        alpha = alpha + th_dd[:, None] * n + cross(w_in, th_d[:, None] * n)
+        spin = th_d[:, None] * n
+        omega = w_in + spin
+        alpha = alpha + th_dd[:, None] * n + cross(w_in, spin)
     w_p_x_p = cross(w_p, p)
     a_abs = a_p + cross(al_p, p) + cross(w_p, w_p_x_p)
     acc = np.einsum("tij,tj->ti", RT, a_abs)
