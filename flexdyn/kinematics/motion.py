@@ -57,7 +57,7 @@ class MotionScalars:
     def products(cls, omega: np.ndarray) -> np.ndarray:
         """w_k w_l (nt, 6) in ``PAIRS`` order from omega (nt, 3)."""
         w = np.atleast_2d(omega)
-        return w[:, _PAIR_K] * w[:, _PAIR_L]
+        return w.take(_PAIR_K, 1) * w.take(_PAIR_L, 1)
 
     @classmethod
     def of(cls, acc_origin: np.ndarray, alpha: np.ndarray, omega: np.ndarray) -> np.ndarray:
@@ -119,7 +119,7 @@ def cross(a, b) -> np.ndarray:
     arrays, without np.cross's general-axis overhead, which dominates the motion of one time
     (the coupled models' Newton steps)."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    return a[..., _NEXT] * b[..., _AFTER] - a[..., _AFTER] * b[..., _NEXT]
+    return a.take(_NEXT, -1) * b.take(_AFTER, -1) - a.take(_AFTER, -1) * b.take(_NEXT, -1)
 
 
 _NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])   # i + 1, i + 2 (mod 3)
