@@ -84,6 +84,28 @@ def test_stiff_beam_on_a_hub_turns_like_a_rigid_body(model, tmp_path):
     np.testing.assert_allclose(torque, tau, rtol=1e-6)
 
 
+def test_nl_error_controlled_steps_balance_the_torque(tmp_path):
+    """nl on error-controlled steps (``rtol``) under a torque-driven hinge, the first 0.5 s
+    of tests/test_slew.py's sin^2 slew of the spin-up beam: H3 (from the momenta) follows
+    the torque's impulse A int sin^2(w t) dt = A (t/2 - sin(2 w t) / (4 w)) to a few
+    times rtol (4.6e-4, 4.5e-5 of its peak at rtol = 1e-4, 1e-5), and summary.json gives
+    the tolerance the steps were taken at (the coupled steps' statistics carry it; the
+    summary failed without)."""
+    import test_slew
+
+    path, I_total, a = test_slew.slew_scene(tmp_path)
+    w = 2 * np.pi / test_slew.T_SLEW
+    errors = []
+    for rtol in (1e-4, 1e-5):
+        columns, data, summary = run(path, "nl", tmp_path / f"nl{rtol}", rtol=rtol,
+                                     t_end=0.5, model_options={"modal_derivatives": 2})
+        assert summary["rtol"] == rtol and summary["integration"]["beam"]["steps"] > 10
+        t, H3 = data[:, 0], col(columns, data, "system.H3")
+        impulse = a * I_total * (t / 2 - np.sin(2 * w * t) / (4 * w))
+        errors.append(float(np.abs(H3 - impulse).max() / np.abs(impulse).max()))
+    assert errors[0] < 1e-3 and errors[1] < 0.2 * errors[0], errors
+
+
 # --- coupled frequencies of a cantilever on a free hub ---------------------------------------
 
 HUB_BEAM = """

@@ -247,7 +247,8 @@ def integrate_coupled(system: ImplicitSystem, t_end: float, dt: float, d0, v0, *
     out = _Outputs(system, np.unique(np.append(np.arange(0, n_steps + 1, output_every),
                                                n_steps)) * h_grid)
     d, v = np.asarray(d0, float).copy(), np.asarray(v0, float).copy()
-    stats = {"steps": 0, "rejected_steps": 0, "smallest_step": math.inf, "largest_step": 0.0}
+    stats = {"steps": 0, "rejected_steps": 0, "smallest_step": math.inf, "largest_step": 0.0,
+             "tolerance": rtol}
     peaks = [0.0] * len(system.blocks)
     atol = atol or [0.0] * len(system.blocks)
     t, h, r_prev, failure = 0.0, h_grid, 1.0, None
