@@ -105,20 +105,29 @@ class Stepper:
     iterations: int = 0
     factorizations: int = 0
     retries: int = 0        # steps redone with the Jacobian refreshed at every iterate
-    _J: np.ndarray | None = field(default=None, repr=False)
+    _parts: tuple | None = field(default=None, repr=False)   # (R_a, R_v, R_d) in use
+    _J: np.ndarray | None = field(default=None, repr=False)  # their combination for _h
     _h: float | None = field(default=None, repr=False)
 
     def step(self, t: float, h: float, d, v, a) -> tuple:
         """(d1, v1, a1) after the step t -> t + h: modified Newton on the Jacobian kept from
-        earlier iterations (``reuse.refresh_due`` refreshes it); when the iteration stops
-        contracting or does not converge on a Jacobian of another iterate, the step again
-        from its predictor with the Jacobian refreshed at every iterate, before a failure."""
+        earlier iterations (``reuse.refresh_due`` refreshes it; a new h combines its kept
+        partials anew); when the iteration stops contracting or does not converge on a
+        Jacobian of another iterate, the step again from its predictor with the Jacobian
+        refreshed at every iterate, before a failure."""
         try:
             return self._newton(t, h, d, v, a, every=False)
         except _Stalled:
             self.retries += 1
-            self._J = None
+            self._parts = None
             return self._newton(t, h, d, v, a, every=True)
+
+    def _matrix(self, h: float) -> np.ndarray:
+        """(1 - alpha_m) R_a + (1 - alpha_f) (gamma h R_v + beta h^2 R_d) of the kept parts."""
+        c, (Ra, Rv, Rd) = self.coef, self._parts
+        self._h = h
+        return ((1 - c.alpha_m) * Ra
+                + (1 - c.alpha_f) * (c.gamma * h * Rv + c.beta * h * h * Rd))
 
     def _newton(self, t: float, h: float, d, v, a, every: bool) -> tuple:
         """One Newton from the predictor: the Jacobian refreshed at every iterate (``every``)
@@ -134,13 +143,14 @@ class Stepper:
             d1, v1 = dp + h * h * beta * a1, vp + h * gamma * a1
             args = (tm, (1 - af) * d1 + af * d, (1 - af) * v1 + af * v, (1 - am) * a1 + am * a)
             try:
-                if self._J is None or self._h != h or every:
-                    Ra, Rv, Rd = sys.jacobians(*args)
-                    self._J = (1 - am) * Ra + (1 - af) * (gamma * h * Rv + beta * h * h * Rd)
-                    self._h = h
+                fresh = self._parts is None or every
+                if fresh:
+                    self._parts = sys.jacobians(*args)
                     self.factorizations += 1
                     previous, on_jacobian = None, 0
-                reused = reused or on_jacobian > 0
+                if fresh or self._h != h:
+                    self._J = self._matrix(h)
+                reused = reused or not fresh
                 r = sys.residual(*args)
             except StepFailure:
                 if reused and not every:
@@ -161,7 +171,7 @@ class Stepper:
             if not every and previous is not None and size > previous:
                 raise _Stalled               # it stopped contracting on a reused Jacobian
             if refresh_due(size, previous, tol, on_jacobian, REFRESH_RATIO, REFRESH_AFTER):
-                self._J = None
+                self._parts = None
             previous = size
         if reused and not every:
             raise _Stalled
