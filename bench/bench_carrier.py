@@ -34,42 +34,46 @@ Exudyn installed here in a throwaway venv (``/usr/bin/python3 -m venv /tmp/exu &
 /tmp/exu/bin/pip install exudyn scipy``: the exudyn 1.13.6 wheel for CPython 3.11; its FEM
 module needs scipy); ``--exudyn /tmp/exu/bin/python`` then adds it.
 
-What it printed (library at 12bab0a, the demo's mesh 20 x 1 x 1 order 2 solid, 8 modes,
+What it printed (library at 488bfa1, the demo's mesh 20 x 1 x 1 order 2 solid, 8 modes,
 dt = 5 ms, 0..30 s, I_hub = 200 kg m^2, K = 600 N m/rad, D = 1200 N m s/rad; 2 cores
-shared with other jobs, load 1.0-1.8; 400 s in all with --exudyn):
+shared with other jobs, load 1.3-2.1; 361 s in all with --exudyn):
 
   Omega = 2 rad/s, T = 15 s
     model   tip u2   th-th_r  w-w_full   tip err  H drift  E drift online  speed t_end
     rigid   0.0000 0.000e+00 4.669e-04  100.000% 1.96e-10 3.92e-10   0.03      -  30.0
-    linear  0.2288 9.586e-04 2.377e-04   16.036% 3.23e-06 1.80e-04  17.85   3.7x  30.0
-    kg      0.2079 9.046e-04 8.077e-06    0.012% 3.23e-06 1.85e-04  19.13   3.4x  30.0
-    nl      0.2079 8.667e-04 3.945e-05    0.008% 3.44e-06 1.31e-04  27.01   2.4x  30.0
-    full    0.2079 8.996e-04         -         - 3.23e-06 2.09e-06  65.58      -  30.0
-    exudyn  0.2288 9.845e-04 2.169e-04   16.039%        -        -   1.10  59.8x  30.0
+    linear  0.2288 9.586e-04 2.377e-04   16.036% 3.23e-06 1.80e-04   6.69  13.6x  30.0
+    kg      0.2079 9.046e-04 8.077e-06    0.012% 3.23e-06 1.85e-04   7.00  13.0x  30.0
+    nl      0.2079 8.996e-04 2.752e-07    0.000% 3.23e-06 2.09e-06  12.24   7.4x  30.0
+    full    0.2079 8.996e-04         -         - 3.23e-06 2.09e-06  91.17      -  30.0
+    exudyn  0.2288 9.845e-04 2.169e-04   16.039%        -        -   1.17  77.7x  30.0
   Omega = 4 rad/s, T = 15 s
-    rigid   0.0000 0.000e+00 9.338e-04  100.000% 1.50e-09 3.00e-09   0.03      -  30.0
-    linear 18.6441 6.492e-01 1.278e+01  781.532% 1.63e-03 1.01e+00   9.24   7.3x  12.8
-    kg      0.4009 1.804e-03 5.668e-05    0.042% 3.23e-06 6.44e-04  17.76   3.8x  30.0
-    nl      0.4006 1.588e-03 2.804e-04    0.027% 2.48e-05 4.60e-04  36.31   1.9x  30.0
-    full    0.4007 1.766e-03         -         - 3.23e-06 2.09e-06  67.28      -  30.0
-    exudyn  9.9970 4.780e-01 2.023e-01 1283.942%        -        -   1.18  56.8x  15.2
+    rigid   0.0000 0.000e+00 9.338e-04  100.000% 1.50e-09 3.00e-09   0.04      -  30.0
+    linear 18.6441 6.492e-01 1.278e+01  781.532% 1.63e-03 1.01e+00   4.73  18.6x  12.8
+    kg      0.4009 1.804e-03 5.668e-05    0.042% 3.23e-06 6.44e-04   9.67   9.1x  30.0
+    nl      0.4007 1.766e-03 4.512e-07    0.000% 3.23e-06 2.09e-06  22.88   3.8x  30.0
+    full    0.4007 1.766e-03         -         - 3.23e-06 2.09e-06  87.95      -  30.0
+    exudyn  9.9970 4.780e-01 2.023e-01 1283.942%        -        -   1.17  75.3x  15.2
   Omega = 6 rad/s, T = 15 s
     rigid   0.0000 0.000e+00 1.401e-03  100.000% 1.22e-10 2.43e-10   0.03      -  30.0
-    linear 19.2507 7.509e-01 1.935e+01  503.231% 5.38e-03 1.01e+00   6.53  11.1x   8.9
-    kg      0.5723 2.699e-03 1.613e-04    0.082% 3.23e-06 1.19e-03  16.26   4.5x  30.0
-    nl      0.5714 2.355e-03 8.048e-04    0.051% 5.44e-05 8.86e-04  30.76   2.4x  30.0
-    full    0.5716 2.588e-03         -         - 3.23e-06 2.09e-06  72.38      -  30.0
-    exudyn  9.9793 3.337e-01 7.517e-01  551.845%        -        -   1.12  64.4x   9.5
+    linear 19.2507 7.509e-01 1.935e+01  503.231% 5.38e-03 1.01e+00   2.54  26.5x   8.9
+    kg      0.5723 2.699e-03 1.613e-04    0.082% 3.23e-06 1.19e-03   6.30  10.7x  30.0
+    nl      0.5716 2.588e-03 7.915e-07    0.000% 3.23e-06 2.09e-06  13.01   5.2x  30.0
+    full    0.5716 2.588e-03         -         - 3.23e-06 2.09e-06  67.24      -  30.0
+    exudyn  9.9793 3.337e-01 7.517e-01  551.845%        -        -   1.14  59.0x   9.5
 
 (tip u2 m, th-th_r rad, w-w_full rad/s, online s.) What it shows:
 
 - Rigid wings follow theta_ref to 2e-9 rad. With this drive the flexible beam moves the
   hub by at most 2.6e-3 rad from them and its rate by 1.4e-3 rad/s (0.023 % of Omega).
+- ``nl`` is ``full`` on this beam: hub rate within 2.8e-7 / 4.5e-7 / 7.9e-7 rad/s, tip
+  1.4e-6 / 2.6e-6 / 4.1e-6 relative L2 (the column's 0.000 %), and the same H and E drifts
+  as ``full``. Its clamp moment holds the terms of second order in q (the mode-pair
+  inertia, ``kinematics.pair_inertia``); with them first order in q (library at 12bab0a)
+  its hub rate was 4e-5 / 2.8e-4 / 8e-4 rad/s off, 5 times farther than kg's. At t = 7.5 s
+  (Omega = 4) the beam's share of the angular momentum, H3 - I_total theta_dot, is +0.209
+  N m s in nl and full (it was -0.76 in nl) and +0.374 in kg.
 - ``kg`` follows ``full``: tip 0.012 / 0.042 / 0.082 %, hub rate within 8e-6 / 5.7e-5 /
-  1.6e-4 rad/s. ``nl``'s tip is closer (0.008 / 0.027 / 0.051 %), but its hub rate is
-  about 5 times farther from ``full``'s than kg's, with the opposite sign, during the
-  spin-up. At t = 7.5 s (Omega = 4) the beam's share of the angular momentum,
-  H3 - I_total theta_dot, is -0.76 N m s in nl, +0.21 in full and +0.37 in kg.
+  1.6e-4 rad/s; its carrier equations leave out the clamp moment's second-order terms.
 - ``linear`` (no K_G): at 2 rad/s it is stable but its tip is 16 % off (spin softening).
   At 4 and 6 rad/s it diverges. Its tip passes L at t = 12.74 / 8.80 s, and the run ends
   at 12.84 / 8.88 s, where Newton does not converge (exit 3; "the panels coupled through
@@ -78,22 +82,23 @@ shared with other jobs, load 1.0-1.8; 400 s in all with --exudyn):
   agrees with ``linear`` while |tip u2| <= 0.05 L: tip 0.013 / 0.031 / 0.053 %, hub rate
   5.6e-5 / 3.8e-4 / 4.5e-4 rad/s. It diverges too (|tip u2| > L at 15.18 / 9.56 s). Past
   0.05 L the two part, because Exudyn's body keeps the terms of higher order in q.
-- Drifts: H3 is 3.2e-6 in linear, kg and full and falls like dt^2 (generalized-alpha;
-  kg, 3 s at Omega = 4: 3.8e-5, 9.8e-6, 2.5e-6 at dt = 10, 5, 2.5 ms). In nl it is
-  3.4e-6 / 2.5e-5 / 5.4e-5, because nl's hub.torque column is not the applied torque:
-  it is off tau(t, theta, theta_dot) of its own rows by 6.5e-5 / 1.1e-4 / 8.7e-5 of its
-  peak. In linear and kg that difference is <= 2e-9 and in full 6e-11. At b6e2356 nl's was
-  <= 7e-9 and its H drift 3.2e-6, with theta, theta_dot, tip u2 and H3 the same bit for
-  bit: 12bab0a (nl's clamp loads under a dynamic frame from generalized-alpha's a) changed
-  only that column. E is 2.1e-6 in ``full`` and 1.3e-4 to
-  1.2e-3 in the reduced models (their energy is second order in q, so this grows with the
-  deflection). For ``linear`` at 4 and 6 rad/s these numbers are its divergence.
-- Cost: on a torque-driven hub the reduced models are only 2-5x faster than ``full``
-  online. With the prescribed rate they are 416x (kg) and 97x (nl) faster, 8 modes
-  (demos/spinup_beam/expected). Their coupled steps cost 3-6 ms. About half of each
-  Newton residual is the torque expression's jet evaluation (``expr.state_value``, ~0.9 ms
-  for this law even in its short form; ``Drive.expression``). Exudyn's C++ body runs the
-  same system 16x faster than ``linear`` at 2 rad/s, where both runs are complete.
+- Drifts: H3 is 3.2e-6 in every model that stays bounded and falls like dt^2
+  (generalized-alpha; kg, 3 s at Omega = 4: 3.8e-5, 9.8e-6, 2.5e-6 at dt = 10, 5, 2.5
+  ms). E is 2.1e-6 in ``full`` and ``nl`` (its energy exact on its basis) and 1.8e-4 to
+  1.2e-3 in ``linear`` and ``kg`` (their carrier equations first order in q, their energy
+  second: this grows with the deflection). For ``linear`` at 4 and 6 rad/s these numbers
+  are its divergence.
+- Cost: on a torque-driven hub the reduced models are 9-13x (kg) and 4-7x (nl) faster
+  than ``full`` online; with the prescribed rate they are 416x (kg) and 97x (nl) faster,
+  8 modes (demos/spinup_beam/expected). Their coupled steps cost 1.1-1.6 ms (kg) and 2-4
+  ms (nl) against full's 11-15 ms (CPU time over the first 10 s at Omega = 4: kg 1.1-1.3
+  ms, nl 2.1-2.2 ms; 1.6-1.9 and 3.5-4.1 ms at d996f1d, before 7dca9f3): 1.4 Newton
+  residuals a step for kg and 1.9 for nl over the run (a Jacobian every 230 steps), each
+  0.35 ms (kg) and 0.5 ms (nl) of numpy calls on 3-vectors and small matrices (the hub's
+  and the panel's motion, the clamp loads, the panel's equations, the torque), and an
+  output's consistent acceleration every 4th step. The goal of 300x needs the hinge's
+  coupled step compiled, as the prescribed loops are. Exudyn's C++ body runs the same
+  system 2-6x faster than ``linear`` online.
 """
 
 from __future__ import annotations
