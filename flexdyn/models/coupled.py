@@ -31,6 +31,7 @@ from flexdyn.kinematics import loads
 from flexdyn.kinematics.carrier import CarrierGroup
 from flexdyn.kinematics.carrier_equations import coordinates, load_weights
 from flexdyn.kinematics.motion import frame_motions, panel_motion_in
+from flexdyn.timestep.control import carrier_atol
 from flexdyn.timestep.coupled import StepFailure
 
 
@@ -67,7 +68,8 @@ class CoupledSystem:
         self._last = None        # the last state's _internal (key: t and the state's bytes)
         d0, v0 = self.initial()
         Ra = self.jacobians(0.0, d0, v0, np.zeros(self.size))[0]
-        self.scale[self.x] = np.sqrt(np.maximum(np.abs(np.diag(Ra)[self.x]), 1e-300))
+        self.inertia = np.diag(Ra)[self.x]       # the carrier's, at rest (its scale)
+        self.scale[self.x] = np.sqrt(np.maximum(np.abs(self.inertia), 1e-300))
 
     def initial(self) -> tuple[np.ndarray, np.ndarray]:
         """d0, v0: the panels at rest, the carrier at its initial state."""
@@ -233,7 +235,7 @@ def run_group(scene, group: CarrierGroup, systems: dict, t_end: float, dt: float
 
     system = CoupledSystem(scene, group, systems)
     d0, v0 = system.initial()
-    atol = [atol_q, rtol * 1e-3 * float(system.scale[system.x].max())] if rtol else None
+    atol = [atol_q, carrier_atol(rtol, system.inertia)] if rtol else None
     traj = integrate_coupled(system, t_end, dt, d0, v0, rho_inf=rho_inf, output_every=every,
                              rtol=rtol, atol=atol)
     if not len(traj.t):

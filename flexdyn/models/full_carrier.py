@@ -29,7 +29,6 @@ from __future__ import annotations
 import copy
 import math
 from contextlib import ExitStack, contextmanager
-from types import SimpleNamespace
 
 import numpy as np
 import ufl
@@ -43,8 +42,8 @@ from flexdyn.kinematics import loads
 from flexdyn.kinematics.carrier import CarrierGroup
 from flexdyn.kinematics.carrier_equations import coordinates, load_weights
 from flexdyn.models.full_loads import AttachedLoad
-from flexdyn.timestep.control import default_atol
-from flexdyn.timestep.coupled import _step_ratio
+from flexdyn.timestep.control import carrier_atol, default_atol
+from flexdyn.timestep.coupled import step_ratio
 from flexdyn.timestep.hermite import hermite_into
 
 
@@ -401,7 +400,7 @@ class AdaptiveCarrierStepper(CarrierStepper):
         sts = list(self.steppers.values())
         self.atol = [default_atol(control.rtol, max(st.panel.length for st in sts),
                                   max(st._norm.mode_peak for st in sts)),
-                     control.rtol * 1e-3 * float(np.sqrt(np.abs(self._rigid_inertia())).max())]
+                     carrier_atol(control.rtol, self._rigid_inertia())]
 
     def checkpoint_state(self) -> tuple[dict, dict]:
         meta, arrays = super().checkpoint_state()
@@ -477,8 +476,8 @@ class AdaptiveCarrierStepper(CarrierStepper):
             peak = max(self.peaks[b], float(np.linalg.norm(d1[idx])))
             floor = factor * self.increments[b] * c.span / dt - c.rtol * peak
             atol.append(max(self.atol[b], floor))
-        r = _step_ratio(SimpleNamespace(blocks=blocks), self.coeffs, dt, np.zeros_like(da), da,
-                        d1, self.peaks, c.rtol, atol, c.span)
+        r = step_ratio(blocks, self.coeffs, dt, np.zeros_like(da), da, d1, self.peaks, c.rtol,
+                       atol, c.span)
         return r if math.isfinite(r) else math.inf
 
     def _cut(self, t: float, dt: float, level: int, cause: str) -> None:

@@ -23,6 +23,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from flexdyn.timestep.jit import kernel
 
 GROWTH = 2.0       # largest growth of the step from one step to the next
@@ -33,6 +35,16 @@ ORDER = 2.0        # r ~ h^ORDER: local error ~ h^3 against a tolerance ~ h
 
 
 ATOL_LENGTHS = 1e-3   # default atol: rtol times this fraction of the panel's length
+
+
+ATOL_CARRIER = 1e-3  # a carrier's atol: rtol times this fraction of sqrt(its largest inertia)
+
+
+def carrier_atol(rtol: float, inertia: np.ndarray) -> float:
+    """The error control's atol of a dynamic frame's coordinates, in every model: rtol times
+    ATOL_CARRIER times the square root of the largest of its k inertias (the diagonal of
+    the carrier's block of dR/da at rest: its coordinates' scale in the models' norm)."""
+    return rtol * ATOL_CARRIER * float(np.sqrt(np.abs(inertia)).max())
 
 
 def default_atol(rtol: float, length: float, mode_peak: float) -> float:

@@ -194,10 +194,11 @@ class CoupledTrajectory:
     a_step: np.ndarray | None = None   # generalized-alpha's own a at the rows (interpolated)
 
 
-def _step_ratio(system, coef, h, a, a1, d1, peaks, rtol, atol, span) -> float:
-    """The largest ratio of local error to tolerance over the error control's blocks."""
+def step_ratio(blocks, coef, h, a, a1, d1, peaks, rtol, atol, span) -> float:
+    """The largest ratio of local error to tolerance over the error control's blocks (index
+    arrays of the coordinates; ``peaks`` updated), also the full model's under a frame."""
     ratios = []
-    for k, idx in enumerate(system.blocks):
+    for k, idx in enumerate(blocks):
         err = local_error(h, coef.beta, float(np.linalg.norm(a1[idx] - a[idx])))
         peaks[k] = max(peaks[k], float(np.linalg.norm(d1[idx])))
         ratios.append(error_ratio(err, tolerance(rtol, atol[k], peaks[k], h, span)))
@@ -269,7 +270,7 @@ def integrate_coupled(system: ImplicitSystem, t_end: float, dt: float, d0, v0, *
             h = h_grid if rtol is None else min(h, t_end - t)
             d1, v1, a1 = stepper.step(t, h, d, v, a)
             if rtol is not None:
-                r = _step_ratio(system, coef, h, a, a1, d1, peaks, rtol, atol, t_end)
+                r = step_ratio(system.blocks, coef, h, a, a1, d1, peaks, rtol, atol, t_end)
                 if r > 1.0 and h > 1e-12 * t_end:
                     stats["rejected_steps"] += 1
                     h *= retry_factor(r)
