@@ -181,6 +181,15 @@ class Definiteness:
                        "loaded past buckling")
 
 
+def symmetric_lowest(K: np.ndarray) -> tuple[np.ndarray, int, int]:
+    """The lowest eigenvalue of the symmetric part of each stiffness K (nt, n, n), the row of
+    the smallest, and the mode most involved in its eigenvector (0-based): the one rule of
+    the definiteness checks (the run's and ``check``'s)."""
+    lam, vec = np.linalg.eigh(0.5 * (K + np.swapaxes(K, 1, 2)))
+    i = int(np.argmin(lam[:, 0]))
+    return lam[:, 0], i, int(np.argmax(np.abs(vec[i, :, 0])))
+
+
 def definiteness(system: ReducedSystem, t_end: float, samples: int = 801) -> Definiteness:
     """Sample the symmetric part of K(t) on [0, t_end] and find where it is indefinite."""
     t = np.linspace(0.0, t_end, samples)
@@ -190,16 +199,13 @@ def definiteness(system: ReducedSystem, t_end: float, samples: int = 801) -> Def
         return Definiteness(system.panel.name, np.nan, 0.0, None, 0, np.nan,  # run will say
                             system.with_kg)
     t, K = t[finite], K[finite]                # non-finite motion is reported by the run
-    Ks = 0.5 * (K + np.swapaxes(K, 1, 2))
-    lam, vec = np.linalg.eigh(Ks)
-    low = lam[:, 0]
-    i = int(np.argmin(low))
+    low, i, mode = symmetric_lowest(K)
     scale = max(system.red.eigenvalues[0], 1e-300)
     neg = np.nonzero(low < -1e-9 * scale)[0]
     omega, _ = system.motion_scalars(t[i:i + 1])
     return Definiteness(system.panel.name, float(low[i]), float(t[i]),
                         float(t[neg[0]]) if len(neg) else None,
-                        int(np.argmax(np.abs(vec[i, :, 0]))), float(np.linalg.norm(omega[0])),
+                        mode, float(np.linalg.norm(omega[0])),
                         system.with_kg)
 
 

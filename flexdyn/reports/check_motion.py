@@ -30,7 +30,7 @@ from flexdyn.input.scene import Scene
 from flexdyn.kinematics.carrier import carrier_groups, recorded_from_history, \
     recorded_scene, state_columns
 from flexdyn.kinematics.motion import FreeState, active_scalars, panel_motion
-from flexdyn.models.modal_system import ReducedSystem
+from flexdyn.models.modal_system import ReducedSystem, symmetric_lowest
 
 # --- the motion a run recorded -------------------------------------------------------------
 
@@ -270,11 +270,9 @@ def lowest(samples: BoundSamples, with_kg: bool) -> dict:
     for k in range(0, len(rows), CHUNK):
         r, t = rows[k:k + CHUNK], times[k:k + CHUNK]
         K = system.operators(*samples.scalars(samples.values[r], t))[1]
-        lam, vec = np.linalg.eigh(0.5 * (K + np.swapaxes(K, 1, 2)))
-        i = int(np.argmin(lam[:, 0]))
-        if lam[i, 0] < best[0]:
-            mode = int(np.argmax(np.abs(vec[i, :, 0])))
-            best = (float(lam[i, 0]), int(r[i]), float(t[i]), mode)
+        low, i, mode = symmetric_lowest(K)
+        if low[i] < best[0]:
+            best = (float(low[i]), int(r[i]), float(t[i]), mode)
     return {"min_eigenvalue": best[0], "state": samples.describe(best[1], best[2]),
             "state_text": samples.text(best[1]), "mode": best[3]}
 
