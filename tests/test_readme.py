@@ -1,7 +1,7 @@
 """The README's scene reference is generated from the schema the loader validates with."""
 
 from conftest import ROOT
-from flexdyn.input.schema import reference_markdown
+from flexdyn.input.reference import reference_markdown
 
 
 def test_readme_scene_reference_matches_schema():

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexdyn.input import schema
+from flexdyn.input import reference, schema
 from flexdyn.errors import InputError
 from flexdyn.input.scene import frame_chain, load_scene
 
@@ -260,7 +260,7 @@ def test_messages_stay_on_one_line_for_hostile_keys(tmp_path):
 
 
 def test_reference_lists_every_key():
-    text = schema.reference_markdown()
+    text = reference.reference_markdown()
     for table in (schema.SCENE, schema.MATERIAL, schema.FRAME, schema.HINGE, schema.PANEL,
                   schema.MESH):
         assert f"### `{table.title}`" in text

@@ -10,7 +10,7 @@ import numpy as np
 
 from flexdyn.input import expr
 from flexdyn.input.expr import Expr
-from flexdyn.input.values import Loc, _did_you_mean, only_with, zeros_factory
+from flexdyn.input.loc import Loc, _did_you_mean, only_with, zeros_factory
 
 GROUND = "ground"
 

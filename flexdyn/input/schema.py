@@ -1,7 +1,7 @@
 """The scene-file schema as data: one source of truth for the loader and the reference.
 
 Every key of a scene file (TOML) is a :class:`Key` in a :class:`Table`. The loader
-(:mod:`flexdyn.input.scene`) validates against :data:`SCENE`; :func:`reference_markdown`
+(:mod:`flexdyn.input.scene`) validates against :data:`SCENE`; :mod:`flexdyn.input.reference`
 renders the same description for the README. Rules that tie several keys together
 (references between tables, exclusive motion forms) are stated in ``Table.rules`` and
 enforced by the loader.
@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from flexdyn.input import expr
 
 # the methods of the finite-element linear solves (``--solver``; ``compat.linear_solver``)
 SOLVER_METHODS = ("auto", "direct", "iterative")
@@ -383,46 +382,3 @@ def _show(value: object) -> str:
     if isinstance(value, list):
         return "[" + ", ".join(_show(x) for x in value) + "]"
     return f"{value:g}" if isinstance(value, float) else str(value)
-
-
-def _table_markdown(table: Table) -> list[str]:
-    lines = [f"### `{table.title}`", "", table.doc, "",
-             "| key | type | required/default | meaning |", "|---|---|---|---|"]
-    lines += [f"| `{k.name}` | {_type_doc(k)} | {_default_doc(k)} | {k.doc} |"
-              for k in table.keys]
-    if table.rules:
-        lines += [""] + [f"- {rule}" for rule in table.rules]
-    return lines + [""]
-
-
-def _tables(table: Table) -> list[Table]:
-    """``table`` and its sub-tables, depth first."""
-    found = [table]
-    for key in table.keys:
-        if key.table is not None:
-            found += _tables(key.table)
-    return found
-
-
-def _expression_markdown() -> list[str]:
-    return [
-        "### Expressions", "",
-        "A number, or a string in `t` (time, s) with " + ", ".join(
-            f"`{n}`" for n in expr.NAMES[1:]) + ", `+ - * / **`, comparisons "
-        "(1 if true, else 0) and the functions " + ", ".join(
-            f"`{f}`" for f in expr.FUNCTIONS) + ". `where(c, a, b)` is `a` where `c` is "
-        "non-zero, else `b`; `spinup(Omega, T)` is (Omega/T)(t - T/(2 pi) sin(2 pi t/T)) "
-        "for t < T and Omega afterwards; `ramp(a, T)` is a t/T for t < T and a afterwards. "
-        "A hinge's `torque` may also use " + " and ".join(
-            f"`{n}`" for n in expr.STATE_NAMES) + ", the hinge's angle (rad) and rate "
-        "(rad/s), e.g. `\"-400*(theta - ramp(0.5, 20)) - 900*theta_dot\"`. "
-        "Expressions are parsed, never executed; their derivatives are exact.", "",
-    ]
-
-
-def reference_markdown() -> str:
-    """Markdown reference of every scene key (one table per scene table)."""
-    lines = ["## Scene file reference", ""]
-    for table in _tables(SCENE):
-        lines += _table_markdown(table)
-    return "\n".join(lines + _expression_markdown())

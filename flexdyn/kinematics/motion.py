@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flexdyn.input.scene import GROUND, Frame, Panel, Scene, frame_chain
+from flexdyn.kinematics.vectors import cross
 
 
 class MotionScalars:
@@ -114,15 +115,6 @@ class FrameMotion:
         return np.hstack([self.acc_origin, self.alpha, self.omega])
 
 
-def cross(a, b) -> np.ndarray:
-    """a x b over the last axis (broadcast): a_(i+1) b_(i+2) - a_(i+2) b_(i+1) by index
-    arrays, without np.cross's general-axis overhead, which dominates the motion of one time
-    (the coupled models' Newton steps)."""
-    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    return a.take(_NEXT, -1) * b.take(_AFTER, -1) - a.take(_AFTER, -1) * b.take(_NEXT, -1)
-
-
-_NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])   # i + 1, i + 2 (mod 3)
 _PAIR_K, _PAIR_L = (np.array(k) for k in zip(*MotionScalars.PAIRS))
 
 

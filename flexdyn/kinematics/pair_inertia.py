@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexdyn.kinematics.motion import cross
+from flexdyn.kinematics.vectors import cross
 
 _AX = ([1, 2, 0], [2, 0, 1])          # eps_cab N^ab = N[_AX] - N[_AX reversed]
 

@@ -30,7 +30,7 @@ so no Python runs per step.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -321,7 +321,7 @@ def offline(scene: Scene, opts: RunOptions, setup: Setup) -> Offline:
     """The nl operators of every panel, with the static corrections its motion needs."""
     from flexdyn.progress import Stage
 
-    options = basis_options(opts)
+    options = BasisOptions.of_run(opts)
     bases, cases = {}, {}
     with Stage("offline", len(scene.panels), enabled=not opts.quiet) as stage:
         for panel in scene.panels.values():
@@ -347,12 +347,6 @@ def output_times(t_end: float, dt: float | None, output_dt: float | None) -> np.
         interval = output_dt or t_end / 2000
         t = np.arange(0.0, t_end * (1 - 1e-12), interval)
     return np.append(t, t_end)
-
-
-def basis_options(opts: RunOptions) -> BasisOptions:
-    """The basis options of a run (``--modal-derivatives``; default ``BasisOptions``)."""
-    k = opts.option("modal_derivatives")
-    return BasisOptions() if k is None else replace(BasisOptions(), modal_derivatives=k)
 
 
 def _fixed_dt(scene: Scene, opts: RunOptions, setup: Setup) -> float | None:
@@ -436,7 +430,7 @@ def write_coordinates(scene: Scene, opts: RunOptions, out, off: Offline, runs: d
     ``--fields``, ``fields_PANEL.xdmf`` (u = V q); the fields' warnings."""
     from flexdyn.models.fields import modal_path, panel_field, read_modal, write_modal
 
-    warnings, options = [], basis_options(opts)
+    warnings, options = [], BasisOptions.of_run(opts)
     for name, tr in runs.items():
         b = off.panels[name]
         write_modal(out, b, tr.t, tr.q, eigenvalues=np.diag(b.stiffness).copy(),
@@ -459,7 +453,7 @@ def summary(scene: Scene, opts: RunOptions, setup: Setup, off: Offline, runs: di
         "frequencies_hz": {p: b.frequencies_hz.tolist() for p, b in off.panels.items()},
         "operators_from_cache": {p: b.from_cache for p, b in off.panels.items()},
         "basis": {p: b.report for p, b in off.panels.items()},
-        "basis_options": asdict(basis_options(opts)),
+        "basis_options": asdict(BasisOptions.of_run(opts)),
         "integration": integration,
     }
 

@@ -93,6 +93,13 @@ class BasisOptions:
     modal_derivatives: int = 10
     drop_tolerance: float = 1e-6
 
+    @classmethod
+    def of_run(cls, opts) -> BasisOptions:
+        """The basis options of a run's ``RunOptions`` (``--modal-derivatives``; else the
+        defaults)."""
+        k = opts.option("modal_derivatives")
+        return cls() if k is None else cls(modal_derivatives=k)
+
 
 @dataclass(kw_only=True)
 class NonlinearBasis(ProjectedPanel):

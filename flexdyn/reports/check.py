@@ -274,10 +274,9 @@ def nl_view(panel, n: int, cases: tuple, model_options: dict) -> dict:
     from dataclasses import asdict
 
     from flexdyn.models.driver import RunOptions
-    from flexdyn.models.nl import basis_options
-    from flexdyn.models.nl_basis import basis_key, basis_path, load_basis
+    from flexdyn.models.nl_basis import BasisOptions, basis_key, basis_path, load_basis
 
-    options = basis_options(RunOptions(model="nl", model_options=model_options))
+    options = BasisOptions.of_run(RunOptions(model="nl", model_options=model_options))
     view = {"vibration_modes": n, "static_corrections": len(cases),
             "modal_derivatives": options.modal_derivatives, "options": asdict(options),
             "size_at_most": n + len(cases) + options.modal_derivatives, "cached": False}
