@@ -442,7 +442,7 @@ def cmd_run(args, scene) -> int:
 def cmd_campbell(args, scene) -> int:
     from flexdyn.reports.campbell import campbell, needed_cases, parse_speeds
     from flexdyn.models.modal_operators import reduced_operators
-    from flexdyn.reports.viz import plot_campbell
+    from flexdyn.plots import plot_campbell
 
     panel = scene.panels.get(args.panel)
     if panel is None:

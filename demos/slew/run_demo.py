@@ -285,7 +285,7 @@ STYLE = {"rigid": {"color": "0.6", "lw": 2.4}, "full": {"color": "k", "lw": 1.6}
 
 def figure(title: str, rows: dict, after: float, path: Path) -> Path:
     """Four stacked axes against time, every model (and the rigid answer) overlaid."""
-    from flexdyn.reports.viz import _pyplot, save_figure
+    from flexdyn.plots import _pyplot, save_figure
 
     plt = _pyplot()
     fig, axes = plt.subplots(4, 1, figsize=(7.0, 8.4), sharex=True, dpi=90)

@@ -160,7 +160,7 @@ def finish(scene: Scene, opts: RunOptions, out: Path, summary: dict, columns: li
     """``summary.json`` and ``plots/``; status 3 unless every panel reached t_end."""
     output.write_json_atomic(out / "summary.json", summary)
     if opts.plots and output.is_root() and data is not None and len(data):
-        from flexdyn.reports.viz import plot_histories
+        from flexdyn.plots import plot_histories
         plot_histories(columns, data, out / "plots", title=f"{scene.name}: {summary['model']}")
     return RunResult(summary, out, 0 if summary["stable"] else 3, columns, data)
 

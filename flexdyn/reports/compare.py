@@ -186,7 +186,7 @@ def write_report(report: dict, out: Path, ref, overlays: dict) -> None:
     if output.is_root():
         output.write_text_atomic(out / "report.md", report_markdown(report))
         from flexdyn.reports.sweep_plot import plot_pareto
-        from flexdyn.reports.viz import plot_histories
+        from flexdyn.plots import plot_histories
         plot_pareto(report, out / "error_vs_runtime.png")
         plot_histories(ref.columns, ref.history, out / "overlays",
                        title=f"{report['scene']}: full (solid)", overlays=overlays)
@@ -198,7 +198,7 @@ def report_models(scene: Scene, results: dict, out: Path, monitor: str,
     other model's entry against the reference's, ``report.*`` and ``overlays/``
     (:func:`write_report`; none without the reference's run), and one figure per panel of
     ``monitor``'s ``component`` in every model (``figures/``). Returns (entries, figures)."""
-    from flexdyn.reports.viz import plot_models
+    from flexdyn.plots import plot_models
 
     reference = registry.reference().name
     ref = results.get(reference)

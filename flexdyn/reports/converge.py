@@ -328,7 +328,7 @@ def plot_errors(report: dict, path: Path) -> Path:
     """Estimated discretization error of every asymptotic quantity against the level's
     wall time (offline + online) and its panel's dofs where the model reports them (the
     full model), else its cells (log-log)."""
-    from flexdyn.reports.viz import _pyplot, save_figure
+    from flexdyn.plots import _pyplot, save_figure
 
     plt = _pyplot()
     series = error_series(report)

@@ -1,7 +1,7 @@
 """Picture of an accuracy sweep: error against cost, every configuration and the Pareto
 front of each model (FORMULATION.md sections 6 and 9; :mod:`flexdyn.reports.sweep`).
 
-The style is :mod:`flexdyn.reports.viz`'s (matplotlib imported only when drawing, Agg backend).
+The style is :mod:`flexdyn.plots`'s (matplotlib imported only when drawing, Agg backend).
 """
 
 from __future__ import annotations
@@ -89,7 +89,7 @@ def plot_pareto(report: dict, path: Path, meshes: dict | None = None) -> Path:
     configurations are named in the legend. With ``meshes`` (``compare --meshes``'s
     report; ``report`` is then its finest mesh's), a third panel: the mesh configurations
     (:func:`_draw_mesh_axis`)."""
-    from flexdyn.reports.viz import _pyplot, save_figure
+    from flexdyn.plots import _pyplot, save_figure
 
     plt = _pyplot()
     entries = report["entries"]

@@ -1,7 +1,9 @@
 """Stage 10: pictures. Monitor histories, Campbell diagrams, error against cost.
 
 One style for all: matplotlib's Agg backend (headless), labelled axes with units,
-displacement components named in the panel's own axes.
+displacement components named in the panel's own axes. A leaf beside :mod:`flexdyn.output`
+(it reads only :mod:`flexdyn.columns`): the driver writes a run's ``plots/`` with it, the
+reports their figures, so imports flow downwards only.
 """
 
 from __future__ import annotations
