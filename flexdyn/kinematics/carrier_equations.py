@@ -38,6 +38,7 @@ class HingeCoordinates:
         self.frame = frame
         self.hinge = scene.frames[frame].hinge
         self.E = np.concatenate([np.zeros(3), self.hinge.axis])[:, None]
+        self._of_t = {}   # t -> tau of a torque of t alone (a step's Newton asks again)
 
     def initial(self) -> tuple[np.ndarray, np.ndarray]:
         return np.array([self.hinge.theta0]), np.array([self.hinge.theta_dot0])
@@ -49,10 +50,18 @@ class HingeCoordinates:
 
     def applied(self, t: float, d, v, partials: bool = True) -> tuple:
         """f, df/dx, df/dx' (k,), (k, k), (k, k) (the partials None unless asked for)."""
-        if partials:
-            f, f_th, f_thd = (float(x) for x in self.hinge.torque.partials(t, d[0], v[0]))
+        torque = self.hinge.torque
+        if not torque.uses_state:        # its partials are zero, its value one per time
+            f = self._of_t.get(t)
+            if f is None:
+                if len(self._of_t) >= 8:
+                    self._of_t.pop(next(iter(self._of_t)))
+                f = self._of_t[t] = float(torque.state_value(t, 0.0, 0.0))
+            f_th, f_thd = 0.0, 0.0
+        elif partials:
+            f, f_th, f_thd = (float(x) for x in torque.partials(t, d[0], v[0]))
         else:
-            f, f_th, f_thd = float(self.hinge.torque.state_value(t, d[0], v[0])), None, None
+            f, f_th, f_thd = float(torque.state_value(t, d[0], v[0])), None, None
         if not np.isfinite(f):
             raise FloatingPointError(f"the torque of hinge {self.frame} is not finite (NaN "
                                      f"or Inf) at theta = {d[0]:.6g} rad")

@@ -156,6 +156,15 @@ def clamp_load_gradients(red, panel: Panel, omega: np.ndarray, s: np.ndarray,
     return dq, dqd, dqdd
 
 
+def clamp_load_qddot_gradient(red, panel: Panel, omega: np.ndarray, s: np.ndarray,
+                              state: tuple | None = None) -> np.ndarray:
+    """dy/dq_ddot of :func:`clamp_load_gradients` alone: A itself on a basis without a
+    mode-pair inertia (the mass matrix of a coupled system asks for it at every output)."""
+    if red.pair_inertia is None:
+        return red.load_qddot
+    return clamp_load_gradients(red, panel, omega, s, state)[2]
+
+
 # --- frames and drive torques ------------------------------------------------------------------
 
 

@@ -147,6 +147,11 @@ class CoupledSystem:
                               (R[0], motions, kin, parts))
         return internal, R[1:], steps
 
+    def _weights(self, kin, name: str) -> np.ndarray:
+        """(k, 6) the derivative of the carrier's equations in panel ``name``'s clamp load
+        at kin's time (``carrier_equations.load_weights``)."""
+        return load_weights(self.carrier, self.scene, kin, self.scene.panels[name])
+
     def applied(self, t, d, v, partials: bool = True) -> tuple:
         try:
             return self.carrier.applied(t, d[self.x], v[self.x], partials)
@@ -168,9 +173,8 @@ class CoupledSystem:
             omega, s = motions[name]
             Ra[sl, sl] = np.eye(sl.stop - sl.start)
             panel = self.scene.panels[name]
-            W = load_weights(self.carrier, self.scene, kin, panel)
-            Ra[x, sl] = W @ loads.clamp_load_gradients(self.systems[name].red, panel, omega[0],
-                                                       s[0], (d[sl], v[sl], a[sl]))[2]
+            Ra[x, sl] = self._weights(kin, name) @ loads.clamp_load_qddot_gradient(
+                self.systems[name].red, panel, omega[0], s[0], (d[sl], v[sl], a[sl]))
         Ra[:, x] = (shifted - r0).T
         return Ra
 
@@ -185,7 +189,7 @@ class CoupledSystem:
             Ra[sl, sl] = np.eye(sl.stop - sl.start)
             Rv[sl, sl], Rd[sl, sl] = parts[name]
             panel = self.scene.panels[name]
-            W = load_weights(self.carrier, self.scene, kin, panel)
+            W = self._weights(kin, name)
             gq, gqd, gqdd = loads.clamp_load_gradients(self.systems[name].red, panel, omega[0],
                                                        s[0], (d[sl], v[sl], a[sl]))
             Rd[x, sl], Rv[x, sl], Ra[x, sl] = W @ gq, W @ gqd, W @ gqdd
@@ -226,14 +230,16 @@ class GroupRun:
 
 
 def run_group(scene, group: CarrierGroup, systems: dict, t_end: float, dt: float,
-              rho_inf: float, every: int, rtol: float | None, atol_q: float | None) -> GroupRun:
+              rho_inf: float, every: int, rtol: float | None, atol_q: float | None,
+              make=CoupledSystem) -> GroupRun:
     """Integrate one carrier group from rest (its dynamic frame at its initial state); a failure
     stops every panel of the group at its time, the rows before it kept (none: the
-    NumericalError is raised)."""
+    NumericalError is raised). ``make(scene, group, systems)`` builds its system (a
+    :class:`CoupledSystem`; ``coupled_hinge.hinge_system`` for its compiled case)."""
     from flexdyn.kinematics.carrier import recorded_motion, recorded_scene
     from flexdyn.timestep.coupled import integrate_coupled
 
-    system = CoupledSystem(scene, group, systems)
+    system = make(scene, group, systems)
     d0, v0 = system.initial()
     atol = [atol_q, carrier_atol(rtol, system.inertia)] if rtol else None
     traj = integrate_coupled(system, t_end, dt, d0, v0, rho_inf=rho_inf, output_every=every,

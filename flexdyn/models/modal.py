@@ -41,6 +41,10 @@ def offline(scene: Scene, opts: RunOptions, setup: Setup, with_kg: bool) -> Offl
                                                     cases[panel.name], use_cache=opts.use_cache,
                                                     solver=opts.solver)
     prepare_integrator()
+    if scene.dynamic_frames:
+        from flexdyn.models.coupled_hinge import prepare as prepare_coupled
+
+        prepare_coupled()
     return Offline(reduced, cases, {p: r.n for p, r in reduced.items()})
 
 
@@ -68,6 +72,7 @@ def integrate_group(scene: Scene, group, off: Offline, t_end: float, dt: float,
     """Online stage of the panels one torque-driven hinge carries, coupled to its angle
     (``models.coupled``); their rows read the recorded motion."""
     from flexdyn.models.coupled import run_group
+    from flexdyn.models.coupled_hinge import hinge_system
 
     reds = {p: off.panels[p] for p in group.panels}
     systems = {p: ReducedSystem(reds[p], scene, scene.panels[p], with_kg) for p in reds}
@@ -75,7 +80,8 @@ def integrate_group(scene: Scene, group, off: Offline, t_end: float, dt: float,
     if rtol:
         length = max(scene.panels[p].length for p in reds)
         atol = default_atol(rtol, length, max(r.mode_peak.max() for r in reds.values()))
-    run = run_group(scene, group, systems, t_end, dt, rho_inf, every, rtol, atol)
+    run = run_group(scene, group, systems, t_end, dt, rho_inf, every, rtol, atol,
+                    make=hinge_system)
     steps = np.round(run.t / (t_end / step_count(t_end, dt))).astype(int)
     out = {}
     for p, (q, q_dot, _, _) in run.coordinates.items():

@@ -91,6 +91,11 @@ def consistent_acceleration(system: ImplicitSystem, t: float, d: np.ndarray, v: 
     return a
 
 
+def _norm(x: np.ndarray) -> float:
+    """The 2-norm of a vector (np.linalg.norm's overhead is most of a small system's)."""
+    return math.sqrt(float(x @ x))
+
+
 class _Stalled(Exception):
     """Modified Newton on a Jacobian from another iterate stopped contracting, did not
     converge, or left the finite numbers: the step is redone by Newton proper."""
@@ -106,7 +111,8 @@ class Stepper:
     factorizations: int = 0
     retries: int = 0        # steps redone with the Jacobian refreshed at every iterate
     _parts: tuple | None = field(default=None, repr=False)   # (R_a, R_v, R_d) in use
-    _J: np.ndarray | None = field(default=None, repr=False)  # their combination for _h
+    _J_inv: np.ndarray | None = field(default=None, repr=False)  # their combination's
+    # inverse for _h (a few coordinates: one product per iteration instead of a solve)
     _h: float | None = field(default=None, repr=False)
 
     def step(self, t: float, h: float, d, v, a) -> tuple:
@@ -149,23 +155,23 @@ class Stepper:
                     self.factorizations += 1
                     previous, on_jacobian = None, 0
                 if fresh or self._h != h:
-                    self._J = self._matrix(h)
+                    self._J_inv = np.linalg.inv(self._matrix(h))
                 reused = reused or not fresh
                 r = sys.residual(*args)
             except StepFailure:
                 if reused and not every:
                     raise _Stalled from None
                 raise
-            da = np.linalg.solve(self._J, -r)
+            da = -(self._J_inv @ r)
             a1 = a1 + da
             self.iterations += 1
             on_jacobian += 1
-            size = np.linalg.norm(da * sys.scale) * beta * h * h
+            size = _norm(da * sys.scale) * beta * h * h
             if not (np.isfinite(size) and np.isfinite(a1).all()):
                 if reused and not every:
                     raise _Stalled
                 raise StepFailure(tm, "Newton's iterates are not finite")
-            tol = NEWTON_RTOL * (np.linalg.norm(d1 * sys.scale) + 1e-300)
+            tol = NEWTON_RTOL * (_norm(d1 * sys.scale) + 1e-300)
             if size <= tol:
                 return dp + h * h * beta * a1, vp + h * gamma * a1, a1
             if not every and previous is not None and size > previous:

@@ -1,0 +1,145 @@
+"""The compiled coupled step of the modal models under a torque-driven hinge
+(``models.coupled_hinge``) against the general frame-tree path (``models.coupled``): the
+same residual and Jacobians at random states of a scene that uses every term (a hinge on a
+spinning, accelerating parent under gravity, a torque of theta and theta_dot, an offset
+centre of mass, a turned and offset panel with mass-proportional damping and an applied
+force), and the same run; where it does not apply, the general path is taken."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import write_scene
+from flexdyn import models
+from flexdyn.input.scene import load_scene
+from flexdyn.kinematics.carrier import carrier_groups
+from flexdyn.models import coupled_hinge
+from flexdyn.models.coupled import CoupledSystem
+from flexdyn.models.driver import RunOptions
+from flexdyn.models.modal import active_scalars
+from flexdyn.models.modal_operators import reduced_operators
+from flexdyn.models.modal_system import ReducedSystem
+from flexdyn.timestep.jit import JIT
+
+pytestmark = pytest.mark.skipif(JIT is None, reason="the compiled path needs numba")
+
+SCENE = """
+name = "hinge_kernel"
+t_end = 1.5
+dt = 0.005
+gravity = [0.0, -3.0, -9.81]
+[materials.steel]
+E = 2.0e11
+nu = 0.3
+rho = 7800.0
+[frames.arm]
+parent = "ground"
+origin = [0.1, 0.0, 0.0]
+hinge = {axis = [1, 0, 0], rate = "0.4*sin(2*t) + 0.1*t"}
+[frames.hub]
+parent = "arm"
+origin = [0.0, 0.3, 0.05]
+rotation = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+mass = 4.0
+center = [0.02, -0.01, 0.03]
+inertia = [[0.05, 0.001, 0], [0.001, 0.06, 0], [0, 0, 0.08]]
+hinge = {axis = [0, 0.6, 0.8], torque = "0.5*ramp(1, 0.4) - 2*theta - 0.3*theta_dot", theta0 = 0.1, theta_dot0 = 0.2}
+[panels.beam]
+frame = "hub"
+origin = [0.12, 0.0, 0.0]
+rotation = [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]
+length = 0.8
+width = 0.04
+thickness = 0.01
+material = "steel"
+mesh = {nx = 10, ny = 1, layers = 1, order = 2}
+monitors = {tip = [0.8, 0.0, 0.0]}
+n_modes = 5
+damping = {alpha = 0.4}
+applied = {push = {at = [0.8, 0, 0], force = [0, "0.3*sin(5*t)", "2*ramp(1, 0.3)"], radius = 0.1}}
+[panels.plate]
+frame = "hub"
+origin = [-0.1, 0.05, 0.0]
+rotation = [[-1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]]
+length = 0.5
+width = 0.2
+thickness = 0.004
+material = "steel"
+mesh = {nx = 6, ny = 2, layers = 1, order = 2}
+monitors = {tip = [0.5, 0.0, 0.0]}
+n_modes = 4
+"""
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    return load_scene(write_scene(tmp_path_factory.mktemp("hinge"), SCENE))
+
+
+def systems(scene, with_kg: bool) -> tuple:
+    group = carrier_groups(scene)[0]
+    out = {}
+    for p in group.panels:
+        panel = scene.panels[p]
+        red = reduced_operators(panel, panel.n_modes, active_scalars(scene, panel, scene.t_end)
+                                if with_kg else ())
+        out[p] = ReducedSystem(red, scene, panel, with_kg)
+    return group, out
+
+
+@pytest.mark.parametrize("with_kg", [True, False])
+def test_compiled_residual_and_jacobians_equal_the_general_path(scene, with_kg):
+    group, sys_ = systems(scene, with_kg)
+    assert coupled_hinge.compiled_case(scene, group, sys_)
+    general = CoupledSystem(scene, group, sys_)
+    compiled = coupled_hinge.HingeSystem(scene, group, sys_)
+    rng = np.random.default_rng(1)
+    for t in (0.0, 0.37, 1.2):
+        d, v, a = (rng.normal(size=general.size) * 1e-3 for _ in range(3))
+        d[general.x], v[general.x], a[general.x] = 0.7, -1.3, 2.1
+        r = general.residual(t, d, v, a)
+        assert np.abs(compiled.residual(t, d, v, a) - r).max() <= 1e-12 * np.abs(r).max()
+        # R_a's carrier column is a difference of residuals (affine in a, step 1): exact to
+        # the residuals' rounding
+        Ra = general.mass_jacobian(t, d, v, a)
+        scale = max(np.abs(Ra).max(), np.abs(r).max())
+        assert np.abs(compiled.mass_jacobian(t, d, v, a) - Ra).max() <= 1e-12 * scale
+        # the panels' columns are exact in both; the carrier's are differences of the
+        # residual over 1e-7 of the state: equal to the residuals' rounding over that step
+        panels = np.arange(general.x.start)
+        for J, K in zip(general.jacobians(t, d, v, a), compiled.jacobians(t, d, v, a)):
+            scale = max(np.abs(J).max(), np.abs(r).max())
+            assert np.abs(J[:, panels] - K[:, panels]).max() <= 1e-12 * scale
+            assert np.abs(J[:, general.x] - K[:, general.x]).max() <= 1e-5 * scale
+
+
+def test_compiled_run_equals_the_general_run(scene, tmp_path, monkeypatch):
+    def run(label):
+        result = models.run(scene, RunOptions(model="kg", out=tmp_path / label, quiet=True,
+                                              plots=False))
+        assert result.status == 0, result.summary["reason"]
+        return result.columns, result.history
+
+    columns, compiled = run("compiled")
+    monkeypatch.setattr(coupled_hinge, "compiled_case", lambda *args: False)
+    _, general = run("general")
+    peak = np.abs(general).max(axis=0)
+    moving = peak > 1e-9 * peak.max()
+    diff = np.abs(compiled - general).max(axis=0)
+    assert (diff[moving] <= 1e-8 * peak[moving]).all(), \
+        [(c, d / p) for c, d, p, m in zip(["t"] + columns, diff, peak, moving) if m]
+    theta = compiled[:, 1 + columns.index("hub.theta")]
+    assert np.ptp(theta) > 0.05                  # the hinge moved
+
+
+def test_general_path_where_the_kernel_does_not_apply(scene, tmp_path):
+    group, sys_ = systems(scene, True)
+    text = SCENE.replace('[panels.plate]\nframe = "hub"',
+                         '[frames.bracket]\nparent = "hub"\norigin = [0, 0, 0.1]\n'
+                         '[panels.plate]\nframe = "bracket"')
+    below = load_scene(write_scene(tmp_path, text))
+    assert not coupled_hinge.compiled_case(below, carrier_groups(below)[0], sys_)
+    assert isinstance(coupled_hinge.hinge_system(scene, group, sys_),
+                      coupled_hinge.HingeSystem)
+
