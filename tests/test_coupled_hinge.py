@@ -1,5 +1,5 @@
-"""The compiled coupled step of the modal models under a torque-driven hinge
-(``models.coupled_hinge``) against the general frame-tree path (``models.coupled``): the
+"""The compiled coupled step of the reduced models under a torque-driven hinge
+(``models.coupled_hinge``: ``linear``, ``kg`` and ``nl``, with its mode-pair inertia) against the general frame-tree path (``models.coupled``): the
 same residual and Jacobians at random states of a scene that uses every term (a hinge on a
 spinning, accelerating parent under gravity, a torque of theta and theta_dot, an offset
 centre of mass, a turned and offset panel with mass-proportional damping and an applied
@@ -20,6 +20,8 @@ from flexdyn.models.driver import RunOptions
 from flexdyn.models.modal import active_scalars
 from flexdyn.models.modal_operators import reduced_operators
 from flexdyn.models.modal_system import ReducedSystem
+from flexdyn.models.nl import NonlinearPanel
+from flexdyn.models.nl_basis import BasisOptions, nonlinear_operators
 from flexdyn.timestep.jit import JIT
 
 pytestmark = pytest.mark.skipif(JIT is None, reason="the compiled path needs numba")
@@ -77,20 +79,26 @@ def scene(tmp_path_factory):
     return load_scene(write_scene(tmp_path_factory.mktemp("hinge"), SCENE))
 
 
-def systems(scene, with_kg: bool) -> tuple:
+def systems(scene, model: str) -> tuple:
+    """The group's panel systems of ``model`` (linear, kg or nl)."""
     group = carrier_groups(scene)[0]
     out = {}
     for p in group.panels:
         panel = scene.panels[p]
-        red = reduced_operators(panel, panel.n_modes, active_scalars(scene, panel, scene.t_end)
-                                if with_kg else ())
-        out[p] = ReducedSystem(red, scene, panel, with_kg)
+        cases = active_scalars(scene, panel, scene.t_end) if model != "linear" else ()
+        if model == "nl":
+            basis = nonlinear_operators(panel, panel.n_modes, cases,
+                                        BasisOptions(modal_derivatives=4))
+            out[p] = NonlinearPanel(basis, scene, panel)
+        else:
+            red = reduced_operators(panel, panel.n_modes, cases)
+            out[p] = ReducedSystem(red, scene, panel, model == "kg")
     return group, out
 
 
-@pytest.mark.parametrize("with_kg", [True, False])
-def test_compiled_residual_and_jacobians_equal_the_general_path(scene, with_kg):
-    group, sys_ = systems(scene, with_kg)
+@pytest.mark.parametrize("model", ["kg", "linear", "nl"])
+def test_compiled_residual_and_jacobians_equal_the_general_path(scene, model):
+    group, sys_ = systems(scene, model)
     assert coupled_hinge.compiled_case(scene, group, sys_)
     general = CoupledSystem(scene, group, sys_)
     compiled = coupled_hinge.HingeSystem(scene, group, sys_)
@@ -134,7 +142,7 @@ def test_compiled_run_equals_the_general_run(scene, tmp_path, monkeypatch):
 
 
 def test_general_path_where_the_kernel_does_not_apply(scene, tmp_path):
-    group, sys_ = systems(scene, True)
+    group, sys_ = systems(scene, "kg")
     text = SCENE.replace('[panels.plate]\nframe = "hub"',
                          '[frames.bracket]\nparent = "hub"\norigin = [0, 0, 0.1]\n'
                          '[panels.plate]\nframe = "bracket"')

@@ -162,7 +162,9 @@ def clamp_load_qddot_gradient(red, panel: Panel, omega: np.ndarray, s: np.ndarra
     mode-pair inertia (the mass matrix of a coupled system asks for it at every output)."""
     if red.pair_inertia is None:
         return red.load_qddot
-    return clamp_load_gradients(red, panel, omega, s, state)[2]
+    dqdd = red.load_qddot.copy()
+    dqdd[3:] += pair_inertia.acceleration_gradient(red.pair_inertia, state[0])
+    return dqdd
 
 
 # --- frames and drive torques ------------------------------------------------------------------

@@ -89,13 +89,20 @@ def clamp_moment(P: np.ndarray, omega: np.ndarray, alpha: np.ndarray, q: np.ndar
             + _rigid_terms(field_inertia(N), omega, alpha))
 
 
+def acceleration_gradient(P: np.ndarray, q: np.ndarray,
+                          Sq: np.ndarray | None = None) -> np.ndarray:
+    """dM2/dq'' (3, m) = -ax N(q, e_j) at coordinates q (m,) (``Sq``: N(q, e_j) if known)."""
+    Sq = np.tensordot(q, P, axes=(0, 0)) if Sq is None else Sq
+    return -axial(Sq).T
+
+
 def clamp_moment_gradients(P: np.ndarray, omega: np.ndarray, alpha: np.ndarray,
                            q: np.ndarray, q_dot: np.ndarray, q_acc: np.ndarray,
                            damping_alpha: float) -> tuple:
     """(dM2/dq, dM2/dq', dM2/dq''), each (3, m), at one row (omega, alpha (3,), the
     coordinates (m,); ``q_acc`` = q'' + alpha_R q', alpha_R = ``damping_alpha``)."""
     Sq = np.tensordot(q, P, axes=(0, 0))             # N(q, e_j), (m, 3, 3)
-    d_acc = -axial(Sq)                               # (m, 3)
+    d_acc = acceleration_gradient(P, q, Sq).T        # (m, 3)
     d_rate = _rate_terms(Sq, omega) + damping_alpha * d_acc
     R = np.tensordot(P, q, axes=(1, 0))              # N(e_i, q); N(q, e_i) = R_i^T
     d_q = (-axial(np.tensordot(P, q_acc, axes=(1, 0)))

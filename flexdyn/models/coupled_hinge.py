@@ -1,4 +1,4 @@
-"""The reduced modal models (``linear``, ``kg``) under a torque-driven hinge, compiled: the
+"""The reduced models (``linear``, ``kg``, ``nl``) under a torque-driven hinge, compiled: the
 residual of :class:`~flexdyn.models.coupled.CoupledSystem` for the case that covers the
 spacecraft slew and the driven hub, a hinge frame H whose panels are all clamped to H itself
 (no frames below it), evaluated by numba kernels instead of the general frame tree.
@@ -12,11 +12,14 @@ formulas of ``motion.child_motion`` and ``loads``:
     alpha_H = R^T alpha_P + theta'' n + (R^T omega_P) x (theta' n),
     a_H = R^T (a_P + alpha_P x p + omega_P x (omega_P x p));
 
-each panel's motion scalars s (a fixed child of H), its equations q'' + C q' + K q - Q
-(``modal_system.ReducedSystem.operators``) and clamp load y (``loads.clamp_loads``)
-transported to H; the hinge's row -n . (M_H + sum_p M_p), with M_H the moment of H's own
-rigid body (``loads.rigid_body_load``). The applied torque, the Jacobian's assembly and the
-Newton steps stay :class:`CoupledSystem`'s, so both paths solve the same equations
+each panel's motion scalars s (a fixed child of H), its equations (the modal models'
+q'' + C q' + K q - Q of ``modal_system.ReducedSystem.operators``; nl's of
+``nl.NonlinearPanel.balance`` by the compiled loop's ``cubic.linear_operators`` and
+``cubic.internal_force``) and clamp load y (``loads.clamp_loads``, with nl's mode-pair
+terms of ``pair_inertia.clamp_moment``) transported to H; the hinge's row
+-n . (M_H + sum_p M_p), with M_H the moment of H's own rigid body
+(``loads.rigid_body_load``). The applied torque, the Jacobian's assembly and the Newton
+steps stay :class:`CoupledSystem`'s, so both paths solve the same equations
 (``tests/test_coupled_hinge.py`` checks the residual, the Jacobians and a run against the
 general path).
 """
@@ -30,6 +33,7 @@ from flexdyn.input.scene import GROUND
 from flexdyn.kinematics.loads import transport_matrix
 from flexdyn.kinematics.motion import frame_motion
 from flexdyn.models.coupled import CoupledSystem
+from flexdyn.timestep.cubic import internal_force, linear_operators
 from flexdyn.timestep.jit import JIT, kernel
 
 
@@ -91,37 +95,114 @@ def _hinge_rows(th, thd, thdd, C0, N, NN, axis, w_p, al_p, a_p, p, mass, center,
 
 
 @kernel
-def _panel_rows(omega, alpha, acc, f, Cp, op, Q, Qd, Qdd, k0, k_stack, g_stack, damping,
+def _panel_motion(omega, alpha, acc, Cp, op, f, w, s, mo):
+    """A panel's omega w (3), motion scalars s (12 + L) and (a_O, alpha, omega, f) mo (9 + L)
+    from H's motion at one row (a fixed child of H)."""
+    t1, t2, t3 = np.empty(3), np.empty(3), np.empty(3)
+    _cross_into(alpha, op, t1)
+    _cross_into(omega, op, t2)
+    _cross_into(omega, t2, t3)
+    for j in range(3):
+        t2[j] = acc[j] + t1[j] + t3[j]
+    for j in range(3):
+        w[j] = Cp[0, j] * omega[0] + Cp[1, j] * omega[1] + Cp[2, j] * omega[2]
+        s[j] = Cp[0, j] * t2[0] + Cp[1, j] * t2[1] + Cp[2, j] * t2[2]
+        s[3 + j] = Cp[0, j] * alpha[0] + Cp[1, j] * alpha[1] + Cp[2, j] * alpha[2]
+        mo[j], mo[3 + j], mo[6 + j] = s[j], s[3 + j], w[j]
+    s[6], s[7], s[8] = w[0] * w[0], w[1] * w[1], w[2] * w[2]
+    s[9], s[10], s[11] = w[0] * w[1], w[0] * w[2], w[1] * w[2]
+    for c in range(f.shape[0]):
+        s[12 + c] = f[c]
+        mo[9 + c] = f[c]
+
+
+@kernel
+def _pair_moment(P, w, al, q, qd, q_acc, M):
+    """M += the clamp moment of second order in q of a basis with mode-pair inertia P
+    (m, m, 3, 3) (``pair_inertia.clamp_moment``): -ax N(q, q_acc) - 2 (tr N_r w - N_r^T w)
+    - (J2 al + w x J2 w), N_r = N(q, q'), J2 = tr N(q, q) I - N(q, q)."""
+    m = q.shape[0]
+    Na, Nr, N = np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 3))
+    for i in range(m):
+        for j in range(m):
+            ca, cr, cq = q[i] * q_acc[j], q[i] * qd[j], q[i] * q[j]
+            for x in range(3):
+                for y in range(3):
+                    pij = P[i, j, x, y]
+                    Na[x, y] += ca * pij
+                    Nr[x, y] += cr * pij
+                    N[x, y] += cq * pij
+    tr_r, tr = Nr[0, 0] + Nr[1, 1] + Nr[2, 2], N[0, 0] + N[1, 1] + N[2, 2]
+    Jw, Ja, t1 = np.empty(3), np.empty(3), np.empty(3)
+    for x in range(3):
+        Jw[x] = tr * w[x] - (N[x, 0] * w[0] + N[x, 1] * w[1] + N[x, 2] * w[2])
+        Ja[x] = tr * al[x] - (N[x, 0] * al[0] + N[x, 1] * al[1] + N[x, 2] * al[2])
+    _cross_into(w, Jw, t1)
+    M[0] += -(Na[1, 2] - Na[2, 1])
+    M[1] += -(Na[2, 0] - Na[0, 2])
+    M[2] += -(Na[0, 1] - Na[1, 0])
+    for x in range(3):
+        M[x] += -2.0 * (tr_r * w[x] - (Nr[0, x] * w[0] + Nr[1, x] * w[1] + Nr[2, x] * w[2]))
+        M[x] += -(Ja[x] + t1[x])
+
+
+@kernel
+def _axis_moment(s, w, q, qd, qdd, load_rigid, load_qddot, load_q, load_qdot, applied_rigid,
+                 applied_q, alpha_R, P, Cp, op, axis):
+    """n . the moment about H's origin of a panel's clamp load at one row
+    (``loads.clamp_loads``; with the pair terms where P is not empty)."""
+    n = q.shape[0]
+    L = s.shape[0] - 12
+    y, acc_q = np.empty(6), np.empty(n)
+    F, M, t1 = np.empty(3), np.empty(3), np.empty(3)
+    for i in range(n):
+        acc_q[i] = qdd[i] + alpha_R * qd[i]
+    for i in range(6):
+        x = 0.0
+        for c in range(12):
+            x += s[c] * load_rigid[c, i]
+        for j in range(n):
+            x += load_qddot[i, j] * acc_q[j]
+            for c in range(12):
+                x += s[c] * load_q[c, i, j] * q[j]
+            for k in range(3):
+                x += w[k] * load_qdot[k, i, j] * qd[j]
+        for c in range(L):
+            x += s[12 + c] * applied_rigid[c, i]
+            for j in range(n):
+                x += s[12 + c] * applied_q[c, i, j] * q[j]
+        y[i] = x
+    if P.shape[0] > 0:
+        for x in range(3):
+            M[x] = y[3 + x]
+        _pair_moment(P, w, s[3:6], q, qd, acc_q, M)
+        for x in range(3):
+            y[3 + x] = M[x]
+    for i in range(3):
+        F[i] = Cp[i, 0] * y[0] + Cp[i, 1] * y[1] + Cp[i, 2] * y[2]
+        M[i] = Cp[i, 0] * y[3] + Cp[i, 1] * y[4] + Cp[i, 2] * y[5]
+    _cross_into(op, F, t1)
+    return axis[0] * (M[0] + t1[0]) + axis[1] * (M[1] + t1[1]) + axis[2] * (M[2] + t1[2])
+
+
+@kernel
+def _modal_rows(omega, alpha, acc, f, Cp, op, Q, Qd, Qdd, k0, k_stack, g_stack, damping,
                 loads, load_rigid, load_qddot, load_q, load_qdot, applied_rigid, applied_q,
-                alpha_R, axis, res, moment_axis, W, S, C0, K0):
-    """A panel's omega W (rows, 3) and motion scalars S (rows, 12 + L) from H's motion (a
-    fixed child of H), its residual q'' + C q' + K q - Q (rows, n), the axis moment of its
-    clamp load about H's origin (rows,), and C, K of the first row."""
+                alpha_R, P, axis, res, moment_axis, W, S, C0, K0):
+    """A modal panel (``linear``, ``kg``): its omega W (rows, 3) and scalars S (rows,
+    12 + L), its residual q'' + C q' + K q - Q (rows, n)
+    (``modal_system.ReducedSystem.operators``), the axis moment of its clamp load about
+    H's origin (rows,), and C, K of the first row."""
     rows, n = Q.shape
-    L = f.shape[0]
     nk = k_stack.shape[0]
     K, C = np.empty((n, n)), np.empty((n, n))
-    coeff, y, acc_q = np.empty(nk), np.empty(6), np.empty(n)
-    F, M, t1, t2, t3 = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    coeff, mo = np.empty(nk), np.empty(9 + f.shape[0])
     for r in range(rows):
-        _cross_into(alpha[r], op, t1)
-        _cross_into(omega[r], op, t2)
-        _cross_into(omega[r], t2, t3)
-        for j in range(3):
-            t2[j] = acc[r, j] + t1[j] + t3[j]
-        for j in range(3):
-            W[r, j] = Cp[0, j] * omega[r, 0] + Cp[1, j] * omega[r, 1] + Cp[2, j] * omega[r, 2]
-            S[r, j] = Cp[0, j] * t2[0] + Cp[1, j] * t2[1] + Cp[2, j] * t2[2]
-            S[r, 3 + j] = Cp[0, j] * alpha[r, 0] + Cp[1, j] * alpha[r, 1] \
-                + Cp[2, j] * alpha[r, 2]
+        _panel_motion(omega[r], alpha[r], acc[r], Cp, op, f, W[r], S[r], mo)
         w = W[r]
-        S[r, 6], S[r, 7], S[r, 8] = w[0] * w[0], w[1] * w[1], w[2] * w[2]
-        S[r, 9], S[r, 10], S[r, 11] = w[0] * w[1], w[0] * w[2], w[1] * w[2]
-        for c in range(L):
-            S[r, 12 + c] = f[c]
         for j in range(3):
             coeff[j] = S[r, 3 + j]
-        for j in range(12 + L):
+        for j in range(S.shape[1]):
             coeff[3 + j] = S[r, j]
         for i in range(n):
             for j in range(n):
@@ -137,48 +218,66 @@ def _panel_rows(omega, alpha, acc, f, Cp, op, Q, Qd, Qdd, k0, k_stack, g_stack, 
             x = Qdd[r, i]
             for j in range(n):
                 x += C[i, j] * Qd[r, j] + K[i, j] * Q[r, j]
-            for c in range(12 + L):
+            for c in range(S.shape[1]):
                 x -= S[r, c] * loads[c, i]
             res[r, i] = x
         if r == 0:
             C0[:, :] = C
             K0[:, :] = K
-        for i in range(n):
-            acc_q[i] = Qdd[r, i] + alpha_R * Qd[r, i]
-        for i in range(6):
-            x = 0.0
-            for c in range(12):
-                x += S[r, c] * load_rigid[c, i]
-            for j in range(n):
-                x += load_qddot[i, j] * acc_q[j]
-                for c in range(12):
-                    x += S[r, c] * load_q[c, i, j] * Q[r, j]
-                for k in range(3):
-                    x += w[k] * load_qdot[k, i, j] * Qd[r, j]
-            for c in range(L):
-                x += f[c] * applied_rigid[c, i]
-                for j in range(n):
-                    x += f[c] * applied_q[c, i, j] * Q[r, j]
-            y[i] = x
-        for i in range(3):
-            F[i] = Cp[i, 0] * y[0] + Cp[i, 1] * y[1] + Cp[i, 2] * y[2]
-            M[i] = Cp[i, 0] * y[3] + Cp[i, 1] * y[4] + Cp[i, 2] * y[5]
-        _cross_into(op, F, t1)
-        moment_axis[r] = axis[0] * (M[0] + t1[0]) + axis[1] * (M[1] + t1[1]) \
-            + axis[2] * (M[2] + t1[2])
+        moment_axis[r] = _axis_moment(S[r], w, Q[r], Qd[r], Qdd[r], load_rigid, load_qddot,
+                                      load_q, load_qdot, applied_rigid, applied_q, alpha_R,
+                                      P, Cp, op, axis)
+
+
+@kernel
+def _nl_rows(omega, alpha, acc, f, Cp, op, Q, Qd, Qdd, K, G, Sk, Wk, Qc, D, Bp, Cpk, pi, pj,
+             beta, load_rigid, load_qddot, load_q, load_qdot, applied_rigid, applied_q,
+             alpha_R, P, axis, res, moment_axis, W, S, C0, K0):
+    """An nl panel: as :func:`_modal_rows` with ``nl.NonlinearPanel.balance``'s equations,
+    q'' + (C + beta K_t) q' + K_l q + B(q, q) + C(q, q, q) - Q (the compiled loop's
+    ``cubic.linear_operators`` and ``cubic.internal_force``), dE/dq' = C + beta K_t,
+    dE/dq = K_l + K_t, and the clamp moment's pair terms."""
+    rows, m = Q.shape
+    Cg, Kl, Kt, Bd, Td = (np.empty((m, m)), np.empty((m, m)), np.empty((m, m)),
+                          np.empty((m, m)), np.empty((m, m)))
+    Qv, fint, wp = np.empty(m), np.empty(m), np.empty(pi.shape[0])
+    mo, q = np.empty(9 + f.shape[0]), np.empty(m)
+    for r in range(rows):
+        _panel_motion(omega[r], alpha[r], acc[r], Cp, op, f, W[r], S[r], mo)
+        linear_operators(mo, K, G, Sk, Wk, Qc, D, Cg, Kl, Qv)
+        for i in range(m):
+            q[i] = Q[r, i]
+        internal_force(Bp, Cpk, pi, pj, q, wp, Bd, Td, fint, Kt)
+        for i in range(m):
+            x = Qdd[r, i] + fint[i] - Qv[i]
+            for j in range(m):
+                x += (Cg[i, j] + beta * Kt[i, j]) * Qd[r, j] + Kl[i, j] * q[j]
+            res[r, i] = x
+        if r == 0:
+            for i in range(m):
+                for j in range(m):
+                    C0[i, j] = Cg[i, j] + beta * Kt[i, j]
+                    K0[i, j] = Kl[i, j] + Kt[i, j]
+        moment_axis[r] = _axis_moment(S[r], W[r], q, Qd[r], Qdd[r], load_rigid, load_qddot,
+                                      load_q, load_qdot, applied_rigid, applied_q, alpha_R,
+                                      P, Cp, op, axis)
 
 
 _NONE = np.zeros(0)
 
 
+_ROWS = {"modal": _modal_rows, "nl": _nl_rows}   # a system's ``kernel`` -> its row kernel
+
+
 class _Panel:
-    """One panel's packed operators (its equations and clamp loads) and place on H."""
+    """One panel's packed operators (its equations and clamp loads), place on H and row
+    kernel."""
 
     def __init__(self, system, panel):
         red, n = system.red, system.n
         L = len(red.applied_names)
         self.n, self.panel, self.names = n, panel, red.applied_names
-        self.equations = system.kernel_operators()
+        self.rows, self.equations = _ROWS[system.kernel], system.kernel_operators()
         as_array = (lambda a, shape: np.ascontiguousarray(a if a is not None and L
                                                           else np.zeros(shape), dtype=float))
         self.loads = (np.ascontiguousarray(red.load_rigid, dtype=float),
@@ -187,6 +286,9 @@ class _Panel:
                       np.ascontiguousarray(red.load_qdot, dtype=float),
                       as_array(red.applied_rigid, (0, 6)), as_array(red.applied_q, (0, 6, n)),
                       float(panel.damping.alpha))
+        P = red.pair_inertia
+        self.P = np.ascontiguousarray(P if P is not None else np.zeros((0, 0, 3, 3)),
+                                      dtype=float)
         self.Cp = np.ascontiguousarray(panel.rotation, dtype=float)
         self.op = np.ascontiguousarray(panel.origin, dtype=float)
 
@@ -255,9 +357,9 @@ class HingeSystem(CoupledSystem):
             pp = self._panels[name]
             W, S = np.empty((rows, 3)), np.empty((rows, 12 + len(pp.names)))
             C0, K0 = np.empty((pp.n, pp.n)), np.empty((pp.n, pp.n))
-            _panel_rows(omega, alpha, acc, applied[name], pp.Cp, pp.op, D[:, sl], V[:, sl],
-                        A[:, sl], *pp.equations, *pp.loads, self._axis, R[:, sl], moment, W,
-                        S, C0, K0)
+            pp.rows(omega, alpha, acc, applied[name], pp.Cp, pp.op, D[:, sl], V[:, sl],
+                    A[:, sl], *pp.equations, *pp.loads, pp.P, self._axis, R[:, sl], moment, W,
+                    S, C0, K0)
             torque -= moment
             first[name], parts[name] = (W[:1], S[:1]), [C0, K0]
         return R, first, None, parts
@@ -268,14 +370,13 @@ class HingeSystem(CoupledSystem):
 
 def compiled_case(scene, group, systems: dict) -> bool:
     """True where :class:`HingeSystem` applies: numba present, a torque-driven hinge without
-    frames below it, every panel of the group clamped to it, every system a modal one
-    (``kernel_operators``; nl's basis has its own terms)."""
+    frames below it, every panel of the group clamped to it, every system one with a row
+    kernel (its ``kernel``: ``modal_system.ReducedSystem``, ``nl.NonlinearPanel``)."""
     frame = scene.frames[group.frame]
     return (JIT is not None and not frame.is_free and frame.hinge is not None
             and not any(f.parent == group.frame for f in scene.frames.values())
             and all(scene.panels[p].frame == group.frame for p in group.panels)
-            and all(hasattr(systems[p], "kernel_operators")
-                    and systems[p].red.pair_inertia is None for p in group.panels))
+            and all(getattr(systems[p], "kernel", None) in _ROWS for p in group.panels))
 
 
 def hinge_system(scene, group, systems: dict) -> CoupledSystem:
@@ -297,9 +398,14 @@ def prepare() -> None:
     _hinge_rows(D[:, n], D[:, n], D[:, n], e3, e3, e3, z3, z3, z3, z3, z3, 1.0, z3, e3,
                 omega, alpha, acc, R[:, n])
     m = np.zeros((n, n))
-    _panel_rows(omega, alpha, acc, _NONE, e3, z3, D[:, :n], D[:, :n], D[:, :n], m,
-                np.zeros((15, n, n)), np.zeros((3, n, n)), m, np.zeros((12, n)),
-                np.zeros((12, 6)), np.zeros((6, n)), np.zeros((12, 6, n)),
-                np.zeros((3, 6, n)), np.zeros((0, 6)), np.zeros((0, 6, n)), 0.0, z3,
-                R[:, :n], np.zeros(2), np.zeros((2, 3)), np.zeros((2, 12)), np.zeros((n, n)),
-                np.zeros((n, n)))
+    loads = (np.zeros((12, 6)), np.zeros((6, n)), np.zeros((12, 6, n)), np.zeros((3, 6, n)),
+             np.zeros((0, 6)), np.zeros((0, 6, n)), 0.0, np.zeros((0, 0, 3, 3)), z3)
+    out = (R[:, :n], np.zeros(2), np.zeros((2, 3)), np.zeros((2, 12)), np.zeros((n, n)),
+           np.zeros((n, n)))
+    head = (omega, alpha, acc, _NONE, e3, z3, D[:, :n], D[:, :n], D[:, :n])
+    _modal_rows(*head, m, np.zeros((15, n, n)), np.zeros((3, n, n)), m, np.zeros((12, n)),
+                *loads, *out)
+    pi, pj = (x.astype(np.int64) for x in np.triu_indices(n))
+    _nl_rows(*head, m, np.zeros((3, n, n)), np.zeros((3, n, n)), np.zeros((6, n, n)),
+             np.zeros((12, n)), np.zeros((1, n, n)), np.zeros((3, n)), np.zeros((3, 3)), pi, pj,
+             0.0, *loads, *out)

@@ -23,6 +23,8 @@ class ReducedSystem:
     ``integrate.StackedSystem`` (:meth:`stacks`, :meth:`coefficients`) for
     error-controlled steps."""
 
+    kernel = "modal"     # its row kernel in ``models.coupled_hinge``
+
     def __init__(self, red: ReducedPanel, scene: Scene, panel: Panel, with_kg: bool):
         self.n = red.n
         self.mass = np.eye(red.n)

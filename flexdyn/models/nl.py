@@ -125,6 +125,14 @@ class NonlinearPanel:
         self.packed = pack(self.B, self.C)
         self.q_scale = float(panel.length / max(b.mode_peak.max(), 1e-300))
 
+    kernel = "nl"        # its row kernel in ``models.coupled_hinge``
+
+    def kernel_operators(self) -> tuple:
+        """The arrays of :meth:`balance` for a compiled residual (``models.coupled_hinge``):
+        the linear operators of ``cubic.linear_operators``, B and C packed
+        (``cubic.pack``), the Kelvin-Voigt beta."""
+        return (*self.ops, *self.packed, float(self.panel.damping.beta))
+
     def monitor_matrix(self) -> np.ndarray:
         """(3 * monitors, m): monitor displacement components (panel axes) from q."""
         return monitor_matrix(self.basis.monitor_modes, self.panel, self.basis.m)
@@ -188,8 +196,12 @@ class NonlinearPanel:
         """(rows,) 1/2 q^T K q + 1/3 q . B(q, q) + 1/4 q . C(q, q, q): the exact St
         Venant-Kirchhoff strain energy on the basis (its gradient is the internal force)."""
         Kq = q @ self.basis.stiffness.T
-        Bqq = np.einsum("ijk,tj,tk->ti", self.B, q, q)
-        Cqqq = np.einsum("ijkl,tj,tk,tl->ti", self.C, q, q, q)
+        Bqq, Cqqq = np.empty_like(q), np.empty_like(q)
+        for rows in np.array_split(np.arange(len(q)), max(1, len(q) // 64)):
+            x = q[rows]                     # one contraction at a time, by BLAS
+            Bqq[rows] = np.einsum("tij,tj->ti", np.tensordot(x, self.B, axes=(1, 2)), x)
+            Cx = np.einsum("tijk,tk->tij", np.tensordot(x, self.C, axes=(1, 3)), x)
+            Cqqq[rows] = np.einsum("tij,tj->ti", Cx, x)
         return (q * (0.5 * Kq + Bqq / 3 + Cqqq / 4)).sum(1)
 
     @property
@@ -332,6 +344,10 @@ def offline(scene: Scene, opts: RunOptions, setup: Setup) -> Offline:
                                                     options, use_cache=opts.use_cache,
                                                     solver=opts.solver)
     prepare()
+    if scene.dynamic_frames:
+        from flexdyn.models.coupled_hinge import prepare as prepare_coupled
+
+        prepare_coupled()
     return Offline(bases, cases, {p: b.n_modes for p, b in bases.items()})
 
 
@@ -376,6 +392,7 @@ def _group_run(scene, group, off: Offline, setup: Setup, opts: RunOptions, dt, c
     """The panels one torque-driven hinge carries, coupled to its angle (``models.coupled``);
     fixed steps (dt, or the default of the basis's fastest mode) unless adaptive."""
     from flexdyn.models.coupled import run_group
+    from flexdyn.models.coupled_hinge import hinge_system
     from flexdyn.timestep.grid import default_dt
 
     bases = {p: off.panels[p] for p in group.panels}
@@ -387,7 +404,8 @@ def _group_run(scene, group, off: Offline, setup: Setup, opts: RunOptions, dt, c
     atol = (default_atol(rtol, max(scene.panels[p].length for p in bases),
                          max(float(b.mode_peak.max()) for b in bases.values()))
             if rtol else None)
-    run = run_group(scene, group, systems, setup.t_end, step, setup.rho_inf, every, rtol, atol)
+    run = run_group(scene, group, systems, setup.t_end, step, setup.rho_inf, every, rtol, atol,
+                    make=hinge_system)
     out = {}
     for p, (q, q_dot, q_ddot, a_step) in run.coordinates.items():
         panel = run.replay.panels[p]

@@ -41,7 +41,7 @@ the computed values are symmetrized to enforce it to round-off.
 static solution of each unit load case c). nl needs no K_G for its stiffness, but its
 Kelvin-Voigt damping does: beta K_t(q) q_dot counts the geometric stiffness of the stress
 with the material part, and sum_c s_c(t) K_G^c is that of the quasi-static stress of the
-motion, the centrifugal tension (``timestep.cubic._linear_operators`` subtracts it). The inertia of (W) is exactly
+motion, the centrifugal tension (``timestep.cubic.linear_operators`` subtracts it). The inertia of (W) is exactly
 linear in u: its operators are section 4's, projected onto V by ``reduce.reduce_panel``;
 its clamp moment's and momentum's terms of second order in q (the arm u times u's own
 acceleration) come from ``pair_inertia``, int rho V_i^a V_j^b dV (``kinematics.pair_inertia``).

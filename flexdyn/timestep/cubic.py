@@ -44,7 +44,7 @@ def _dot(a, b):  # pragma: no cover - compiled by numba
 
 
 @kernel
-def _linear_operators(mo, K, G, S, W, Qc, D, Cg, Kl, Q):  # pragma: no cover - compiled by numba
+def linear_operators(mo, K, G, S, W, Qc, D, Cg, Kl, Q):  # pragma: no cover - compiled by numba
     """G(t) + D(t), K + K_alpha + K_omega and Q(t) from the motion (a_O, alpha, omega) ``mo``
     and, after its 9 columns, the applied loads' histories f_l(t): Qc (12 + L, m) holds the
     12 motion scalars' load vectors, then the L applied loads' (FORMULATION.md section 12).
@@ -83,7 +83,7 @@ def _linear_operators(mo, K, G, S, W, Qc, D, Cg, Kl, Q):  # pragma: no cover - c
 
 
 @kernel
-def _internal_force(Bp, Cp, pi, pj, d, w, Bd, Td, f, Kt):  # pragma: no cover - numba
+def internal_force(Bp, Cp, pi, pj, d, w, Bd, Td, f, Kt):  # pragma: no cover - numba
     """f = B(d, d) + C(d, d, d) and Kt = 2 B(d, .) + 3 C(d, d, .) for fully symmetric B, C
     packed over index pairs i <= j (``pack``): C(d, d, .)_ij = Cp[(ij), :] @ w with
     w_(kl) = (2 - delta_kl) d_k d_l, one dense (P x P) product, P = m (m + 1) / 2.
@@ -140,7 +140,7 @@ def _newton(d, v, a, h, coef, Kl, Cg, Q, packed, rtol, atol, max_it, d1, v1, a1,
     full model: the force beta K_t(q) q_dot with the tangent of the internal force, so that
     the foreshortening of bending (no strain rate) is not damped, less the geometric
     stiffness of the quasi-static stress, which Kelvin-Voigt does not damp either (in Cg,
-    ``_linear_operators``); its linear part beta K is in Cg, beta (2 B(q) + 3 C(q, q)) q_dot
+    ``linear_operators``); its linear part beta K is in Cg, beta (2 B(q) + 3 C(q, q)) q_dot
     is added here (its q-derivative is left out of the Jacobian: Newton still converges, a
     little slower)."""
     am, af, beta, gamma = coef[0], coef[1], coef[2], coef[3]
@@ -159,7 +159,7 @@ def _newton(d, v, a, h, coef, Kl, Cg, Q, packed, rtol, atol, max_it, d1, v1, a1,
             vm[i] = (1.0 - af) * v1[i] + af * v[i]
         Bp, Cp, pi, pj = packed
         w, Bd, Td = work
-        _internal_force(Bp, Cp, pi, pj, dm, w, Bd, Td, f, Kt)
+        internal_force(Bp, Cp, pi, pj, dm, w, Bd, Td, f, Kt)
         for i in range(m):
             acc = (1.0 - am) * a1[i] + am * a[i] + f[i] - Q[i]
             for j in range(m):
@@ -207,7 +207,7 @@ def _operators_at(grid, gh, ops, t, work):  # pragma: no cover - compiled by num
     if not np.isfinite(mo).all():
         return False
     K, G, S, W, Qc, D = ops
-    _linear_operators(mo, K, G, S, W, Qc, D, work[7], work[8], work[4])
+    linear_operators(mo, K, G, S, W, Qc, D, work[7], work[8], work[4])
     return True
 
 
