@@ -61,11 +61,16 @@ shared with other jobs, load 1.3-2.1; 361 s in all with --exudyn):
     full    0.5716 2.588e-03         -         - 3.23e-06 2.09e-06  67.24      -  30.0
     exudyn  9.9793 3.337e-01 7.517e-01  551.845%        -        -   1.14  59.0x   9.5
 
-(tip u2 m, th-th_r rad, w-w_full rad/s, online s.) What it shows:
+(tip u2 m, th-th_r rad, w-w_full rad/s, online s.) At 7886073 (the coupled steps compiled,
+``models/coupled_hinge.py``; one run, 273 s without Exudyn) every column is as above to the
+digits shown but nl's w-w_full, 2.955e-07 / 7.298e-07 / 7.551e-07 (rounding: the same
+equations evaluated in another order move nl's hub rate by ~7e-7 rad/s over 30 s), and
+the online times: kg 1.22 / 2.52 / 1.72 s (52.4x / 39.1x / 51.0x), nl 2.12 / 3.56 / 3.93 s
+(30.1x / 27.7x / 22.4x), full 64 / 99 / 88 s. What it shows:
 
 - Rigid wings follow theta_ref to 2e-9 rad. With this drive the flexible beam moves the
   hub by at most 2.6e-3 rad from them and its rate by 1.4e-3 rad/s (0.023 % of Omega).
-- ``nl`` is ``full`` on this beam: hub rate within 2.8e-7 / 4.5e-7 / 7.9e-7 rad/s, tip
+- ``nl`` is ``full`` on this beam: hub rate within 3.0e-7 / 7.3e-7 / 7.6e-7 rad/s, tip
   1.4e-6 / 2.6e-6 / 4.1e-6 relative L2 (the column's 0.000 %), and the same H and E drifts
   as ``full``. Its clamp moment holds the terms of second order in q (the mode-pair
   inertia, ``kinematics.pair_inertia``); with them first order in q (library at 12bab0a)
