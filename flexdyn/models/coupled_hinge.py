@@ -266,7 +266,9 @@ def _nl_rows(omega, alpha, acc, f, Cp, op, Q, Qd, Qdd, K, G, Sk, Wk, Qc, D, Bp, 
 _NONE = np.zeros(0)
 
 
-_ROWS = {"modal": _modal_rows, "nl": _nl_rows}   # a system's ``kernel`` -> its row kernel
+# a system's ``kernel`` -> its row kernel, by name (``jit.python_fallback`` may replace
+# the module's kernels by their Python functions)
+_ROWS = {"modal": "_modal_rows", "nl": "_nl_rows"}
 
 
 class _Panel:
@@ -277,7 +279,7 @@ class _Panel:
         red, n = system.red, system.n
         L = len(red.applied_names)
         self.n, self.panel, self.names = n, panel, red.applied_names
-        self.rows, self.equations = _ROWS[system.kernel], system.kernel_operators()
+        self.rows, self.equations = globals()[_ROWS[system.kernel]], system.kernel_operators()
         as_array = (lambda a, shape: np.ascontiguousarray(a if a is not None and L
                                                           else np.zeros(shape), dtype=float))
         self.loads = (np.ascontiguousarray(red.load_rigid, dtype=float),
