@@ -64,7 +64,7 @@ shared with other jobs, load 1.3-2.1; 361 s in all with --exudyn):
 (tip u2 m, th-th_r rad, w-w_full rad/s, online s.) At 7886073 (the coupled steps compiled,
 ``models/coupled_hinge.py``; one run, 273 s without Exudyn) every column is as above to the
 digits shown but nl's w-w_full, 2.955e-07 / 7.298e-07 / 7.551e-07 (rounding: the same
-equations evaluated in another order move nl's hub rate by ~7e-7 rad/s over 30 s), and
+equations evaluated in another order move nl's hub rate by ~5e-7 rad/s over 30 s), and
 the online times: kg 1.22 / 2.52 / 1.72 s (52.4x / 39.1x / 51.0x), nl 2.12 / 3.56 / 3.93 s
 (30.1x / 27.7x / 22.4x), full 64 / 99 / 88 s. What it shows:
 
