@@ -151,3 +151,26 @@ def test_general_path_where_the_kernel_does_not_apply(scene, tmp_path):
     assert isinstance(coupled_hinge.hinge_system(scene, group, sys_),
                       coupled_hinge.HingeSystem)
 
+
+
+def test_general_path_when_the_kernels_are_not_compiled(scene, monkeypatch):
+    """After ``jit.python_fallback`` (the kernels' Python functions in their place) or a
+    numba that fails to compile them, the general (numpy) path runs: the kernels' Python
+    loops would be slower."""
+    group, sys_ = systems(scene, "kg")
+    monkeypatch.setattr(coupled_hinge, "_BROKEN", False)
+    monkeypatch.setattr(coupled_hinge, "_hinge_rows", coupled_hinge._hinge_rows.py_func)
+    assert not coupled_hinge.compiled_case(scene, group, sys_)
+    assert type(coupled_hinge.hinge_system(scene, group, sys_)) is CoupledSystem
+    monkeypatch.undo()
+
+    class Broken:
+        signatures = ()
+
+        def __call__(self, *args):
+            raise RuntimeError("numba failed")
+
+    monkeypatch.setattr(coupled_hinge, "_BROKEN", False)
+    monkeypatch.setattr(coupled_hinge, "_modal_rows", Broken())
+    coupled_hinge.prepare()
+    assert coupled_hinge._BROKEN and not coupled_hinge.compiled_case(scene, group, sys_)

@@ -266,6 +266,13 @@ def _nl_rows(omega, alpha, acc, f, Cp, op, Q, Qd, Qdd, K, G, Sk, Wk, Qc, D, Bp, 
 _NONE = np.zeros(0)
 
 
+def _own(a) -> np.ndarray:
+    """A C-contiguous, writable copy of an array (its dtype kept; floats otherwise):
+    numba compiles read-only and strided arrays as other types."""
+    a = np.asarray(a)
+    return np.array(a, dtype=a.dtype if a.dtype.kind in "fi" else float, order="C")
+
+
 # a system's ``kernel`` -> its row kernel, by name (``jit.python_fallback`` may replace
 # the module's kernels by their Python functions)
 _ROWS = {"modal": "_modal_rows", "nl": "_nl_rows"}
@@ -279,20 +286,16 @@ class _Panel:
         red, n = system.red, system.n
         L = len(red.applied_names)
         self.n, self.panel, self.names = n, panel, red.applied_names
-        self.rows, self.equations = globals()[_ROWS[system.kernel]], system.kernel_operators()
-        as_array = (lambda a, shape: np.ascontiguousarray(a if a is not None and L
-                                                          else np.zeros(shape), dtype=float))
-        self.loads = (np.ascontiguousarray(red.load_rigid, dtype=float),
-                      np.ascontiguousarray(red.load_qddot, dtype=float),
-                      np.ascontiguousarray(red.load_q, dtype=float),
-                      np.ascontiguousarray(red.load_qdot, dtype=float),
-                      as_array(red.applied_rigid, (0, 6)), as_array(red.applied_q, (0, 6, n)),
-                      float(panel.damping.alpha))
+        self.rows = globals()[_ROWS[system.kernel]]
+        self.equations = tuple(_own(a) if isinstance(a, np.ndarray) else a
+                               for a in system.kernel_operators())
+        applied = (lambda a, shape: _own(a if a is not None and L else np.zeros(shape)))
+        self.loads = (_own(red.load_rigid), _own(red.load_qddot), _own(red.load_q),
+                      _own(red.load_qdot), applied(red.applied_rigid, (0, 6)),
+                      applied(red.applied_q, (0, 6, n)), float(panel.damping.alpha))
         P = red.pair_inertia
-        self.P = np.ascontiguousarray(P if P is not None else np.zeros((0, 0, 3, 3)),
-                                      dtype=float)
-        self.Cp = np.ascontiguousarray(panel.rotation, dtype=float)
-        self.op = np.ascontiguousarray(panel.origin, dtype=float)
+        self.P = _own(P if P is not None else np.zeros((0, 0, 3, 3)))
+        self.Cp, self.op = _own(panel.rotation), _own(panel.origin)
 
 
 class HingeSystem(CoupledSystem):
@@ -302,21 +305,19 @@ class HingeSystem(CoupledSystem):
     def __init__(self, scene, group, systems: dict):
         frame = scene.frames[group.frame]
         self._frame = frame
-        self._axis = np.ascontiguousarray(frame.hinge.axis, dtype=float)
+        self._axis = _own(frame.hinge.axis)
         n = self._axis
         self._N = np.array([[0, -n[2], n[1]], [n[2], 0, -n[0]], [-n[1], n[0], 0]])
         self._NN = self._N @ self._N
-        self._C0 = np.ascontiguousarray(frame.rotation, dtype=float)
+        self._C0 = _own(frame.rotation)
         self._panels = {p: _Panel(systems[p], scene.panels[p]) for p in group.panels}
         self._at = {}            # t -> the parent's motion and applied functions at t
-        self._ground = tuple(np.ascontiguousarray(x, dtype=float) for x in (
-            np.zeros(3), np.zeros(3), -np.asarray(scene.gravity, dtype=float)))
-        self._origin = np.ascontiguousarray(frame.origin, dtype=float)
+        self._ground = (np.zeros(3), np.zeros(3), -_own(scene.gravity))
+        self._origin = _own(frame.origin)
         rigid = frame.is_rigid_body   # (a dynamic frame always is; zero loads otherwise)
         self._mass = float(frame.mass) if rigid else 0.0
-        self._center = np.ascontiguousarray(frame.center, dtype=float)
-        self._inertia = np.ascontiguousarray(frame.inertia if rigid else np.zeros((3, 3)),
-                                             dtype=float)
+        self._center = _own(frame.center)
+        self._inertia = _own(frame.inertia if rigid else np.zeros((3, 3)))
         self._W = {p: (-np.concatenate([np.zeros(3), self._axis])[None]
                        @ transport_matrix(scene.panels[p].rotation, scene.panels[p].origin))
                    for p in group.panels}
@@ -333,10 +334,8 @@ class HingeSystem(CoupledSystem):
             motion = self._ground
         else:
             m = frame_motion(self.scene, f.parent, times)
-            motion = tuple(np.ascontiguousarray(x[0], dtype=float)
-                           for x in (m.omega, m.alpha, m.acc_origin))
-        applied = {name: (np.ascontiguousarray(unit_functions(pp.panel, pp.names, times)[0],
-                                               dtype=float)
+            motion = tuple(_own(x[0]) for x in (m.omega, m.alpha, m.acc_origin))
+        applied = {name: (_own(unit_functions(pp.panel, pp.names, times)[0])
                           if len(pp.names) else _NONE)
                    for name, pp in self._panels.items()}
         if len(self._at) >= 8:
@@ -348,22 +347,24 @@ class HingeSystem(CoupledSystem):
         (w_p, al_p, a_p), applied = self._prescribed(t)
         rows, xi = len(D), self.x.start
         omega, alpha, acc = np.empty((rows, 3)), np.empty((rows, 3)), np.empty((rows, 3))
-        R = np.empty((rows, self.size))
-        torque = R[:, xi]
-        _hinge_rows(D[:, xi], V[:, xi], A[:, xi], self._C0, self._N, self._NN, self._axis,
-                    w_p, al_p, a_p, self._origin, self._mass, self._center, self._inertia,
-                    omega, alpha, acc, torque)
+        R, torque, moment = np.empty((rows, self.size)), np.empty(rows), np.empty(rows)
+        # every array the kernels see is contiguous and writable: one compiled signature
+        # each (``prepare``), whatever the rows
+        _hinge_rows(_own(D[:, xi]), _own(V[:, xi]), _own(A[:, xi]), self._C0, self._N,
+                    self._NN, self._axis, w_p, al_p, a_p, self._origin, self._mass,
+                    self._center, self._inertia, omega, alpha, acc, torque)
         first, parts = {}, {}
-        moment = np.empty(rows)
         for name, sl in self.slices.items():
             pp = self._panels[name]
             W, S = np.empty((rows, 3)), np.empty((rows, 12 + len(pp.names)))
-            C0, K0 = np.empty((pp.n, pp.n)), np.empty((pp.n, pp.n))
-            pp.rows(omega, alpha, acc, applied[name], pp.Cp, pp.op, D[:, sl], V[:, sl],
-                    A[:, sl], *pp.equations, *pp.loads, pp.P, self._axis, R[:, sl], moment, W,
-                    S, C0, K0)
+            C0, K0, res = np.empty((pp.n, pp.n)), np.empty((pp.n, pp.n)), np.empty((rows, pp.n))
+            pp.rows(omega, alpha, acc, applied[name], pp.Cp, pp.op, _own(D[:, sl]),
+                    _own(V[:, sl]), _own(A[:, sl]), *pp.equations, *pp.loads, pp.P,
+                    self._axis, res, moment, W, S, C0, K0)
+            R[:, sl] = res
             torque -= moment
             first[name], parts[name] = (W[:1], S[:1]), [C0, K0]
+        R[:, xi] = torque
         return R, first, None, parts
 
     def _weights(self, kin, name: str) -> np.ndarray:
@@ -375,7 +376,7 @@ def compiled_case(scene, group, systems: dict) -> bool:
     frames below it, every panel of the group clamped to it, every system one with a row
     kernel (its ``kernel``: ``modal_system.ReducedSystem``, ``nl.NonlinearPanel``)."""
     frame = scene.frames[group.frame]
-    return (JIT is not None and not frame.is_free and frame.hinge is not None
+    return (compiled() and not frame.is_free and frame.hinge is not None
             and not any(f.parent == group.frame for f in scene.frames.values())
             and all(scene.panels[p].frame == group.frame for p in group.panels)
             and all(getattr(systems[p], "kernel", None) in _ROWS for p in group.panels))
@@ -388,26 +389,39 @@ def hinge_system(scene, group, systems: dict) -> CoupledSystem:
     return cls(scene, group, systems)
 
 
+def compiled() -> bool:
+    """Whether the kernels are numba's (not replaced by their Python functions after a
+    broken numba, ``jit.python_fallback``, nor absent): else the general path is faster."""
+    return JIT is not None and not _BROKEN and hasattr(_hinge_rows, "signatures")
+
+
+_BROKEN = False
+
+
 def prepare() -> None:
     """Load (or compile, once per machine: numba caches them) the kernels outside the timed
-    online stage, with the array layouts of :meth:`HingeSystem._rows` (columns of the rows
-    of states)."""
-    if JIT is None:
+    online stage, with the argument types of :meth:`HingeSystem._rows` (contiguous,
+    writable arrays); a numba that fails leaves the general path (``compiled``)."""
+    global _BROKEN
+    if not compiled():
         return
     n, z3, e3 = 2, np.zeros(3), np.eye(3)
-    D, R = np.zeros((2, n + 1)), np.zeros((2, n + 1))
     omega, alpha, acc = np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((2, 3))
-    _hinge_rows(D[:, n], D[:, n], D[:, n], e3, e3, e3, z3, z3, z3, z3, z3, 1.0, z3, e3,
-                omega, alpha, acc, R[:, n])
     m = np.zeros((n, n))
     loads = (np.zeros((12, 6)), np.zeros((6, n)), np.zeros((12, 6, n)), np.zeros((3, 6, n)),
              np.zeros((0, 6)), np.zeros((0, 6, n)), 0.0, np.zeros((0, 0, 3, 3)), z3)
-    out = (R[:, :n], np.zeros(2), np.zeros((2, 3)), np.zeros((2, 12)), np.zeros((n, n)),
+    out = (np.zeros((2, n)), np.zeros(2), np.zeros((2, 3)), np.zeros((2, 12)), np.zeros((n, n)),
            np.zeros((n, n)))
-    head = (omega, alpha, acc, _NONE, e3, z3, D[:, :n], D[:, :n], D[:, :n])
-    _modal_rows(*head, m, np.zeros((15, n, n)), np.zeros((3, n, n)), m, np.zeros((12, n)),
-                *loads, *out)
+    head = (omega, alpha, acc, _NONE, e3, z3, np.zeros((2, n)), np.zeros((2, n)),
+            np.zeros((2, n)))
     pi, pj = (x.astype(np.int64) for x in np.triu_indices(n))
-    _nl_rows(*head, m, np.zeros((3, n, n)), np.zeros((3, n, n)), np.zeros((6, n, n)),
-             np.zeros((12, n)), np.zeros((1, n, n)), np.zeros((3, n)), np.zeros((3, 3)), pi, pj,
-             0.0, *loads, *out)
+    try:
+        _hinge_rows(np.zeros(2), np.zeros(2), np.zeros(2), e3, e3, e3, z3, z3, z3, z3, z3, 1.0,
+                    z3, e3, omega, alpha, acc, np.zeros(2))
+        _modal_rows(*head, m, np.zeros((15, n, n)), np.zeros((3, n, n)), m, np.zeros((12, n)),
+                    *loads, *out)
+        _nl_rows(*head, m, np.zeros((3, n, n)), np.zeros((3, n, n)), np.zeros((6, n, n)),
+                 np.zeros((12, n)), np.zeros((1, n, n)), np.zeros((3, n)), np.zeros((3, 3)),
+                 pi, pj, 0.0, *loads, *out)
+    except Exception:                          # a broken numba: the general path
+        _BROKEN = True
