@@ -31,10 +31,14 @@ import numpy as np
 from flexdyn.input.attached import unit_functions
 from flexdyn.input.scene import GROUND
 from flexdyn.kinematics.loads import transport_matrix
-from flexdyn.kinematics.motion import frame_motion
+from flexdyn.kinematics.motion import MotionScalars, frame_motion
 from flexdyn.models.coupled import CoupledSystem
+from flexdyn.timestep.adaptive import assemble
 from flexdyn.timestep.cubic import internal_force, linear_operators
 from flexdyn.timestep.jit import JIT, kernel
+
+
+_PAIRS = np.array(MotionScalars.PAIRS, dtype=np.int64)   # the one order of w_k w_l
 
 
 @kernel
@@ -45,6 +49,24 @@ def _cross_into(a, b, out):
 
 
 @kernel
+def _transposed_into(A, x, out):
+    """out = A^T x (3 x 3): a vector's components in a child's axes."""
+    for j in range(3):
+        out[j] = A[0, j] * x[0] + A[1, j] * x[1] + A[2, j] * x[2]
+
+
+@kernel
+def _point_acceleration_into(a, alpha, omega, p, out):
+    """out = a + alpha x p + omega x (omega x p) (``motion.point_acceleration``)."""
+    t1, t2 = np.empty(3), np.empty(3)
+    _cross_into(alpha, p, t1)
+    _cross_into(omega, p, t2)
+    _cross_into(omega, t2, out)
+    for j in range(3):
+        out[j] += a[j] + t1[j]
+
+
+@kernel
 def _hinge_rows(th, thd, thdd, C0, N, NN, axis, w_p, al_p, a_p, p, mass, center, inertia,
                 omega, alpha, acc, torque):
     """omega, alpha, a_O of H (rows, 3) at rows of the hinge's state (module docstring), and
@@ -52,11 +74,7 @@ def _hinge_rows(th, thd, thdd, C0, N, NN, axis, w_p, al_p, a_p, p, mass, center,
     R = np.empty((3, 3))
     w_in, spin, t1, t2 = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
     a_abs, a_c, Iw, F = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
-    _cross_into(w_p, p, t1)
-    _cross_into(w_p, t1, t2)
-    _cross_into(al_p, p, t1)
-    for j in range(3):
-        a_abs[j] = a_p[j] + t1[j] + t2[j]
+    _point_acceleration_into(a_p, al_p, w_p, p, a_abs)
     for r in range(th.shape[0]):
         s, c1 = np.sin(th[r]), 1.0 - np.cos(th[r])
         for i in range(3):
@@ -66,10 +84,10 @@ def _hinge_rows(th, thd, thdd, C0, N, NN, axis, w_p, al_p, a_p, p, mass, center,
                     rot = (1.0 if k == j else 0.0) + s * N[k, j] + c1 * NN[k, j]
                     x += C0[i, k] * rot
                 R[i, j] = x
+        _transposed_into(R, w_p, w_in)
+        _transposed_into(R, al_p, alpha[r])
+        _transposed_into(R, a_abs, acc[r])
         for j in range(3):
-            w_in[j] = R[0, j] * w_p[0] + R[1, j] * w_p[1] + R[2, j] * w_p[2]
-            alpha[r, j] = R[0, j] * al_p[0] + R[1, j] * al_p[1] + R[2, j] * al_p[2]
-            acc[r, j] = R[0, j] * a_abs[0] + R[1, j] * a_abs[1] + R[2, j] * a_abs[2]
             spin[j] = thd[r] * axis[j]
         _cross_into(w_in, spin, t1)
         for j in range(3):
@@ -77,11 +95,8 @@ def _hinge_rows(th, thd, thdd, C0, N, NN, axis, w_p, al_p, a_p, p, mass, center,
             alpha[r, j] += thdd[r] * axis[j] + t1[j]
         # the rigid body: a_c = a_O + alpha x c + omega x (omega x c), F = -m a_c,
         # M = -(I alpha + omega x I omega) + c x F
-        _cross_into(alpha[r], center, t1)
-        _cross_into(omega[r], center, t2)
-        _cross_into(omega[r], t2, a_c)
+        _point_acceleration_into(acc[r], alpha[r], omega[r], center, a_c)
         for j in range(3):
-            a_c[j] += acc[r, j] + t1[j]
             F[j] = -mass * a_c[j]
             Iw[j] = inertia[j, 0] * omega[r, 0] + inertia[j, 1] * omega[r, 1] \
                 + inertia[j, 2] * omega[r, 2]
@@ -98,19 +113,15 @@ def _hinge_rows(th, thd, thdd, C0, N, NN, axis, w_p, al_p, a_p, p, mass, center,
 def _panel_motion(omega, alpha, acc, Cp, op, f, w, s, mo):
     """A panel's omega w (3), motion scalars s (12 + L) and (a_O, alpha, omega, f) mo (9 + L)
     from H's motion at one row (a fixed child of H)."""
-    t1, t2, t3 = np.empty(3), np.empty(3), np.empty(3)
-    _cross_into(alpha, op, t1)
-    _cross_into(omega, op, t2)
-    _cross_into(omega, t2, t3)
+    a = np.empty(3)
+    _point_acceleration_into(acc, alpha, omega, op, a)
+    _transposed_into(Cp, omega, w)
+    _transposed_into(Cp, a, s[0:3])
+    _transposed_into(Cp, alpha, s[3:6])
     for j in range(3):
-        t2[j] = acc[j] + t1[j] + t3[j]
-    for j in range(3):
-        w[j] = Cp[0, j] * omega[0] + Cp[1, j] * omega[1] + Cp[2, j] * omega[2]
-        s[j] = Cp[0, j] * t2[0] + Cp[1, j] * t2[1] + Cp[2, j] * t2[2]
-        s[3 + j] = Cp[0, j] * alpha[0] + Cp[1, j] * alpha[1] + Cp[2, j] * alpha[2]
         mo[j], mo[3 + j], mo[6 + j] = s[j], s[3 + j], w[j]
-    s[6], s[7], s[8] = w[0] * w[0], w[1] * w[1], w[2] * w[2]
-    s[9], s[10], s[11] = w[0] * w[1], w[0] * w[2], w[1] * w[2]
+    for p in range(6):
+        s[6 + p] = w[_PAIRS[p, 0]] * w[_PAIRS[p, 1]]
     for c in range(f.shape[0]):
         s[12 + c] = f[c]
         mo[9 + c] = f[c]
@@ -186,47 +197,39 @@ def _axis_moment(s, w, q, qd, qdd, load_rigid, load_qddot, load_q, load_qdot, ap
 
 
 @kernel
-def _modal_rows(omega, alpha, acc, f, Cp, op, Q, Qd, Qdd, k0, k_stack, g_stack, damping,
-                loads, load_rigid, load_qddot, load_q, load_qdot, applied_rigid, applied_q,
-                alpha_R, P, axis, res, moment_axis, W, S, C0, K0):
+def _modal_rows(omega, alpha, acc, f, Cp, op, Q, Qd, Qdd, k0, ks, cs, qs, load_rigid,
+                load_qddot, load_q, load_qdot, applied_rigid, applied_q, alpha_R, P, axis, res,
+                moment_axis, W, S, C0, K0):
     """A modal panel (``linear``, ``kg``): its omega W (rows, 3) and scalars S (rows,
-    12 + L), its residual q'' + C q' + K q - Q (rows, n)
-    (``modal_system.ReducedSystem.operators``), the axis moment of its clamp load about
+    12 + L), its residual q'' + C q' + K q - Q (rows, n) with K, C, Q from its stacks
+    (``modal_system.ReducedSystem.stacks``: coefficients [alpha, s | omega, 1 | s], by the
+    error-controlled loop's ``adaptive.assemble``), the axis moment of its clamp load about
     H's origin (rows,), and C, K of the first row."""
     rows, n = Q.shape
-    nk = k_stack.shape[0]
-    K, C = np.empty((n, n)), np.empty((n, n))
-    coeff, mo = np.empty(nk), np.empty(9 + f.shape[0])
+    nk, nq = ks.shape[0], qs.shape[0]
+    K, C, Qv = np.empty((n, n)), np.empty((n, n)), np.empty(n)
+    w, mo = np.empty(nk + 4 + nq), np.empty(9 + f.shape[0])
     for r in range(rows):
         _panel_motion(omega[r], alpha[r], acc[r], Cp, op, f, W[r], S[r], mo)
-        w = W[r]
-        for j in range(3):
-            coeff[j] = S[r, 3 + j]
-        for j in range(S.shape[1]):
-            coeff[3 + j] = S[r, j]
+        for j in range(3):                      # kc: MotionScalars.stiffness_coefficients
+            w[j] = S[r, 3 + j]
+            w[nk + j] = W[r, j]                 # cc: omega, then the damping's 1
+        for j in range(nq):
+            w[3 + j] = S[r, j]
+            w[nk + 4 + j] = S[r, j]             # qc: the scalars
+        w[nk + 3] = 1.0
+        assemble(w, k0, ks, cs, qs, K, C, Qv)
         for i in range(n):
-            for j in range(n):
-                x = k0[i, j]
-                for c in range(nk):
-                    x += coeff[c] * k_stack[c, i, j]
-                K[i, j] = x
-                z = damping[i, j]
-                for k in range(3):
-                    z += w[k] * g_stack[k, i, j]
-                C[i, j] = z
-        for i in range(n):
-            x = Qdd[r, i]
+            x = Qdd[r, i] - Qv[i]
             for j in range(n):
                 x += C[i, j] * Qd[r, j] + K[i, j] * Q[r, j]
-            for c in range(S.shape[1]):
-                x -= S[r, c] * loads[c, i]
             res[r, i] = x
         if r == 0:
             C0[:, :] = C
             K0[:, :] = K
-        moment_axis[r] = _axis_moment(S[r], w, Q[r], Qd[r], Qdd[r], load_rigid, load_qddot,
-                                      load_q, load_qdot, applied_rigid, applied_q, alpha_R,
-                                      P, Cp, op, axis)
+        moment_axis[r] = _axis_moment(S[r], W[r], Q[r], Qd[r], Qdd[r], load_rigid,
+                                      load_qddot, load_q, load_qdot, applied_rigid, applied_q,
+                                      alpha_R, P, Cp, op, axis)
 
 
 @kernel
@@ -418,7 +421,7 @@ def prepare() -> None:
     try:
         _hinge_rows(np.zeros(2), np.zeros(2), np.zeros(2), e3, e3, e3, z3, z3, z3, z3, z3, 1.0,
                     z3, e3, omega, alpha, acc, np.zeros(2))
-        _modal_rows(*head, m, np.zeros((15, n, n)), np.zeros((3, n, n)), m, np.zeros((12, n)),
+        _modal_rows(*head, m, np.zeros((15, n, n)), np.zeros((4, n, n)), np.zeros((12, n)),
                     *loads, *out)
         _nl_rows(*head, m, np.zeros((3, n, n)), np.zeros((3, n, n)), np.zeros((6, n, n)),
                  np.zeros((12, n)), np.zeros((1, n, n)), np.zeros((3, n)), np.zeros((3, 3)),

@@ -103,14 +103,10 @@ class ReducedSystem:
         return q_ddot + C[0] @ q_dot + K[0] @ q - Q[0], C[0], K[0]
 
     def kernel_operators(self) -> tuple:
-        """:meth:`operators`' matrices as contiguous arrays for a compiled residual
-        (``models.coupled_hinge``): K_0 (n, n), the stiffness stack (15 + L, n, n) with the
-        coefficients ``_stiffness_coefficients``, the gyroscopic stack (3, n, n), the damping
-        (n, n) and the load matrix (12 + L, n)."""
-        n = self.n
-        return tuple(np.ascontiguousarray(a, dtype=float) for a in (
-            self._k0.reshape(n, n), self._k_stack.reshape(-1, n, n),
-            self._g_stack.reshape(3, n, n), self._damping, self._loads))
+        """:meth:`stacks` as a tuple (k0, k, c, q) for a compiled residual
+        (``models.coupled_hinge``)."""
+        st = self.stacks()
+        return st.k0, st.k, st.c, st.q
 
     def _padded(self, s: np.ndarray) -> np.ndarray:
         """s with zero applied-load columns when given only the motion's 12."""
