@@ -13,7 +13,6 @@ drawings alike, is :mod:`flexdyn.fem.mesh`'s). The file itself (kinds, digest, o
 
 from __future__ import annotations
 
-import difflib
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +24,7 @@ from flexdyn.fem.drawing_file import GEOMETRY_SUFFIXES, GeometryError, gmsh_erro
     open_drawing
 from flexdyn.fem.mesh_file import BOTTOM_TAG, CLAMPED_TAG, TOP_TAG, VOLUME_TAG, \
     invalid_cells, start_gmsh
+from flexdyn.input.loc import _did_you_mean
 from flexdyn.input.scene import Panel
 from flexdyn.input.schema import MAX_CELLS
 
@@ -93,10 +93,7 @@ def _physical_groups() -> dict:
 def _group(groups: dict, name: str, dim: int, key: str, what: str) -> list:
     if name not in groups:
         known = [n for n, (d, _) in groups.items() if d == dim]
-        hint = difflib.get_close_matches(name, known, n=1)
-        more = (f" (did you mean '{hint[0]}'?)" if hint else
-                f" (its {what} groups: {', '.join(known)})" if known else
-                f" (it has no {what} groups)")
+        more = _did_you_mean(name, known, f"its {what} groups", f"it has no {what} groups")
         raise GeometryError(key, f"no physical group {name!r} in the geometry{more}")
     gdim, entities = groups[name]
     if gdim != dim:

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flexdyn.input.expr import Expr
+from flexdyn.input.loc import _did_you_mean
 
 # facet groups of a box by name (a drawing's are its physical groups: ``drawn.face_groups``);
 # the clamp's names are refused for loads unless a drawing has a loadable group of the name
@@ -150,12 +151,8 @@ def _face_load(name: str, v: dict, faces: dict, where) -> FaceLoad:
         raise where.child("on").error(f"a load on the clamp ({on!r}) is carried by the "
                                       "frame directly: it does not load the panel")
     if on not in faces:
-        import difflib
         known = [n for n, tags in faces.items() if not isinstance(tags, str)]
-        hint = difflib.get_close_matches(on, known, n=1)
-        more = (f" (did you mean '{hint[0]}'?)" if hint else
-                f" (known: {', '.join(known)})" if known else
-                " (the drawing has no group a load can act on)")
+        more = _did_you_mean(on, known, empty="the drawing has no group a load can act on")
         raise where.child("on").error(f"unknown facet group {on!r}{more}")
     if isinstance(faces[on], str):
         raise where.child("on").error(faces[on])

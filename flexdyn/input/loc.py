@@ -68,11 +68,14 @@ def _length(value: Any) -> str:
     return f" of length {len(value)}" if isinstance(value, list) else ""
 
 
-def _did_you_mean(name: str, known: list[str]) -> str:
+def _did_you_mean(name: str, known: list[str], listing: str = "known",
+                  empty: str = "none defined") -> str:
+    """The one hint of a misspelt name: " (did you mean 'x'?)", else the ``listing`` of the
+    known names, else ``empty`` (in parentheses, after a space)."""
     match = difflib.get_close_matches(name, known, n=1)
     if match:
         return f" (did you mean '{match[0]}'?)"
-    return f" (known: {', '.join(known)})" if known else " (none defined)"
+    return f" ({listing}: {', '.join(known)})" if known else f" ({empty})"
 
 
 def _frozen(array: np.ndarray) -> np.ndarray:

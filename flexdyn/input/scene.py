@@ -9,7 +9,6 @@ scale, default mesh and monitor from it (:func:`drawn_panel`).
 
 from __future__ import annotations
 
-import difflib
 import functools
 import json
 import math
@@ -348,9 +347,8 @@ def _check_override(parts: tuple, data: dict, loc: Loc) -> None:
     while True:
         name, loc = parts[i], loc.child(parts[i])
         if name not in table.names():
-            hint = difflib.get_close_matches(name, table.names(), n=1)
-            more = f"did you mean '{hint[0]}'?" if hint else f"allowed: {', '.join(table.names())}"
-            raise loc.error(f"override of unknown key {name!r} ({more})")
+            more = _did_you_mean(name, table.names(), "allowed")
+            raise loc.error(f"override of unknown key {name!r}{more}")
         key, rest = table.key(name), parts[i + 1:]
         node = node.get(name) if isinstance(node, dict) else None
         if not rest or (key.kind == "points" and len(rest) == 1):

@@ -5,7 +5,6 @@ validation of a table against :mod:`flexdyn.input.schema` (:func:`check_table`).
 
 from __future__ import annotations
 
-import difflib
 import math
 import re
 from typing import Any, Callable
@@ -16,7 +15,7 @@ from flexdyn.input import expr, schema
 from flexdyn.errors import InputError
 from flexdyn.input.expr import Expr
 from flexdyn.input.schema import Key, Table
-from flexdyn.input.loc import Loc, _frozen, _got, _length
+from flexdyn.input.loc import Loc, _did_you_mean, _frozen, _got, _length
 
 
 # --- conversion of single values ------------------------------------------------------
@@ -174,9 +173,8 @@ _CONVERTERS: dict[str, Callable[[Any, Key, Loc], Any]] = {
 def _check_unknown(data: dict, table: Table, loc: Loc) -> None:
     for name in data:
         if name not in table.names():
-            hint = difflib.get_close_matches(name, table.names(), n=1)
-            more = f"did you mean '{hint[0]}'?" if hint else f"allowed: {', '.join(table.names())}"
-            raise loc.child(name).error(f"unknown key {name!r} ({more})")
+            more = _did_you_mean(name, table.names(), "allowed")
+            raise loc.child(name).error(f"unknown key {name!r}{more}")
 
 
 def check_table(data: Any, table: Table, loc: Loc) -> dict[str, Any]:
