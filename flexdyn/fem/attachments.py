@@ -37,14 +37,10 @@ import ufl
 from flexdyn.errors import InputError
 from flexdyn.input.attached import FaceLoad, PointLoad, PointMass, is_zero
 from flexdyn.kinematics.motion import MotionScalars, point_acceleration
+from flexdyn.kinematics.vectors import cross_matrix
 
 PAIRS = MotionScalars.PAIRS
 BOX_FACE_TAGS = {"tip": 11, "top": 12, "bottom": 13, "side_neg": 14, "side_pos": 15}
-
-
-def cross_matrix(w: np.ndarray) -> np.ndarray:
-    """[w]x with [w]x v = w x v."""
-    return np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]], dtype=float)
 
 
 # --- regions -------------------------------------------------------------------------------

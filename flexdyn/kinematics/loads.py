@@ -40,6 +40,7 @@ import numpy as np
 
 from flexdyn.columns import COMPONENTS, column_quantity
 from flexdyn.kinematics import pair_inertia
+from flexdyn.kinematics.vectors import cross_matrix
 from flexdyn.kinematics.motion import (MotionScalars, cross, frame_motion, motion_at,
                                        point_acceleration, relative_rotation)
 from flexdyn.output import peaks
@@ -68,9 +69,7 @@ def transported(R: np.ndarray, offset: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 def transport_matrix(R: np.ndarray, offset: np.ndarray) -> np.ndarray:
     """(6, 6) :func:`transported` as a matrix: [[R, 0], [p x R, R]]."""
-    P = np.array([[0, -offset[2], offset[1]], [offset[2], 0, -offset[0]],
-                  [-offset[1], offset[0], 0]])
-    return np.block([[R, np.zeros((3, 3))], [P @ R, R]])
+    return np.block([[R, np.zeros((3, 3))], [cross_matrix(offset) @ R, R]])
 
 
 def load_transport(scene: Scene, kin: "LoadKinematics", frame: str, panel: Panel) -> np.ndarray:

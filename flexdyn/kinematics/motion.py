@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flexdyn.input.scene import GROUND, Frame, Panel, Scene, frame_chain
-from flexdyn.kinematics.vectors import cross
+from flexdyn.kinematics.vectors import cross, cross_matrix
 
 
 class MotionScalars:
@@ -159,7 +159,7 @@ _EYE.flags.writeable = False
 @functools.lru_cache(maxsize=64)
 def _axis_matrices(n: tuple) -> tuple[np.ndarray, np.ndarray]:
     """The cross-product matrix N of the axis n and N N (read-only, kept per axis)."""
-    N = np.array([[0, -n[2], n[1]], [n[2], 0, -n[0]], [-n[1], n[0], 0]])
+    N = cross_matrix(n)
     NN = N @ N
     N.flags.writeable = NN.flags.writeable = False
     return N, NN

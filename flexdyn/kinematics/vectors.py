@@ -1,5 +1,5 @@
-"""3-vectors over the last axis of arrays: the cross product every kinematic rule uses
-(a leaf, so that the rules built on it need not import the motion of frames)."""
+"""3-vectors over the last axis of arrays: the cross product every kinematic rule uses and
+its matrix (a leaf, so that the rules built on it need not import the motion of frames)."""
 
 from __future__ import annotations
 
@@ -15,3 +15,8 @@ def cross(a, b) -> np.ndarray:
 
 
 _NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])   # i + 1, i + 2 (mod 3)
+
+
+def cross_matrix(w) -> np.ndarray:
+    """[w]x (3, 3) with [w]x v = w x v."""
+    return np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]], dtype=float)

@@ -32,6 +32,7 @@ from flexdyn.input.attached import unit_functions
 from flexdyn.input.scene import GROUND
 from flexdyn.kinematics.loads import transport_matrix
 from flexdyn.kinematics.motion import MotionScalars, frame_motion
+from flexdyn.kinematics.vectors import cross_matrix
 from flexdyn.models.coupled import CoupledSystem
 from flexdyn.timestep.adaptive import assemble
 from flexdyn.timestep.cubic import internal_force, linear_operators
@@ -309,8 +310,7 @@ class HingeSystem(CoupledSystem):
         frame = scene.frames[group.frame]
         self._frame = frame
         self._axis = _own(frame.hinge.axis)
-        n = self._axis
-        self._N = np.array([[0, -n[2], n[1]], [n[2], 0, -n[0]], [-n[1], n[0], 0]])
+        self._N = cross_matrix(self._axis)          # Rot(n, theta) = I + sin N + (1 - cos) N^2
         self._NN = self._N @ self._N
         self._C0 = _own(frame.rotation)
         self._panels = {p: _Panel(systems[p], scene.panels[p]) for p in group.panels}
