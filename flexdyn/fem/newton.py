@@ -126,18 +126,23 @@ class ModifiedNewton:
         self.jac_motion, self.jac_dt = np.array(motion, dtype=float), float(dt)
         self.stats.jacobian_factorizations += 1
 
-    def _solve_linear(self, R: PETSc.Vec) -> None:
-        """du = J^-1 R, counted; a failed solve (singular Jacobian, a Krylov method that
-        did not converge) is a NewtonFailure, which cuts the step."""
+    def linear_solve(self, b: PETSc.Vec, x: PETSc.Vec) -> None:
+        """x = J^-1 b on the factorized Jacobian; a failed solve (singular Jacobian, a failed
+        factorization, a Krylov method that did not converge) is a NewtonFailure, which cuts
+        the step; Krylov iterations counted (also the bordered solves of a dynamic frame)."""
         try:
-            self.ksp.solve(R, self.du)
+            self.ksp.solve(b, x)
         except PETSc.Error as exc:
             what = ("the iterative linear solve did not converge" if self.method == "iterative"
                     else "linear solve failed")
             raise NewtonFailure(f"{what} (PETSc error {exc.ierr})") from None
-        self.stats.iterations += 1
         if self.method == "iterative":
             self.stats.krylov_iterations += self.ksp.getIterationNumber()
+
+    def _solve_linear(self, R: PETSc.Vec) -> None:
+        """du = J^-1 R (:meth:`linear_solve`), counted as a Newton iteration."""
+        self.linear_solve(R, self.du)
+        self.stats.iterations += 1
 
     def solve(self, motion: np.ndarray, dt: float) -> None:
         """Iterate the problem's unknown (from its prediction) to convergence for the step

@@ -214,11 +214,11 @@ class CarrierStepper:
                 b.axpy(-1.0, R[n])
                 b.scale(1.0 / dz)
                 x = b.duplicate()
-                st.newton.ksp.solve(b, x)
+                st.newton.linear_solve(b, x)
                 x2[n].append(x)
                 for i in range(self.k):
                     S[i, j] -= c[n][i].dot(x)
-        self._evaluate(t_m, z, dt)          # back to the motion of z
+        self._set_motion(t_m, self.coord.states(*self._at(z, dt)[2]), dt)   # back to z's
         self.schur, self._dt = (c, x2, S), dt
 
     def step(self, t: float, dt: float) -> None:
@@ -246,7 +246,7 @@ class CarrierStepper:
             for n, st in self.steppers.items():
                 R[n].scale(-1.0)
                 x1[n] = R[n].duplicate()
-                st.newton.ksp.solve(R[n], x1[n])
+                st.newton.linear_solve(R[n], x1[n])
                 rhs -= np.array([ci.dot(x1[n]) for ci in c[n]])
             dz = np.linalg.solve(S, rhs)
             converged, worst = True, 0.0
