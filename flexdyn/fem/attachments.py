@@ -294,12 +294,13 @@ def _box_facets(model) -> object:
 
 def _face_measure(model, load: FaceLoad):
     """ds over the load's facet group: a box's face by name, a drawing's facet tags."""
-    if load.tags is None:
-        tags = model.__dict__.setdefault("_box_facets", _box_facets(model))
-        ds = ufl.Measure("ds", domain=model.V.mesh, subdomain_data=tags)
-        return ds(BOX_FACE_TAGS[load.on])
-    ds = ufl.Measure("ds", domain=model.V.mesh, subdomain_data=model.pmesh.facet_tags)
-    return ds(tuple(int(t) for t in load.tags))
+    if load.tags is None:                  # the box's faces, located once per model
+        if "_box_facets" not in model.__dict__:
+            model.__dict__["_box_facets"] = _box_facets(model)
+        data, ids = model.__dict__["_box_facets"], BOX_FACE_TAGS[load.on]
+    else:
+        data, ids = model.pmesh.facet_tags, tuple(int(t) for t in load.tags)
+    return ufl.Measure("ds", domain=model.V.mesh, subdomain_data=data)(ids)
 
 
 def _face_unit_loads(model, load: FaceLoad) -> list[UnitLoad]:
@@ -451,12 +452,16 @@ def _make_room(A, local: np.ndarray, cols: np.ndarray) -> None:
     """Preallocate the assembled AIJ matrix A anew for its pattern and the block of its
     owned rows ``local`` (from its first row) by global ``cols``, keeping its values, unless
     the block is in the pattern already (collective). PETSc would otherwise reallocate A
-    at each row of the block it inserts: minutes for a region of a thousand dofs."""
-    indptr, indices, values = A.getValuesCSR()
-    rows = np.split(indices, indptr[1:-1])
-    missing = any(not np.isin(cols, rows[i], assume_unique=True).all() for i in local)
+    at each row of the block it inserts: minutes for a region of a thousand dofs. The
+    pattern is read row by row (the block's rows only: a Jacobian assembled again keeps its
+    pattern, so this is all the check costs then), the whole matrix only to grow it."""
+    start = A.getOwnershipRange()[0]
+    missing = any(not np.isin(cols, A.getRow(int(start + i))[0], assume_unique=True).all()
+                  for i in local)
     if not A.getComm().tompi4py().allreduce(missing, op=_mpi_lor()):
         return
+    indptr, indices, values = A.getValuesCSR()
+    rows = np.split(indices, indptr[1:-1])
     vals = np.split(values, indptr[1:-1])
     for i in local:
         merged = np.union1d(rows[i], cols)
