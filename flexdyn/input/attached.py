@@ -67,10 +67,9 @@ class FaceLoad:
     tags: tuple | None = None
 
 
-def faces_of(panel_kind: str) -> dict:
-    """The facet groups a load may name on a box (``BOX_FACES``, found by name: no tags), as
-    ``read_applied`` takes them; a drawing's come from the drawing."""
-    return {name: None for name in BOX_FACES} if panel_kind == "box" else {}
+# the facet groups a load may name on a box, as ``read_applied`` takes them (found by name:
+# no mesh tags); a drawing's come from the drawing (``drawn.face_groups``)
+BOX_FACE_GROUPS = {name: None for name in BOX_FACES}
 
 
 def time_functions(load) -> list[Expr]:
@@ -106,13 +105,11 @@ def read_masses(values: dict, box: tuple | None, loc) -> dict[str, PointMass]:
     return out
 
 
-def read_applied(values: dict, kind: str, box: tuple | None, loc,
-                 faces: dict | None = None) -> dict:
+def read_applied(values: dict, faces: dict, box: tuple | None, loc) -> dict:
     """The panel's ``applied`` loads (checked values of ``schema.APPLIED``) as
     :class:`PointLoad` / :class:`FaceLoad`; ``faces`` the facet groups a load may take,
-    name -> mesh tags (None: found by name) or why not (a string): a drawing's
-    (``drawn.face_groups``), by default those of ``kind`` (``faces_of``)."""
-    faces = faces_of(kind) if faces is None else faces
+    name -> mesh tags (None: found by name) or why not (a string): a box's
+    ``BOX_FACE_GROUPS``, a drawing's ``drawn.face_groups``."""
     out = {}
     for name, v in (values or {}).items():
         where = loc.child(name)

@@ -272,9 +272,7 @@ def drawn_panel(name: str, values: dict[str, Any], materials: dict[str, Material
     return Panel(name, values["frame"], values["origin"], values["rotation"], info.length,
                  width, thickness, materials[values["material"]], spec, monitors,
                  values["n_modes"], Damping(**values["damping"]), drawing,
-                 attached.read_masses(values["masses"], None, loc.child("masses")),
-                 attached.read_applied(values["applied"], info.kind, None, loc.child("applied"),
-                                       faces=info.faces))
+                 *attachments(values, info.faces, None, loc))
 
 
 def _panel(name: str, values: dict[str, Any], materials: dict[str, Material],
@@ -294,14 +292,16 @@ def _panel(name: str, values: dict[str, Any], materials: dict[str, Material],
                  values["length"], values["width"], values["thickness"],
                  materials[values["material"]], _mesh(values["mesh"], values, loc.child("mesh")),
                  _monitors(values, loc.child("monitors")), values["n_modes"],
-                 Damping(**values["damping"]), None, *attachments(values, "box", box, loc))
+                 Damping(**values["damping"]), None,
+                 *attachments(values, attached.BOX_FACE_GROUPS, box, loc))
 
 
-def attachments(values: dict[str, Any], kind: str, box: tuple | None, loc: Loc) -> tuple:
-    """(masses, applied) of a panel (:mod:`flexdyn.input.attached`); ``box`` its dimensions
-    (None for a drawing: its points are checked against the mesh)."""
+def attachments(values: dict[str, Any], faces: dict, box: tuple | None, loc: Loc) -> tuple:
+    """(masses, applied) of a panel (:mod:`flexdyn.input.attached`); ``faces`` the facet
+    groups its loads may take (``attached.read_applied``), ``box`` its dimensions (None for
+    a drawing: its points are checked against the mesh)."""
     return (attached.read_masses(values["masses"], box, loc.child("masses")),
-            attached.read_applied(values["applied"], kind, box, loc.child("applied")))
+            attached.read_applied(values["applied"], faces, box, loc.child("applied")))
 
 
 # --- reading --------------------------------------------------------------------------
