@@ -84,7 +84,7 @@ class CoupledSystem:
         m = panel_motion_in(frames, panel, t)
         s = m.scalars()
         red = self.systems[name].red
-        if getattr(red, "applied_names", ()):
+        if red.applied_names:
             s = np.hstack([s, unit_functions(panel, red.applied_names, t)])
         return m.omega, s
 

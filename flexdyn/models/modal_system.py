@@ -189,6 +189,13 @@ class Definiteness:
                        "loaded past buckling")
 
 
+def indefinite_floor(red) -> float:
+    """The lowest eigenvalue of a symmetric effective stiffness still counted definite:
+    -1e-9 of the panel's first eigenvalue (round-off of a stiffness that is semi-definite,
+    the rule of the run's and ``check``'s definiteness)."""
+    return -1e-9 * max(red.eigenvalues[0], 1e-300)
+
+
 def symmetric_lowest(K: np.ndarray) -> tuple[np.ndarray, int, int]:
     """The lowest eigenvalue of the symmetric part of each stiffness K (nt, n, n), the row of
     the smallest, and the mode most involved in its eigenvector (0-based): the one rule of
@@ -208,8 +215,7 @@ def definiteness(system: ReducedSystem, t_end: float, samples: int = 801) -> Def
                             system.with_kg)
     t, K = t[finite], K[finite]                # non-finite motion is reported by the run
     low, i, mode = symmetric_lowest(K)
-    scale = max(system.red.eigenvalues[0], 1e-300)
-    neg = np.nonzero(low < -1e-9 * scale)[0]
+    neg = np.nonzero(low < indefinite_floor(system.red))[0]
     omega, _ = system.motion_scalars(t[i:i + 1])
     return Definiteness(system.panel.name, float(low[i]), float(t[i]),
                         float(t[neg[0]]) if len(neg) else None,

@@ -23,7 +23,7 @@ from flexdyn.fem.mesh import element_quality, mesh_text, refinement, refinement_
 from flexdyn.kinematics.carrier import initial_scene
 from flexdyn.kinematics.motion import MotionScalars, active_scalars, panel_motion
 from flexdyn.models.modal_operators import reduced_operators
-from flexdyn.models.modal_system import ReducedSystem, definiteness
+from flexdyn.models.modal_system import ReducedSystem, definiteness, indefinite_floor
 from flexdyn.input.scene import Scene
 from flexdyn.errors import InputError
 from flexdyn.reports.check_motion import Bound, BoundSamples, carrier_of, lowest, \
@@ -110,7 +110,7 @@ def bound_entry(scene: Scene, panel, red, bound: Bound, t_end: float) -> dict:
     spins = [(critical_spin(red, a), a) for a in spin_axes(samples)]
     spins = [c for c in spins if c[0] is not None]
     crit = min(spins, key=lambda c: c[0]) if spins else (None, None)
-    floor = -1e-9 * max(red.eigenvalues[0], 1e-300)     # as modal_system.definiteness
+    floor = indefinite_floor(red)
     kg, linear = lowest(samples, True), lowest(samples, False)
     return {"frame": frame, "omega_max": bound.omega_max, "alpha_max": bound.alpha_max,
             "bound": bound.text(), "kind": "free body" if samples.free else "hinge",

@@ -5,10 +5,11 @@ it from one of three places:
 
 - by default, its initial state moving steadily (``carrier.initial_scene``);
 - ``--run DIR``: the motion a finished run of the scene recorded in ``DIR/history.csv``,
-  replayed as a prescribed frame (``carrier.replayed_scene``, as ``render`` and the fields
-  do), after checking that DIR is a run of this scene (:func:`run_motion`);
+  replayed as a prescribed frame (``carrier.recorded_scene``; ``render`` and the fields
+  replay a run so too, ``carrier.replayed_scene``), after checking that DIR is a run of
+  this scene (:func:`run_motion`);
 - ``--omega-max W`` / ``--alpha-max A``: a bound on the frame's rates, checked before any
-  run by the same definiteness rule at every state the bound allows (:func:`bound_check`):
+  run by the same definiteness rule at every state the bound allows (``check.bound_entry``):
   a hinge at any rate |theta_dot| <= W and angular acceleration |theta_ddot| <= A about
   its axis, at any angle; a free body spinning at |omega| <= W about any direction with
   |alpha| <= A about any direction, its origin in free fall (its translational
