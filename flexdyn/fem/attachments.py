@@ -520,10 +520,15 @@ class FullTerms:
             from flexdyn.fem import compat
             compat.zero_constrained(R, self.bcs)
 
+    def block(self, body, Mk, motion: dict, cv: float, ca: float) -> np.ndarray:
+        """A mass's Jacobian in its region coordinates, S + cv (G + alpha M) + ca M, for
+        rates that change by cv, ca per unit displacement."""
+        S, Gc = body.acceleration_matrices(motion["omega"], motion["alpha"])
+        return S + cv * (Gc + self.alpha * Mk) + ca * Mk
+
     def add_jacobian(self, J, motion: dict, cv: float, ca: float) -> None:
         for body, Mk in zip(self.att.bodies, self.masses):
-            S, Gc = body.acceleration_matrices(motion["omega"], motion["alpha"])
-            add_low_rank(J, body.region.B0, S + cv * (Gc + self.alpha * Mk) + ca * Mk)
+            add_low_rank(J, body.region.B0, self.block(body, Mk, motion, cv, ca))
 
     def add_mass(self, M, constrained: bool = True) -> None:
         self.att.add_to_mass(M, constrained)

@@ -428,6 +428,17 @@ def check_finite_motion(scene: Scene) -> None:
                              "its motion is not finite at t = 0 (NaN, Inf or overflow)")
 
 
+def with_applied(m: FrameMotion, panel: Panel, names: tuple, t: np.ndarray) -> tuple:
+    """omega (nt, 3) and the scalars (nt, 12 + L) every reduced operator takes from a
+    panel's motion m at times t: the motion's 12, then the time functions f_l(t) of its
+    applied loads ``names`` (FORMULATION.md section 12)."""
+    if not len(names):
+        return m.omega, m.scalars()
+    from flexdyn.input.attached import unit_functions
+
+    return m.omega, np.hstack([m.scalars(), unit_functions(panel, names, t)])
+
+
 def panel_motion(scene: Scene, panel: Panel, t: np.ndarray,
                  states: dict | None = None) -> FrameMotion:
     """Motion of a panel's own axes (a fixed child of its frame) at times t (``states``:

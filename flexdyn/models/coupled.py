@@ -26,11 +26,10 @@ from typing import Protocol
 import numpy as np
 
 from flexdyn.errors import NumericalError
-from flexdyn.input.attached import unit_functions
 from flexdyn.kinematics import loads
 from flexdyn.kinematics.carrier import CarrierGroup
 from flexdyn.kinematics.carrier_equations import coordinates, load_weights
-from flexdyn.kinematics.motion import frame_motions, panel_motion_in
+from flexdyn.kinematics.motion import frame_motions, panel_motion_in, with_applied
 from flexdyn.timestep.control import carrier_atol
 from flexdyn.timestep.coupled import StepFailure
 
@@ -81,12 +80,8 @@ class CoupledSystem:
         """omega (rows, 3) and the scalars (rows, 12 + applied) of a panel at the times t,
         its frame's motion in ``frames``."""
         panel = self.scene.panels[name]
-        m = panel_motion_in(frames, panel, t)
-        s = m.scalars()
-        red = self.systems[name].red
-        if red.applied_names:
-            s = np.hstack([s, unit_functions(panel, red.applied_names, t)])
-        return m.omega, s
+        return with_applied(panel_motion_in(frames, panel, t), panel,
+                            self.systems[name].red.applied_names, t)
 
     def _rows(self, t: float, D, V, A) -> tuple:
         """The residual without the applied loads at rows of states (D, V, A), vectorized

@@ -185,7 +185,6 @@ class AttachedLoad:
         self._residual(fields, w)
         motion = motion_of(self.problem.motion)
         for body, Mk in zip(self.terms.att.bodies, self.terms.masses):
-            S, Gc = body.acceleration_matrices(motion["omega"], motion["alpha"])
-            C = S + cv * (Gc + self.terms.alpha * Mk) + ca * Mk
+            C = self.terms.block(body, Mk, motion, cv, ca)
             grad.axpy(-1.0, body.region.adjoint(C.T @ body.region.values(self.r), grad))
         grad.array = grad.array - cross(self.R.array.reshape(-1, 3), w[3:]).ravel()

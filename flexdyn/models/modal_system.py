@@ -12,9 +12,8 @@ import numpy as np
 
 from flexdyn.timestep.integrate import Stacks
 from flexdyn.timestep.grid import default_dt as grid_default_dt
-from flexdyn.kinematics.motion import MotionScalars, panel_motion
+from flexdyn.kinematics.motion import MotionScalars, panel_motion, with_applied
 from flexdyn.models.modal_operators import ReducedPanel
-from flexdyn.input.attached import unit_functions
 from flexdyn.input.scene import Panel, Scene
 
 
@@ -55,11 +54,8 @@ class ReducedSystem:
     def motion_scalars(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """omega (nt, 3) and the scalars (nt, 12 + applied loads): the motion's 12, then
         the applied loads' time functions."""
-        m = panel_motion(self.scene, self.panel, t)
-        if not self.n_applied:
-            return m.omega, m.scalars()
-        f = unit_functions(self.panel, self.red.applied_names, t)
-        return m.omega, np.hstack([m.scalars(), f])
+        return with_applied(panel_motion(self.scene, self.panel, t), self.panel,
+                            self.red.applied_names, t)
 
     def stacks(self) -> Stacks:
         """K = diag(lambda) + sum_c kc_c K_c (the 15 stiffness matrices, coefficients

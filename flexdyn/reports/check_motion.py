@@ -26,11 +26,10 @@ from pathlib import Path
 import numpy as np
 
 from flexdyn.errors import InputError
-from flexdyn.input.attached import unit_functions
 from flexdyn.input.scene import Scene
 from flexdyn.kinematics.carrier import carrier_groups, recorded_from_history, \
     recorded_scene, state_columns
-from flexdyn.kinematics.motion import FreeState, active_scalars, panel_motion
+from flexdyn.kinematics.motion import FreeState, active_scalars, panel_motion, with_applied
 from flexdyn.models.modal_system import ReducedSystem, symmetric_lowest
 
 # --- the motion a run recorded -------------------------------------------------------------
@@ -211,11 +210,8 @@ class BoundSamples:
     def scalars(self, v: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The panel's omega and motion scalars (then its applied loads' time functions,
         ``ReducedSystem.motion_scalars``) with the frame in the states v at times t."""
-        m = panel_motion(self.scene, self.panel, t, self.state(v))
-        if not len(self.red.applied_names):
-            return m.omega, m.scalars()
-        return m.omega, np.hstack([m.scalars(), unit_functions(self.panel,
-                                                               self.red.applied_names, t)])
+        return with_applied(panel_motion(self.scene, self.panel, t, self.state(v)),
+                            self.panel, self.red.applied_names, t)
 
     def pairs(self) -> tuple[np.ndarray, np.ndarray]:
         """Every (state row, time) sampled."""
