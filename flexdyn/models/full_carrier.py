@@ -441,7 +441,7 @@ class AdaptiveCarrierStepper(CarrierStepper):
             self._cut(t, dt, level, str(exc))
             return
         states = {n: st.problem.trial(dt) for n, st in self.steppers.items()}
-        r = self._ratio(states, z, dt)
+        r, norms = self._ratio(states, z, dt)
         accepted, next_level, no_grow, r_prev = c.after_trial(level, self.level, self.no_grow,
                                                                r, self.r_prev)
         if not accepted:
@@ -454,19 +454,20 @@ class AdaptiveCarrierStepper(CarrierStepper):
                                  f"{dt:.3g} s (the panels coupled through frame {self.frame})")
         self.previous = (self.tick, [x.copy() for x in self.state], copy.copy(self.coord))
         for n, st in self.steppers.items():
-            st._accept(states[n], dt, c.ticks(level), st._norm(states[n][0]))
+            st._accept(states[n], dt, c.ticks(level), norms[n])
         self._commit_frame(z, dt)
         self.tick += c.ticks(level)
         self.level, self.no_grow, self.r_prev = next_level, no_grow, r_prev
 
-    def _ratio(self, states: dict, z, dt: float) -> float:
+    def _ratio(self, states: dict, z, dt: float) -> tuple[float, dict]:
         """The trial's error ratio: ``timestep.coupled``'s over the two blocks (class
         docstring), each block's atol raised so that its tolerance is at least its Newton
-        noise."""
+        noise; and each panel's norm of u1 (its ``_ModalNorm``)."""
         da = [st._norm.coordinates(states[n][2] - st.a.x.array)
               for n, st in self.steppers.items()] + [z - self.state[2]]
-        d1 = [st._norm.coordinates(states[n][0]) for n, st in self.steppers.items()]
-        d1.append(self._at(z, dt)[0])
+        coords = {n: st._norm.coordinates(states[n][0]) for n, st in self.steppers.items()}
+        norms = {n: float(np.linalg.norm(x)) for n, x in coords.items()}
+        d1 = list(coords.values()) + [self._at(z, dt)[0]]
         da, d1 = np.concatenate(da), np.concatenate(d1)
         n = len(da) - self.k
         blocks = [np.arange(n), np.arange(n, n + self.k)]
@@ -478,7 +479,7 @@ class AdaptiveCarrierStepper(CarrierStepper):
             atol.append(max(self.atol[b], floor))
         r = step_ratio(blocks, self.coeffs, dt, np.zeros_like(da), da, d1, self.peaks, c.rtol,
                        atol, c.span)
-        return r if math.isfinite(r) else math.inf
+        return (r if math.isfinite(r) else math.inf), norms
 
     def _cut(self, t: float, dt: float, level: int, cause: str) -> None:
         """Newton failed: the next trial is half as long (NumericalError at the bound)."""
