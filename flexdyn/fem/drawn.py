@@ -74,6 +74,7 @@ class _Selection:
     body: list
     clamp: list
     groups: dict
+    bounding: Counter        # entity one dimension below -> how many body entities it bounds
 
 
 def _physical_groups() -> dict:
@@ -131,13 +132,13 @@ def _select(clamp: tuple, body: str | None) -> _Selection:
     face = _DIM_NAMES[dim - 1]
     clamp_tags = sorted({t for name in clamp
                          for t in _group(groups, name, dim - 1, "clamp", face)})
-    boundary = {abs(t) for _, t in gmsh.model.getBoundary([(dim, t) for t in body_tags],
-                                                         combined=False, oriented=False)}
-    off = [t for t in clamp_tags if t not in boundary]
+    bounding = Counter(abs(t) for _, t in gmsh.model.getBoundary(
+        [(dim, t) for t in body_tags], combined=False, oriented=False))
+    off = [t for t in clamp_tags if t not in bounding]
     if off:
         raise GeometryError("clamp", f"{face}(s) {', '.join(map(str, off))} of the clamp "
                             f"are not on the boundary of the body")
-    return _Selection(dim, sorted(body_tags), clamp_tags, groups)
+    return _Selection(dim, sorted(body_tags), clamp_tags, groups, bounding)
 
 
 def face_groups(sel: _Selection, clamp: tuple) -> dict:
@@ -148,11 +149,7 @@ def face_groups(sel: _Selection, clamp: tuple) -> dict:
     (the body's boundary, not a line or face between two of its parts) and none is clamped;
     entity e's faces are the mesh's group FACE_TAG_BASE + e. A surface drawing's ``top`` and
     ``bottom`` are its faces x3 = +-t/2."""
-    import gmsh
-
-    dim, face = sel.dim - 1, _DIM_NAMES[sel.dim - 1]
-    bounding = Counter(abs(t) for _, t in gmsh.model.getBoundary(
-        [(sel.dim, t) for t in sel.body], combined=False, oriented=False))
+    dim, face, bounding = sel.dim - 1, _DIM_NAMES[sel.dim - 1], sel.bounding
     out = {"top": (TOP_TAG,), "bottom": (BOTTOM_TAG,)} if sel.dim == 2 else {}
     for name, (gdim, entities) in sel.groups.items():
         inner = sorted({e for e in entities if bounding[e] != 1})
