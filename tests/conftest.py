@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -92,3 +93,8 @@ def column(result, name: str):
     """A history column of a ``RunResult`` by name (data[:, 0] is t)."""
     return result.history[:, 1 + result.columns.index(name)]
 
+
+def geo_parameters(path) -> dict:
+    """The numeric assignments ``NAME = VALUE;`` of a .geo file."""
+    return {k: float(v) for k, v in
+            re.findall(r"\b([A-Z][A-Z0-9]*)\s*=\s*([-+0-9.eE]+)\s*;", path.read_text())}

@@ -16,13 +16,12 @@ groups of a solid one, in every model.
 
 from __future__ import annotations
 
-import re
 import textwrap
 
 import numpy as np
 import pytest
 
-from conftest import ROOT, run_cli, write_scene
+from conftest import ROOT, geo_parameters, run_cli, write_scene
 from flexdyn import models
 from flexdyn.errors import InputError
 from flexdyn.input.scene import load_scene
@@ -30,12 +29,6 @@ from flexdyn.models.driver import RunOptions
 
 MESHES = ROOT / "meshes"
 AXES = ("F1", "F2", "F3", "M1", "M2", "M3")
-
-
-def geo_parameters(path) -> dict:
-    """The numeric assignments ``NAME = VALUE;`` of a .geo file."""
-    return {k: float(v) for k, v in
-            re.findall(r"\b([A-Z][A-Z0-9]*)\s*=\s*([-+0-9.eE]+)\s*;", path.read_text())}
 
 
 def scene(panel: str, t_end: float, dt: float, E: float = 7e10, n_modes: int = 4) -> str:

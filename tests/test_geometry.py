@@ -6,7 +6,6 @@ well under two minutes on 2 cores)."""
 
 from __future__ import annotations
 
-import re
 import textwrap
 from pathlib import Path
 
@@ -14,7 +13,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from conftest import ROOT, run_cli, write_scene
+from conftest import ROOT, geo_parameters, run_cli, write_scene
 from flexdyn import models
 from flexdyn.models.driver import RunOptions
 from flexdyn.input.scene import load_scene
@@ -182,12 +181,6 @@ def test_tapered_strip_matches_a_1d_euler_bernoulli_model(tmp_path):
 
 
 # --- (c) rigid limit: the drive torque of a plate with a cutout -------------------------------
-
-def geo_parameters(path) -> dict:
-    """The numeric assignments ``NAME = VALUE;`` of a .geo file."""
-    return {k: float(v) for k, v in
-            re.findall(r"\b([A-Z][A-Z0-9]*)\s*=\s*([-+0-9.eE]+)\s*;", path.read_text())}
-
 
 def test_plate_with_cutout_rigid_drive_torque(tmp_path):
     """The shipped plate with a circular cutout, very stiff, on an arm at radius r0 of a
