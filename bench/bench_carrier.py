@@ -61,7 +61,9 @@ shared with other jobs, load 1.3-2.1; 361 s in all with --exudyn):
     full    0.5716 2.588e-03         -         - 3.23e-06 2.09e-06  67.24      -  30.0
     exudyn  9.9793 3.337e-01 7.517e-01  551.845%        -        -   1.14  59.0x   9.5
 
-(tip u2 m, th-th_r rad, w-w_full rad/s, online s.) At 7886073 (the coupled steps compiled,
+(tip u2 m, th-th_r rad, w-w_full rad/s, online s; every model on the same 20 x 1 x 1 Q2
+mesh, whose frequencies are 0.24 % from the 40 x 2 mesh's, ``flexdyn check``: the errors
+are model errors on that mesh.) At 7886073 (the coupled steps compiled,
 ``models/coupled_hinge.py``; one run, 273 s without Exudyn) every column is as above to the
 digits shown but nl's w-w_full, 2.955e-07 / 7.298e-07 / 7.551e-07 (rounding: the same
 equations evaluated in another order move nl's hub rate by ~5e-7 rad/s over 30 s), and
