@@ -42,7 +42,7 @@ from flexdyn.kinematics import loads
 from flexdyn.kinematics.carrier import CarrierGroup
 from flexdyn.kinematics.carrier_equations import coordinates, load_weights
 from flexdyn.models.full_loads import AttachedLoad
-from flexdyn.timestep.control import carrier_atol, default_atol
+from flexdyn.timestep.control import carrier_atol, default_atol, newton_noise
 from flexdyn.timestep.coupled import step_ratio
 from flexdyn.timestep.hermite import hermite_into
 
@@ -471,11 +471,10 @@ class AdaptiveCarrierStepper(CarrierStepper):
         da, d1 = np.concatenate(da), np.concatenate(d1)
         n = len(da) - self.k
         blocks = [np.arange(n), np.arange(n, n + self.k)]
-        c, factor = self.control, 4.0 * abs(1 - 1 / (6 * self.coeffs.beta))
-        atol = []
+        c, atol = self.control, []
         for b, idx in enumerate(blocks):
             peak = max(self.peaks[b], float(np.linalg.norm(d1[idx])))
-            floor = factor * self.increments[b] * c.span / dt - c.rtol * peak
+            floor = newton_noise(self.coeffs.beta, self.increments[b]) * c.span / dt - c.rtol * peak
             atol.append(max(self.atol[b], floor))
         r = step_ratio(blocks, self.coeffs, dt, np.zeros_like(da), da, d1, self.peaks, c.rtol,
                        atol, c.span)

@@ -38,7 +38,7 @@ from flexdyn.fem.modes import PanelModel
 from flexdyn.fem.newton import ModifiedNewton, NewtonFailure, NewtonSettings, NewtonStats
 from flexdyn.input.scene import Scene
 from flexdyn.timestep.control import (GROWTH, default_atol, error_ratio, local_error, next_factor,
-                                      retry_factor, tolerance)
+                                      newton_noise, retry_factor, tolerance)
 
 
 class PanelStepper:
@@ -287,7 +287,7 @@ class AdaptivePanelStepper(PanelStepper):
         da, u_size = self._sizes(a1 - self.a.x.array, u1)
         c = self.control
         err = local_error(dt, self.coeffs.beta, da)
-        noise = 4.0 * abs(1 - 1 / (6 * self.coeffs.beta)) * self.newton.last_increment
+        noise = newton_noise(self.coeffs.beta, self.newton.last_increment)
         tol = max(tolerance(c.rtol, self.atol, max(self.d_max, u_size), dt, c.span), noise)
         r = error_ratio(err, tol)
         return (r if math.isfinite(r) else math.inf), u_size

@@ -47,6 +47,13 @@ def carrier_atol(rtol: float, inertia: np.ndarray) -> float:
     return rtol * ATOL_CARRIER * float(np.sqrt(np.abs(inertia)).max())
 
 
+def newton_noise(beta: float, increment: float) -> float:
+    """What a converged Newton's last increment ||du|| leaves in the local error estimate,
+    4 |1 - 1/(6 beta)| ||du||: a tolerance below it cannot be met (the full model's steps,
+    alone and under a dynamic frame, raise theirs to it)."""
+    return 4.0 * abs(1 - 1 / (6 * beta)) * increment
+
+
 def default_atol(rtol: float, length: float, mode_peak: float) -> float:
     """The default absolute tolerance of every model, in the norm's units (mass-normalized
     coordinates): rtol times the coordinate of a mode whose largest displacement is 1e-3 of
