@@ -343,12 +343,17 @@ def _step_all(run: FullRun, rec: _Recorder, k: int, motions: dict, k0: int) -> N
         except NumericalError as exc:
             rec.failed[name] = str(exc)
     for c in run.carriers:
-        if c.group.panels[0] in rec.failed:
-            continue
-        try:
-            c.advance(k * run.dt, run.dt)
-        except NumericalError as exc:
-            rec.failed.update({p: str(exc) for p in c.group.panels})
+        _carrier_step(rec, c, lambda: c.advance(k * run.dt, run.dt))
+
+
+def _carrier_step(rec: _Recorder, carrier, advance) -> None:
+    """``advance()`` a carrier group still running; its failure stops all its panels."""
+    if carrier.group.panels[0] in rec.failed:
+        return
+    try:
+        advance()
+    except NumericalError as exc:
+        rec.failed.update({p: str(exc) for p in carrier.group.panels})
 
 
 def _march(run: FullRun, rec: _Recorder, clock: _Clock, step: int, flag: InterruptFlag,
@@ -393,18 +398,14 @@ def _march_adaptive(run: FullRun, rec: _Recorder, clock: _Clock, i: int, flag: I
                 st.advance_to(target, run.scene)
             except NumericalError as exc:
                 rec.failed[name] = str(exc)
-        carriers = [cs for cs in run.carriers if cs.group.panels[0] not in rec.failed]
-        for cs in carriers:
-            try:
-                cs.advance_to(target)
-            except NumericalError as exc:
-                rec.failed.update({p: str(exc) for p in cs.group.panels})
+        for cs in run.carriers:
+            _carrier_step(rec, cs, lambda: cs.advance_to(target))
         if rec.all_failed():
             break
         t = i * run.dt
         progress.update(t)
         running = [st for n, st in running if n not in rec.failed] + [
-            cs for cs in carriers if cs.group.panels[0] not in rec.failed]
+            cs for cs in run.carriers if cs.group.panels[0] not in rec.failed]
         with ExitStack() as stack:
             for st in running:
                 stack.enter_context(st.state_at(target))
