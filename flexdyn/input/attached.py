@@ -161,12 +161,17 @@ def unit_functions(panel, names: tuple, t) -> np.ndarray:
     (``LOAD`` for a pressure, ``LOAD.k`` for component k of a force or traction), as
     :mod:`flexdyn.fem.attachments` names them."""
     t = np.atleast_1d(np.asarray(t, float))
-    cols = []
+    cols = [fx.value(t) for fx in unit_expressions(panel, names)]
+    return np.column_stack(cols) if cols else np.zeros((len(t), 0))
+
+
+def unit_expressions(panel, names: tuple) -> list[Expr]:
+    """The expressions of :func:`unit_functions`, by name."""
+    out = []
     for name in names:
         load, _, k = name.partition(".")
-        fns = time_functions(panel.applied[load])
-        cols.append(fns[int(k) - 1 if k else 0].value(t))
-    return np.column_stack(cols) if cols else np.zeros((len(t), 0))
+        out.append(time_functions(panel.applied[load])[int(k) - 1 if k else 0])
+    return out
 
 
 def is_zero(fx) -> bool:

@@ -282,6 +282,11 @@ class Expr:
         self.uses_state = uses_state
         self._root = root
 
+    @property
+    def root(self) -> Node:
+        """The tree (``expr_program`` writes it for the compiled loops)."""
+        return self._root
+
     def derivatives(self, t: np.ndarray | float) -> Arrays:
         """Exact ``(f, df/dt, d2f/dt2)`` at ``t``, float arrays of the shape of ``t``.
 

@@ -42,7 +42,7 @@ def offline(scene: Scene, opts: RunOptions, setup: Setup, with_kg: bool) -> Offl
                                                     solver=opts.solver)
     prepare_integrator()
     if scene.dynamic_frames:
-        from flexdyn.models.coupled_hinge import prepare as prepare_coupled
+        from flexdyn.models.hinge_loop import prepare as prepare_coupled
 
         prepare_coupled()
     return Offline(reduced, cases, {p: r.n for p, r in reduced.items()})
@@ -72,7 +72,7 @@ def integrate_group(scene: Scene, group, off: Offline, t_end: float, dt: float,
     """Online stage of the panels one torque-driven hinge carries, coupled to its angle
     (``models.coupled``); their rows read the recorded motion."""
     from flexdyn.models.coupled import run_group
-    from flexdyn.models.coupled_hinge import hinge_system
+    from flexdyn.models.hinge_loop import hinge_system
 
     reds = {p: off.panels[p] for p in group.panels}
     systems = {p: ReducedSystem(reds[p], scene, scene.panels[p], with_kg) for p in reds}

@@ -345,7 +345,7 @@ def offline(scene: Scene, opts: RunOptions, setup: Setup) -> Offline:
                                                     solver=opts.solver)
     prepare()
     if scene.dynamic_frames:
-        from flexdyn.models.coupled_hinge import prepare as prepare_coupled
+        from flexdyn.models.hinge_loop import prepare as prepare_coupled
 
         prepare_coupled()
     return Offline(bases, cases, {p: b.n_modes for p, b in bases.items()})
@@ -392,7 +392,7 @@ def _group_run(scene, group, off: Offline, setup: Setup, opts: RunOptions, dt, c
     """The panels one torque-driven hinge carries, coupled to its angle (``models.coupled``);
     fixed steps (dt, or the default of the basis's fastest mode) unless adaptive."""
     from flexdyn.models.coupled import run_group
-    from flexdyn.models.coupled_hinge import hinge_system
+    from flexdyn.models.hinge_loop import hinge_system
     from flexdyn.timestep.grid import default_dt
 
     bases = {p: off.panels[p] for p in group.panels}

@@ -46,3 +46,14 @@ def python_fallback() -> None:
         for attr, value in list(vars(module).items()):
             if hasattr(value, "py_func") and hasattr(value, "signatures"):
                 setattr(module, attr, value.py_func)
+
+
+def float_kernel(f):
+    """A compiled kernel whose float arithmetic follows numpy's (a division by zero gives
+    inf or NaN instead of raising): for evaluating the user's expressions, whose non-finite
+    values the callers check."""
+    if JIT is None:
+        return f
+    import numba
+
+    return numba.njit(cache=True, nogil=True, error_model="numpy")(f)

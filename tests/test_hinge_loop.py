@@ -1,0 +1,113 @@
+"""The one-call compiled coupled system of a torque-driven hinge on ground
+(``models.hinge_loop``) against the kernels' Python-assembled path (``coupled_hinge``) and
+the general frame-tree path (``models.coupled``), on a scene that uses every term of the
+ground case (two panels of different sizes, one turned and offset, gravity, an offset
+centre of mass, a PD torque of theta and theta_dot, mass damping, an applied force); and
+the torque's compiled program against the expression's exact partials."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import write_scene
+from flexdyn import models
+from flexdyn.input.expr import parse
+from flexdyn.input.scene import load_scene
+from flexdyn.models import coupled_hinge, hinge_loop
+from flexdyn.models.coupled import CoupledSystem
+from flexdyn.models.driver import RunOptions
+from flexdyn.timestep.jit import JIT
+from test_coupled_hinge import SCENE, systems
+
+pytestmark = pytest.mark.skipif(JIT is None, reason="the compiled path needs numba")
+
+# the hub of test_coupled_hinge's scene on ground, its torque a PD law about a ramp
+GROUND_SCENE = (SCENE.replace('parent = "arm"\norigin = [0.0, 0.3, 0.05]',
+                              'parent = "ground"\norigin = [0.0, 0.3, 0.05]')
+                .replace('torque = "0.5*ramp(1, 0.4) - 2*theta - 0.3*theta_dot"',
+                         'torque = "-3*(theta - ramp(0.6, 0.5)) - 0.4*theta_dot'
+                         ' + 0.05*where(t < 0.3, sin(7*t)**2, abs(theta)**1.5)"'))
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    return load_scene(write_scene(tmp_path_factory.mktemp("ground_hinge"), GROUND_SCENE))
+
+
+EXPRESSIONS = ["-40*(theta - ramp(0.5, 20)) - 190*theta_dot", "3.5", "t",
+               "sin(theta)*cos(theta_dot) + tan(0.3*theta)", "exp(-t)*log(2 + theta**2)",
+               "sqrt(1 + theta_dot**2) / (1 + abs(theta))", "theta**theta_dot",
+               "min(theta, theta_dot, 0.2) - max(t, theta)", "(0 < theta < 1)*theta_dot",
+               "where(theta >= theta_dot, theta**3, -theta_dot)", "spinup(4, 15)*theta",
+               "(theta != 0.5) + (theta == 0.5)*7 - (t <= 2)*(t > 1)", "-(theta - 2*t)**2"]
+
+
+@pytest.mark.parametrize("text", EXPRESSIONS)
+def test_program_equals_the_expression(text):
+    expr = parse(text, "test", state=True)
+    code, numbers, _, depth = hinge_loop.programs([expr])
+    out, stack = np.empty(3), np.empty((depth, 3))
+    for t, th, thd in [(0.3, 0.7, 0.2), (1.5, 0.5, -0.4), (17.0, 1.2, 1.3), (2.0, 0.2, 0.2)]:
+        hinge_loop.program_value(code, 0, len(code), numbers, t, th, thd, stack, out)
+        want = [float(x) for x in expr.partials(t, th, thd)]
+        assert out == pytest.approx(want, rel=1e-13, abs=1e-13), (t, th, thd)
+
+
+@pytest.mark.parametrize("model", ["kg", "linear", "nl"])
+def test_one_call_equals_the_assembled_kernels(scene, model):
+    group, sys_ = systems(scene, model)
+    assert hinge_loop.ground_case(scene, group, sys_)
+    ground = hinge_loop.GroundHinge(scene, group, sys_)
+    assembled = coupled_hinge.HingeSystem(scene, group, sys_)
+    general = CoupledSystem(scene, group, sys_)
+    rng = np.random.default_rng(2)
+    for t in (0.0, 0.41, 1.2):
+        d, v, a = (rng.normal(size=ground.size) * 1e-3 for _ in range(3))
+        d[ground.x], v[ground.x], a[ground.x] = 0.7, -1.3, 2.1
+        r = assembled.residual(t, d, v, a)
+        assert np.abs(ground.residual(t, d, v, a) - r).max() <= 1e-13 * np.abs(r).max()
+        Ra = assembled.mass_jacobian(t, d, v, a)
+        assert np.abs(ground.mass_jacobian(t, d, v, a) - Ra).max() <= 1e-13 * np.abs(Ra).max()
+        # the same differences of the same residual: equal to rounding; the panels'
+        # columns (the clamp-load gradients, compiled here, numpy there) equal to rounding
+        for J, K, G in zip(assembled.jacobians(t, d, v, a), ground.jacobians(t, d, v, a),
+                           general.jacobians(t, d, v, a)):
+            scale = max(np.abs(J).max(), np.abs(r).max())
+            assert np.abs(J - K).max() <= 1e-11 * scale
+            assert np.abs(G[:, :ground.x.start] - K[:, :ground.x.start]).max() <= 1e-12 * scale
+
+
+@pytest.mark.parametrize("model", ["kg", "nl"])
+def test_run_equals_the_assembled_path(scene, tmp_path, monkeypatch, model):
+    def run(label):
+        result = models.run(scene, RunOptions(model=model, out=tmp_path / label, quiet=True,
+                                              plots=False, t_end=0.6))
+        assert result.status == 0, result.summary["reason"]
+        return result.columns, result.history
+
+    columns, ground = run("ground")
+    monkeypatch.setattr(hinge_loop, "ground_case", lambda *args: False)
+    _, assembled = run("assembled")
+    peak = np.abs(assembled).max(axis=0)
+    moving = peak > 1e-9 * peak.max()
+    diff = np.abs(ground - assembled).max(axis=0)
+    assert (diff[moving] <= 1e-8 * peak[moving]).all(), \
+        [(c, d / p) for c, d, p, m in zip(["t"] + columns, diff, peak, moving) if m]
+    assert np.ptp(ground[:, 1 + columns.index("hub.theta")]) > 0.05
+
+
+def test_a_torque_of_theta_that_turns_nan_stops_the_run(tmp_path):
+    """sqrt(0.15 - theta) is NaN once the hub (theta0 = 0.1, theta_dot0 = 0.2) passes 0.15
+    rad: status 3, the hinge and its angle named, the rows before it kept."""
+    text = GROUND_SCENE.replace(
+        'torque = "-3*(theta - ramp(0.6, 0.5)) - 0.4*theta_dot + 0.05*where(t < 0.3, '
+        'sin(7*t)**2, abs(theta)**1.5)"', 'torque = "sqrt(0.15 - theta)"')
+    assert text != GROUND_SCENE
+    scene = load_scene(write_scene(tmp_path, text))
+    result = models.run(scene, RunOptions(model="kg", out=tmp_path / "out", quiet=True,
+                                          plots=False, t_end=0.6))
+    reason = result.summary["reason"]
+    assert result.status == 3 and "torque of hinge hub is not finite" in reason, reason
+    theta = result.history[:, 1 + result.columns.index("hub.theta")]
+    assert len(theta) > 5 and np.isfinite(result.history).all() and theta.max() <= 0.15
