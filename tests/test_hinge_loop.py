@@ -7,6 +7,8 @@ the torque's compiled program against the expression's exact partials."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -78,11 +80,16 @@ def test_one_call_equals_the_assembled_kernels(scene, model):
             assert np.abs(G[:, :ground.x.start] - K[:, :ground.x.start]).max() <= 1e-12 * scale
 
 
-@pytest.mark.parametrize("model", ["kg", "nl"])
-def test_run_equals_the_assembled_path(scene, tmp_path, monkeypatch, model):
+@pytest.mark.parametrize("model,rtol", [("kg", None), ("nl", None), ("kg", 1e-3),
+                                        ("nl", 1e-3)])
+def test_run_equals_the_assembled_path(scene, tmp_path, monkeypatch, model, rtol):
+    """The compiled run (``GroundHinge.integrate``) against ``timestep.coupled``'s Python
+    steps of the kernels (fixed and error-controlled steps): the same algorithm, so the same
+    histories to the Newton tolerance's residue."""
     def run(label):
         result = models.run(scene, RunOptions(model=model, out=tmp_path / label, quiet=True,
-                                              plots=False, t_end=0.6))
+                                              plots=False, t_end=0.3 if rtol else 0.6,
+                                              rtol=rtol))
         assert result.status == 0, result.summary["reason"]
         return result.columns, result.history
 
@@ -92,9 +99,17 @@ def test_run_equals_the_assembled_path(scene, tmp_path, monkeypatch, model):
     peak = np.abs(assembled).max(axis=0)
     moving = peak > 1e-9 * peak.max()
     diff = np.abs(ground - assembled).max(axis=0)
-    assert (diff[moving] <= 1e-8 * peak[moving]).all(), \
+    # error control: the step sequence follows the Newton residue (~1e-10), amplified
+    within = 1e-6 if rtol else 1e-8
+    assert (diff[moving] <= within * peak[moving]).all(), \
         [(c, d / p) for c, d, p, m in zip(["t"] + columns, diff, peak, moving) if m]
-    assert np.ptp(ground[:, 1 + columns.index("hub.theta")]) > 0.05
+    assert np.ptp(ground[:, 1 + columns.index("hub.theta")]) > 0.03
+    if rtol:
+        steps = [json.loads((tmp_path / label / "summary.json").read_text())["time_steps"]
+                 for label in ("ground", "assembled")]
+        for key in ("steps", "rejected_steps", "smallest_step", "largest_step"):
+            assert steps[0]["beam"][key] == pytest.approx(steps[1]["beam"][key], rel=1e-5)
+        assert steps[0]["beam"]["rejected_steps"] > 0
 
 
 def test_a_torque_of_theta_that_turns_nan_stops_the_run(tmp_path):

@@ -170,7 +170,8 @@ class ModifiedNewton:
             if du_norm <= s.rtol * u_norm + self.atol:
                 self.last_increment = du_norm
                 return
-            refresh = s.full_newton or refresh_due(du_norm, previous, s.rtol * u_norm + self.atol,
+            refresh = s.full_newton or refresh_due(du_norm, previous or 0.0,
+                                                   s.rtol * u_norm + self.atol,
                                                    on_this_jacobian, s.refactor_ratio,
                                                    s.refactor_after)
             previous = du_norm

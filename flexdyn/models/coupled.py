@@ -21,6 +21,7 @@ residual, the applied torque's partials exactly (``expr.Expr.partials``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 from typing import Protocol
 
 import numpy as np
@@ -230,15 +231,17 @@ def run_group(scene, group: CarrierGroup, systems: dict, t_end: float, dt: float
     """Integrate one carrier group from rest (its dynamic frame at its initial state); a failure
     stops every panel of the group at its time, the rows before it kept (none: the
     NumericalError is raised). ``make(scene, group, systems)`` builds its system (a
-    :class:`CoupledSystem`; ``coupled_hinge.hinge_system`` for its compiled case)."""
+    :class:`CoupledSystem`; ``hinge_loop.hinge_system`` for its compiled cases)."""
     from flexdyn.kinematics.carrier import recorded_motion, recorded_scene
     from flexdyn.timestep.coupled import integrate_coupled
 
     system = make(scene, group, systems)
     d0, v0 = system.initial()
     atol = [atol_q, carrier_atol(rtol, system.inertia)] if rtol else None
-    traj = integrate_coupled(system, t_end, dt, d0, v0, rho_inf=rho_inf, output_every=every,
-                             rtol=rtol, atol=atol)
+    # a system with its own compiled run (``hinge_loop.GroundHinge``) integrates itself
+    integrate = getattr(system, "integrate", partial(integrate_coupled, system))
+    traj = integrate(t_end, dt, d0, v0, rho_inf=rho_inf, output_every=every, rtol=rtol,
+                     atol=atol)
     if not len(traj.t):
         raise system.failure(traj.failure)
     recorded = {group.frame: recorded_motion(system.carrier, traj.records)}

@@ -249,9 +249,12 @@ def _nl_rows(omega, alpha, acc, f, Cp, op, Q, Qd, Qdd, K, G, Sk, Wk, Qc, D, Bp, 
     for r in range(rows):
         _panel_motion(omega[r], alpha[r], acc[r], Cp, op, f, W[r], S[r], mo)
         linear_operators(mo, K, G, Sk, Wk, Qc, D, Cg, Kl, Qv)
+        same = r > 0
         for i in range(m):
+            same = same and Q[r, i] == q[i]
             q[i] = Q[r, i]
-        internal_force(Bp, Cpk, pi, pj, q, wp, Bd, Td, fint, Kt)
+        if not same:            # rows shifted in the hinge's state alone share the force
+            internal_force(Bp, Cpk, pi, pj, q, wp, Bd, Td, fint, Kt)
         for i in range(m):
             x = Qdd[r, i] + fint[i] - Qv[i]
             for j in range(m):

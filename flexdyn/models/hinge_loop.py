@@ -30,9 +30,16 @@ import numpy as np
 from flexdyn.input import expr_program as ep
 from flexdyn.input.expr import parse
 from flexdyn.input.scene import GROUND
+from flexdyn.kinematics.vectors import cross_matrix
 from flexdyn.models import coupled_hinge as ch
-from flexdyn.timestep.coupled import StepFailure
+from flexdyn.timestep.control import (GROWTH, error_ratio, local_error, next_factor,
+                                      retry_factor, tolerance)
+from flexdyn.timestep.coupled import (MAX_ITERATIONS, NEWTON_RTOL, REFRESH_AFTER, REFRESH_RATIO,
+                                      CoupledTrajectory, StepFailure, output_times)
+from flexdyn.timestep.grid import step_count
+from flexdyn.timestep.hermite import hermite_into
 from flexdyn.timestep.jit import float_kernel, kernel
+from flexdyn.timestep.reuse import refresh_due
 
 _own = ch._own
 
@@ -384,7 +391,180 @@ def evaluate(mode, hinge, panels, tq, t, d, v, a, r, J, f3):
     return ok
 
 
+# --- the compiled run -------------------------------------------------------------------
+
+# a failure's cause (fail[1]; fail[0] its time, fail[2] the hinge's angle there)
+_TORQUE, _NOT_FINITE, _NOT_CONVERGED, _ACCELERATION = 1.0, 2.0, 3.0, 4.0
+_OK, _STALLED, _FAILED = 0, 1, 2
+
+
+@kernel
+def _scaled_norm(x, scale):
+    s = 0.0
+    for i in range(x.shape[0]):
+        s += (x[i] * scale[i]) ** 2
+    return math.sqrt(s)
+
+
+@kernel
+def _newton(hinge, panels, tq, coef, scale, t, h, d, v, a, every, kept, parts, J_inv, d1, v1,
+            a1, fail):
+    """One step's Newton from its predictor, ``timestep.coupled.Stepper._newton`` compiled:
+    _OK, _STALLED (on a Jacobian of another iterate it stopped contracting or failed: the
+    caller redoes the step with ``every``) or _FAILED (fail set); kept = [a Jacobian kept,
+    the h of J_inv, Jacobians, iterations]."""
+    am, af, beta, gamma = coef[0], coef[1], coef[2], coef[3]
+    x, N = int(hinge[-1]), d.shape[0]
+    dp = d + h * v + h * h * (0.5 - beta) * a
+    vp = v + h * (1.0 - gamma) * a
+    tm = t + (1.0 - af) * h
+    a1[:] = a
+    previous, on_jacobian, reused = 0.0, 0, False
+    r, f3, none = np.empty(N), np.empty(3), np.empty((3, 0, 0))
+    for _ in range(MAX_ITERATIONS):
+        d1[:] = dp + h * h * beta * a1
+        v1[:] = vp + h * gamma * a1
+        dm, vm, amid = (1 - af) * d1 + af * d, (1 - af) * v1 + af * v, (1 - am) * a1 + am * a
+        fresh = kept[0] == 0.0 or every
+        # the mode an int64, not a literal: one compiled evaluate for all of its calls
+        ok = evaluate(np.int64(1 if fresh else 0), hinge, panels, tq, tm, dm, vm, amid, r,
+                      parts if fresh else none, f3)
+        if fresh:
+            kept[0], kept[2], previous, on_jacobian = 1.0, kept[2] + 1, 0.0, 0
+        if not ok:
+            fail[0], fail[1], fail[2] = tm, _TORQUE, dm[x]
+            return _STALLED if reused and not every else _FAILED
+        if fresh or kept[1] != h:
+            M = (1 - am) * parts[0] + (1 - af) * (gamma * h * parts[1] + beta * h * h * parts[2])
+            if not np.isfinite(M).all():          # (numba's inverse raises on them)
+                fail[0], fail[1] = tm, _NOT_FINITE
+                return _STALLED if reused and not every else _FAILED
+            J_inv[:, :] = np.linalg.inv(M)
+            kept[1] = h
+        reused = reused or not fresh
+        da = -(J_inv @ r)
+        a1 += da
+        kept[3] += 1
+        on_jacobian += 1
+        size = _scaled_norm(da, scale) * beta * h * h
+        if not (math.isfinite(size) and np.isfinite(a1).all()):
+            fail[0], fail[1] = tm, _NOT_FINITE
+            return _STALLED if reused and not every else _FAILED
+        tol = NEWTON_RTOL * (_scaled_norm(d1, scale) + 1e-300)
+        if size <= tol:
+            d1[:] = dp + h * h * beta * a1
+            v1[:] = vp + h * gamma * a1
+            return _OK
+        if not every and previous > 0.0 and size > previous:
+            return _STALLED
+        if refresh_due(size, previous, tol, on_jacobian, REFRESH_RATIO, REFRESH_AFTER):
+            kept[0] = 0.0
+        previous = size
+    fail[0], fail[1] = tm, _NOT_CONVERGED
+    return _STALLED if reused and not every else _FAILED
+
+
+@kernel
+def _step_ratio(split, coef, h, a, a1, d1, peaks, rtol, atol, span):
+    """``timestep.coupled.step_ratio`` of its two blocks: the panels' [0, split), the
+    hinge's [split, N)."""
+    ratio, N = 0.0, a.shape[0]
+    for k in range(2):
+        lo, hi = (0, split) if k == 0 else (split, N)
+        da, dd = 0.0, 0.0
+        for i in range(lo, hi):
+            da += (a1[i] - a[i]) ** 2
+            dd += d1[i] * d1[i]
+        peaks[k] = max(peaks[k], math.sqrt(dd))
+        tol = tolerance(rtol, atol[k], peaks[k], h, span)
+        ratio = max(ratio, error_ratio(local_error(h, coef[2], math.sqrt(da)), tol))
+    return ratio
+
+
+@kernel
+def run(hinge, panels, tq, coef, scale, t_end, h_grid, rtol, atol, d0, v0, out, stats, fail):
+    """``timestep.coupled.integrate_coupled`` compiled (fixed steps where rtol = 0): the
+    output rows into out = (t, d, v, a, a_step), their times given in out[0]; stats = [rows,
+    steps, rejected, smallest, largest, iterations, Jacobians, retries]; fail = [time,
+    cause, theta] (cause 0: none)."""
+    times, N, x = out[0].copy(), d0.shape[0], int(hinge[-1])
+    d, v, a, d1, v1, a1 = d0.copy(), v0.copy(), np.zeros(N), np.empty(N), np.empty(N), \
+        np.empty(N)
+    parts, J_inv, kept, peaks = np.zeros((3, N, N)), np.empty((N, N)), np.zeros(4), np.zeros(2)
+    ends = (d, v, a, d1, v1, a1)
+    fail[:], stats[:] = 0.0, 0.0
+    stats[3] = math.inf
+    k = _outputs(hinge, panels, tq, out, times, 0, 0.0, 1.0, ends, fail, True)
+    a[:] = out[3][0]
+    t, h, r_prev, ratio = 0.0, h_grid, 1.0, 0.0
+    while fail[1] == 0.0 and k < times.shape[0]:
+        if rtol > 0:
+            h = min(h, t_end - t)
+        status = _newton(hinge, panels, tq, coef, scale, t, h, d, v, a, False, kept, parts,
+                         J_inv, d1, v1, a1, fail)
+        if status == _STALLED:
+            stats[7] += 1
+            kept[0], fail[:] = 0.0, 0.0
+            status = _newton(hinge, panels, tq, coef, scale, t, h, d, v, a, True, kept, parts,
+                             J_inv, d1, v1, a1, fail)
+        if status != _OK:
+            break
+        if rtol > 0:
+            ratio = _step_ratio(x, coef, h, a, a1, d1, peaks, rtol, atol, t_end)
+            if ratio > 1.0 and h > 1e-12 * t_end:
+                stats[2] += 1
+                h *= retry_factor(ratio)
+                continue
+        k = _outputs(hinge, panels, tq, out, times, k, t, h, ends, fail, False)
+        if fail[1] != 0.0:
+            break
+        stats[1] += 1
+        stats[3], stats[4] = min(stats[3], h), max(stats[4], h)
+        t = stats[1] * h_grid if rtol == 0 else t + h
+        d[:], v[:], a[:] = d1, v1, a1
+        if rtol > 0:
+            h *= next_factor(max(ratio, 1e-10), r_prev, GROWTH)
+            r_prev = max(ratio, 1e-10)
+    stats[0], stats[5], stats[6] = k, kept[3], kept[2]
+
+
+@kernel
+def _outputs(hinge, panels, tq, out, times, k, t, h, ends, fail, first):
+    """The output rows in (t, t + h] (``first``: row 0, the state d, v) from the step's
+    ends (Hermite), each with its consistent acceleration (``timestep.coupled._Outputs``);
+    the next row's index (on a failure, fail set, the failed row's)."""
+    T, D, V, A, A_step = out
+    N, x = ends[0].shape[0], int(hinge[-1])
+    r, J, f3 = np.empty(N), np.zeros((3, N, N)), np.empty(3)
+    while k < times.shape[0] and (first or times[k] <= t + h * (1 + 1e-12)):
+        if first:
+            D[k], V[k], A_step[k] = ends[0], ends[1], 0.0
+        else:
+            hermite_into(min((times[k] - t) / h, 1.0), h, ends[0], ends[1], ends[2], ends[3],
+                         ends[4], ends[5], D[k], V[k], A_step[k])
+        T[k] = times[k]
+        ok = evaluate(np.int64(2), hinge, panels, tq, times[k], D[k], V[k], A_step[k], r, J,
+                      f3)
+        finite = ok and np.isfinite(r).all() and np.isfinite(J[0]).all()
+        if finite:                                # (numba's solve raises on non-finite)
+            A[k] = A_step[k] - np.linalg.solve(J[0], r)
+        if first:
+            A_step[k] = A[k]
+        if not (finite and np.isfinite(A[k]).all()):
+            fail[0], fail[1], fail[2] = times[k], _ACCELERATION if ok else _TORQUE, D[k, x]
+            return k
+        k += 1
+        if first:
+            return k
+    return k
+
+
 # --- the Python side ------------------------------------------------------------------
+
+_CAUSES = {_NOT_FINITE: "Newton's iterates are not finite",
+           _NOT_CONVERGED: f"Newton did not converge in {MAX_ITERATIONS} iterations",
+           _ACCELERATION: "the accelerations are not finite"}
+
 
 class GroundHinge(ch.HingeSystem):
     """:class:`~flexdyn.models.coupled_hinge.HingeSystem` of a hinge on ground whose residual
@@ -419,6 +599,40 @@ class GroundHinge(ch.HingeSystem):
             self.applied(t, d, v)            # raises the torque's StepFailure
             raise StepFailure(t, f"the torque of hinge {self.frame} is not finite")
         return r, J
+
+    def integrate(self, t_end: float, dt: float, d0, v0, *, rho_inf: float,
+                  output_every: int, rtol: float | None = None,
+                  atol: list | None = None) -> CoupledTrajectory:
+        """``timestep.coupled.integrate_coupled``'s run, compiled (:func:`run`)."""
+        from flexdyn.timestep.alpha import GeneralizedAlpha
+
+        c = GeneralizedAlpha.from_rho_inf(rho_inf)
+        n_steps = step_count(t_end, dt)
+        times = output_times(n_steps, output_every, t_end / n_steps)
+        rows, N = len(times), self.size
+        out = (times.copy(), *(np.zeros((rows, N)) for _ in range(4)))
+        stats, fail = np.zeros(8), np.zeros(3)
+        run(self._hinge, self._list, self._torque, np.array([c.alpha_m, c.alpha_f, c.beta,
+                                                               c.gamma]),
+            _own(self.scale), float(t_end), float(t_end / n_steps), float(rtol or 0.0),
+            np.array(atol or [0.0, 0.0], dtype=float), _own(d0), _own(v0), out, stats, fail)
+        return self._trajectory(out, stats, fail, rtol)
+
+    def _trajectory(self, out, stats, fail, rtol) -> CoupledTrajectory:
+        """The run's :class:`CoupledTrajectory`: its rows, statistics and failure."""
+        k = int(stats[0])
+        t, d, v, a, a_step = (z[:k].copy() for z in out)
+        failure = None
+        if fail[1]:
+            failure = StepFailure(float(fail[0]), _CAUSES.get(float(fail[1])) or (
+                f"the torque of hinge {self.frame} is not finite (NaN or Inf) at theta = "
+                f"{fail[2]:.6g} rad"))
+        info = {"steps": int(stats[1]), "rejected_steps": int(stats[2]),
+                "smallest_step": float(stats[3]), "largest_step": float(stats[4]),
+                "tolerance": rtol, "newton_iterations": int(stats[5]),
+                "jacobians": int(stats[6]), "newton_retries": int(stats[7])}
+        records = [self.record(float(t[i]), d[i], v[i], a[i]) for i in range(k)]
+        return CoupledTrajectory(t, d, v, a, records, failure is None, failure, info, a_step)
 
     def residual(self, t, d, v, a) -> np.ndarray:
         kept = self._kept
@@ -472,29 +686,34 @@ def hinge_system(scene, group, systems: dict):
 
 
 def prepare() -> None:
-    """``coupled_hinge.prepare``, and :func:`evaluate` loaded (compiled once per machine, ~20
-    s; numba caches it) with the panels' list type, outside the timed online stage."""
+    """``coupled_hinge.prepare``, and :func:`evaluate` and :func:`run` loaded, with the
+    panels' list type, outside the timed online stage (compiled once per machine, about two
+    minutes: numba caches them)."""
     from numba.typed import List
 
     ch.prepare()
     if not ch.compiled():
         return
-    n, z3, e3 = 2, np.zeros(3), np.eye(3)
-    m = np.zeros((n, n))
+    n, z3, e3, axis = 2, np.zeros(3), np.eye(3), np.array([0.0, 0.0, 1.0])
     loads = (np.zeros((12, 6)), np.zeros((6, n)), np.zeros((12, 6, n)), np.zeros((3, 6, n)),
              np.zeros((0, 6)), np.zeros((0, 6, n)), 0.0)
-    modal = (m, np.zeros((15, n, n)), np.zeros((4, n, n)), np.zeros((12, n)))
+    modal = (np.zeros((n, n)), np.zeros((15, n, n)), np.zeros((4, n, n)), np.zeros((12, n)))
     code, numbers, starts, depth = programs([])
     panels = List()
     panels.append(((*modal, *_NO_NL), loads, np.zeros((0, 0, 3, 3)), e3, z3, np.zeros(6), 0, n,
                    code, numbers, starts, depth, 0))
-    hinge = pack_hinge(e3, e3, e3, z3, z3, z3, z3, z3, 1.0, z3, e3, n)
+    N = cross_matrix(axis)
+    hinge = pack_hinge(e3, N, N @ N, axis, z3, z3, z3, z3, 1.0, z3, e3, n)
     code, numbers, _, depth = programs([parse("0", "prepare")])
-    N = n + 1
+    size, times = n + 1, np.array([0.0, 0.1])
+    out = (times, *(np.zeros((2, size)) for _ in range(4)))
     try:
         for mode in (0, 1, 2):
-            evaluate(mode, hinge, panels, (code, numbers, depth), 0.0, np.zeros(N),
-                     np.zeros(N), np.zeros(N), np.empty(N),
-                     np.empty((3, N, N) if mode else (3, 0, 0)), np.empty(3))
+            evaluate(mode, hinge, panels, (code, numbers, depth), 0.0, np.zeros(size),
+                     np.zeros(size), np.zeros(size), np.empty(size),
+                     np.empty((3, size, size) if mode else (3, 0, 0)), np.empty(3))
+        run(hinge, panels, (code, numbers, depth), np.array([0.0, 0.5, 0.25, 0.5]),
+            np.ones(size), 0.1, 0.1, 0.0, np.zeros(2), np.zeros(size), np.zeros(size), out,
+            np.zeros(8), np.zeros(3))
     except Exception:                          # a broken numba: the general path
         ch._BROKEN = True

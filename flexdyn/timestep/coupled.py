@@ -176,7 +176,7 @@ class Stepper:
                 return dp + h * h * beta * a1, vp + h * gamma * a1, a1
             if not every and previous is not None and size > previous:
                 raise _Stalled               # it stopped contracting on a reused Jacobian
-            if refresh_due(size, previous, tol, on_jacobian, REFRESH_RATIO, REFRESH_AFTER):
+            if refresh_due(size, previous or 0.0, tol, on_jacobian, REFRESH_RATIO, REFRESH_AFTER):
                 self._parts = None
             previous = size
         if reused and not every:
@@ -250,6 +250,11 @@ class _Outputs:
                                  arr(self.a_step))
 
 
+def output_times(n_steps: int, output_every: int, h_grid: float) -> np.ndarray:
+    """The output grid: every ``output_every`` steps of h_grid, and the last."""
+    return np.unique(np.append(np.arange(0, n_steps + 1, output_every), n_steps)) * h_grid
+
+
 def integrate_coupled(system: ImplicitSystem, t_end: float, dt: float, d0, v0, *,
                       rho_inf: float, output_every: int, rtol: float | None = None,
                       atol: list | None = None) -> CoupledTrajectory:
@@ -261,8 +266,7 @@ def integrate_coupled(system: ImplicitSystem, t_end: float, dt: float, d0, v0, *
     stepper = Stepper(system, coef)
     n_steps = step_count(t_end, dt)
     h_grid = t_end / n_steps
-    out = _Outputs(system, np.unique(np.append(np.arange(0, n_steps + 1, output_every),
-                                               n_steps)) * h_grid)
+    out = _Outputs(system, output_times(n_steps, output_every, h_grid))
     d, v = np.asarray(d0, float).copy(), np.asarray(v0, float).copy()
     stats = {"steps": 0, "rejected_steps": 0, "smallest_step": math.inf, "largest_step": 0.0,
              "tolerance": rtol}
