@@ -1,24 +1,29 @@
-"""The coupled system of a torque-driven hinge on ground carrying its own panels (the slew
-demo, the driven hub of the spin-up beam) as one compiled call per evaluation:
-:class:`GroundHinge` is :class:`~flexdyn.models.coupled_hinge.HingeSystem` whose residual,
-Jacobians (R_a, R_v, R_d) and mass Jacobian are each one numba call (:func:`evaluate`)
-instead of a dozen, stepped by the one generalized-alpha Newton of
-``timestep.coupled`` like every coupled system.
+"""A torque-driven hinge on ground carrying its own panels (the slew demo, the driven hub of
+the spin-up beam), compiled whole: :class:`GroundHinge` is
+:class:`~flexdyn.models.coupled_hinge.HingeSystem` whose residual, Jacobians and mass
+Jacobian are each one numba call (:func:`evaluate`), and whose run is one more
+(:func:`run`, ``GroundHinge.integrate``).
 
-In the call: the residual is the kernels' (``coupled_hinge._hinge_rows``, ``_modal_rows``,
-``_nl_rows``); the Jacobian's hinge columns are the same differences as
-``CoupledSystem.jacobians``'s, its panel blocks and the hinge row's panel columns exact
-(:func:`clamp_gradients`: the compiled writing of ``loads.clamp_load_gradients`` with
-``pair_inertia.clamp_moment_gradients``, held equal to them by ``tests/test_hinge_loop.py``);
-the applied torque tau(t, theta, theta_dot) with its exact partials and the panels'
-applied-load functions of t are their expressions' programs (``input.expr_program``),
-evaluated by :func:`program_value` (the jets' rules of ``input.jets`` in dual numbers, to
-first order). What the Python path spent per evaluation (packing a dozen arrays per panel,
-the torque's expression tree, the clamp-load gradients in numpy) is gone; a kg step of the
-slew demo costs about 0.25 ms, most of it the Newton loop's Python.
+- :func:`evaluate`: the residual by the kernels (``coupled_hinge._hinge_rows``,
+  ``_modal_rows``, ``_nl_rows``); the Jacobian's hinge columns by the differences of
+  ``CoupledSystem.jacobians``, its panel blocks and the hinge row's panel columns exact
+  (:func:`clamp_gradients`, the compiled writing of ``loads.clamp_load_gradients`` with
+  ``pair_inertia.clamp_moment_gradients``); the applied torque tau(t, theta, theta_dot) with
+  its exact partials and the panels' applied-load functions of t by their expressions'
+  programs (``input.expr_program``, evaluated by :func:`program_value`: the rules of
+  ``input.jets`` in dual numbers, to first order).
+- :func:`run`: ``timestep.coupled.integrate_coupled`` and its ``Stepper`` compiled, the same
+  algorithm step for step: generalized-alpha, modified Newton on the kept Jacobian with the
+  one refresh rule (``timestep.reuse``, a kernel) and the redo with a Jacobian at every
+  iterate when it stalls, the one error control (``timestep.control``'s kernels) per block,
+  Hermite outputs with their consistent accelerations. It is a second writing of that
+  loop, for a case whose every evaluation is compiled: ``tests/test_hinge_loop.py`` holds
+  its histories and step sequences equal to the Python loop's.
 
-It applies where the hinge's parent is ground (its motion constant: gravity alone); a hinge
-on a moving parent takes :class:`HingeSystem`.
+A kg step of the slew demo costs ~0.05 ms (0.36 ms in the Python loop); nl's are the cubic
+force's (two wings of 23 coordinates: ~1 ms). The kernels compile once per machine (about
+two minutes, in the offline stage: :func:`prepare`; numba caches them). A hinge on a moving
+parent takes :class:`HingeSystem` and the Python loop.
 """
 
 from __future__ import annotations
