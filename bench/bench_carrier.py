@@ -68,7 +68,15 @@ are model errors on that mesh.) At 7886073 (the coupled steps compiled,
 digits shown but nl's w-w_full, 2.955e-07 / 7.298e-07 / 7.551e-07 (rounding: the same
 equations evaluated in another order move nl's hub rate by ~5e-7 rad/s over 30 s), and
 the online times: kg 1.22 / 2.52 / 1.72 s (52.4x / 39.1x / 51.0x), nl 2.12 / 3.56 / 3.93 s
-(30.1x / 27.7x / 22.4x), full 64 / 99 / 88 s. What it shows:
+(30.1x / 27.7x / 22.4x), full 64 / 99 / 88 s. At 1ca87a1 (the hub's whole coupled run
+compiled, ``models/hinge_loop.py``; one run, 230 s): kg 0.21 / 0.14 / 0.14 s (329x / 594x /
+473x), nl 0.79 / 0.56 / 0.61 s (88x / 149x / 109x), linear 0.22 s (322x) at 2 rad/s, full
+70 / 83 / 67 s; nl's w-w_full 3.4e-7 / 4.4e-7 / 2.4e-6 rad/s, and its tip 0.000 / 0.000 /
+0.001 %: at 6 rad/s the compiled loop and the Python loop, the same algorithm, part by
+2.7e-6 rad/s in the hub rate and 5.8e-6 of the tip's peak over the 30 s at fixed 5 ms steps
+(bit for bit to 1 s, 4e-10 at 2 s, then growing about tenfold every 5 s, while H3 and E
+agree to 9e-9 and 2e-8: the Newton tolerance's residue carried by the ringing beam), the
+scale of nl's agreement with full here. Every other column as above. What it shows:
 
 - Rigid wings follow theta_ref to 2e-9 rad. With this drive the flexible beam moves the
   hub by at most 2.6e-3 rad from them and its rate by 1.4e-3 rad/s (0.023 % of Omega).
@@ -95,17 +103,18 @@ the online times: kg 1.22 / 2.52 / 1.72 s (52.4x / 39.1x / 51.0x), nl 2.12 / 3.5
   1.2e-3 in ``linear`` and ``kg`` (their carrier equations first order in q, their energy
   second: this grows with the deflection). For ``linear`` at 4 and 6 rad/s these numbers
   are its divergence.
-- Cost: on a torque-driven hub the reduced models are 9-13x (kg) and 4-7x (nl) faster
-  than ``full`` online; with the prescribed rate they are 416x (kg) and 97x (nl) faster,
+- Cost (before the compiled run; now 329-594x and 88-149x, above): on a torque-driven hub
+  the reduced models were 9-13x (kg) and 4-7x (nl) faster than ``full`` online; with the prescribed rate they are 416x (kg) and 97x (nl) faster,
   8 modes (demos/spinup_beam/expected). Their coupled steps cost 1.1-1.6 ms (kg) and 2-4
   ms (nl) against full's 11-15 ms (CPU time over the first 10 s at Omega = 4: kg 1.1-1.3
   ms, nl 2.1-2.2 ms; 1.6-1.9 and 3.5-4.1 ms at d996f1d, before 7dca9f3): 1.4 Newton
   residuals a step for kg and 1.9 for nl over the run (a Jacobian every 230 steps), each
   0.35 ms (kg) and 0.5 ms (nl) of numpy calls on 3-vectors and small matrices (the hub's
   and the panel's motion, the clamp loads, the panel's equations, the torque), and an
-  output's consistent acceleration every 4th step. The goal of 300x needs the hinge's
-  coupled step compiled, as the prescribed loops are. Exudyn's C++ body runs the same
-  system 2-6x faster than ``linear`` online.
+  output's consistent acceleration every 4th step; compiled whole, a kg step costs ~0.02
+  ms. Exudyn's C++ body ran the same system 2-6x faster than flexdyn's ``linear`` then;
+  ``linear`` now runs it 4x faster than Exudyn (0.22 s against 1.17 s at 2 rad/s, in
+  different runs).
 """
 
 from __future__ import annotations
