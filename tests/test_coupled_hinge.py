@@ -122,12 +122,17 @@ def test_compiled_residual_and_jacobians_equal_the_general_path(scene, model):
             assert np.abs(J[:, general.x] - K[:, general.x]).max() <= 1e-5 * scale
 
 
+def run_history(scene, out, model: str, **options) -> tuple:
+    """(columns, history) of a run that completes."""
+    result = models.run(scene, RunOptions(model=model, out=out, quiet=True, plots=False,
+                                          **options))
+    assert result.status == 0, result.summary["reason"]
+    return result.columns, result.history
+
+
 def test_compiled_run_equals_the_general_run(scene, tmp_path, monkeypatch):
     def run(label):
-        result = models.run(scene, RunOptions(model="kg", out=tmp_path / label, quiet=True,
-                                              plots=False))
-        assert result.status == 0, result.summary["reason"]
-        return result.columns, result.history
+        return run_history(scene, tmp_path / label, "kg")
 
     columns, compiled = run("compiled")
     monkeypatch.setattr(coupled_hinge, "compiled_case", lambda *args: False)

@@ -16,11 +16,11 @@ from conftest import write_scene
 from flexdyn import models
 from flexdyn.input.expr import parse
 from flexdyn.input.scene import load_scene
-from flexdyn.models import coupled_hinge, hinge_loop
+from flexdyn.models import coupled_hinge, expr_kernels, hinge_loop
 from flexdyn.models.coupled import CoupledSystem
 from flexdyn.models.driver import RunOptions
 from flexdyn.timestep.jit import JIT
-from test_coupled_hinge import SCENE, systems
+from test_coupled_hinge import SCENE, run_history, systems
 
 pytestmark = pytest.mark.skipif(JIT is None, reason="the compiled path needs numba")
 
@@ -48,10 +48,10 @@ EXPRESSIONS = ["-40*(theta - ramp(0.5, 20)) - 190*theta_dot", "3.5", "t",
 @pytest.mark.parametrize("text", EXPRESSIONS)
 def test_program_equals_the_expression(text):
     expr = parse(text, "test", state=True)
-    code, numbers, _, depth = hinge_loop.programs([expr])
+    code, numbers, _, depth = expr_kernels.programs([expr])
     out, stack = np.empty(3), np.empty((depth, 3))
     for t, th, thd in [(0.3, 0.7, 0.2), (1.5, 0.5, -0.4), (17.0, 1.2, 1.3), (2.0, 0.2, 0.2)]:
-        hinge_loop.program_value(code, 0, len(code), numbers, t, th, thd, stack, out)
+        expr_kernels.program_value(code, 0, len(code), numbers, t, th, thd, stack, out)
         want = [float(x) for x in expr.partials(t, th, thd)]
         assert out == pytest.approx(want, rel=1e-13, abs=1e-13), (t, th, thd)
 
@@ -87,11 +87,8 @@ def test_run_equals_the_assembled_path(scene, tmp_path, monkeypatch, model, rtol
     steps of the kernels (fixed and error-controlled steps): the same algorithm, so the same
     histories to the Newton tolerance's residue."""
     def run(label):
-        result = models.run(scene, RunOptions(model=model, out=tmp_path / label, quiet=True,
-                                              plots=False, t_end=0.3 if rtol else 0.6,
-                                              rtol=rtol))
-        assert result.status == 0, result.summary["reason"]
-        return result.columns, result.history
+        return run_history(scene, tmp_path / label, model, t_end=0.3 if rtol else 0.6,
+                           rtol=rtol)
 
     columns, ground = run("ground")
     monkeypatch.setattr(hinge_loop, "ground_case", lambda *args: False)

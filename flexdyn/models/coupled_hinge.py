@@ -198,6 +198,92 @@ def _axis_moment(s, w, q, qd, qdd, load_rigid, load_qddot, load_q, load_qdot, ap
 
 
 @kernel
+def _axial_into(X, c, out):
+    """out += c ax(X), ax(X) = (X23 - X32, X31 - X13, X12 - X21)."""
+    out[0] += c * (X[1, 2] - X[2, 1])
+    out[1] += c * (X[2, 0] - X[0, 2])
+    out[2] += c * (X[0, 1] - X[1, 0])
+
+
+@kernel
+def _rate_into(X, w, c, out):
+    """out += c (tr X w - X^T w)."""
+    tr = X[0, 0] + X[1, 1] + X[2, 2]
+    for x in range(3):
+        out[x] += c * (tr * w[x] - (X[0, x] * w[0] + X[1, x] * w[1] + X[2, x] * w[2]))
+
+
+@kernel
+def _inertia_into(X, w, al, out):
+    """out -= J al + w x J w, J = tr X I - X (the pair moment's inertia term in X)."""
+    tr = X[0, 0] + X[1, 1] + X[2, 2]
+    Jw, t1 = np.empty(3), np.empty(3)
+    for x in range(3):
+        Jw[x] = tr * w[x] - (X[x, 0] * w[0] + X[x, 1] * w[1] + X[x, 2] * w[2])
+    _cross_into(w, Jw, t1)
+    for x in range(3):
+        out[x] -= tr * al[x] - (X[x, 0] * al[0] + X[x, 1] * al[1] + X[x, 2] * al[2]) + t1[x]
+
+
+@kernel
+def _pair_gradients(P, w, al, q, qd, q_acc, alpha_R, gq, gqd, gqdd):
+    """The mode-pair moment's gradients (:func:`_pair_moment`, linear in each
+    N(x, y) = sum_ij x_i y_j P_ij) added to rows 3..5 of gq, gqd, gqdd (6, m)."""
+    m = q.shape[0]
+    A, B, D, G = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    dM = np.empty(3)
+    for j in range(m):
+        A[:, :], B[:, :], D[:, :], G[:, :] = 0.0, 0.0, 0.0, 0.0
+        for i in range(m):
+            for x in range(3):
+                for y in range(3):
+                    A[x, y] += q[i] * P[i, j, x, y]               # N(q, e_j)
+                    B[x, y] += q_acc[i] * P[j, i, x, y]           # N(e_j, q_acc)
+                    D[x, y] += qd[i] * P[j, i, x, y]              # N(e_j, q')
+                    G[x, y] += q[i] * (P[j, i, x, y] + P[i, j, x, y])   # d N(q, q)
+        dM[:] = 0.0                                  # d/dq_acc_j (= d/dq''_j)
+        _axial_into(A, -1.0, dM)
+        for x in range(3):
+            gqdd[3 + x, j] += dM[x]
+            gqd[3 + x, j] += alpha_R * dM[x]
+        dM[:] = 0.0                                  # d/dq'_j directly
+        _rate_into(A, w, -2.0, dM)
+        for x in range(3):
+            gqd[3 + x, j] += dM[x]
+        dM[:] = 0.0                                  # d/dq_j
+        _axial_into(B, -1.0, dM)
+        _rate_into(D, w, -2.0, dM)
+        _inertia_into(G, w, al, dM)
+        for x in range(3):
+            gq[3 + x, j] += dM[x]
+
+
+@kernel
+def clamp_gradients(s, w, q, qd, qdd, load_rigid, load_qddot, load_q, load_qdot,
+                    applied_rigid, applied_q, alpha_R, P, gq, gqd, gqdd):
+    """d y / d (q, q', q'') (6, n) each of a panel's clamp load y (:func:`_axis_moment`
+    before its transport; the compiled writing of ``loads.clamp_load_gradients`` with
+    ``pair_inertia.clamp_moment_gradients``) at one row of motion (w, s)."""
+    n, L = q.shape[0], s.shape[0] - 12
+    for i in range(6):
+        for j in range(n):
+            x, y = 0.0, 0.0
+            for c in range(12):
+                x += s[c] * load_q[c, i, j]
+            for c in range(L):
+                x += s[12 + c] * applied_q[c, i, j]
+            for k in range(3):
+                y += w[k] * load_qdot[k, i, j]
+            gq[i, j], gqd[i, j] = x, y + alpha_R * load_qddot[i, j]
+            gqdd[i, j] = load_qddot[i, j]
+    if P.shape[0] > 0:
+        acc = np.empty(n)
+        for i in range(n):
+            acc[i] = qdd[i] + alpha_R * qd[i]
+        _pair_gradients(P, w, s[3:6], q, qd, acc, alpha_R, gq, gqd, gqdd)
+
+
+@kernel
 def _modal_rows(omega, alpha, acc, f, Cp, op, Q, Qd, Qdd, k0, ks, cs, qs, load_rigid,
                 load_qddot, load_q, load_qdot, applied_rigid, applied_q, alpha_R, P, axis, res,
                 moment_axis, W, S, C0, K0):

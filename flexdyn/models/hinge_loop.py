@@ -7,11 +7,11 @@ Jacobian are each one numba call (:func:`evaluate`), and whose run is one more
 - :func:`evaluate`: the residual by the kernels (``coupled_hinge._hinge_rows``,
   ``_modal_rows``, ``_nl_rows``); the Jacobian's hinge columns by the differences of
   ``CoupledSystem.jacobians``, its panel blocks and the hinge row's panel columns exact
-  (:func:`clamp_gradients`, the compiled writing of ``loads.clamp_load_gradients`` with
-  ``pair_inertia.clamp_moment_gradients``); the applied torque tau(t, theta, theta_dot) with
+  (``coupled_hinge.clamp_gradients``, the compiled writing of
+  ``loads.clamp_load_gradients`` with ``pair_inertia.clamp_moment_gradients``); the applied
+  torque tau(t, theta, theta_dot) with
   its exact partials and the panels' applied-load functions of t by their expressions'
-  programs (``input.expr_program``, evaluated by :func:`program_value`: the rules of
-  ``input.jets`` in dual numbers, to first order).
+  programs (``input.expr_program``, evaluated by ``expr_kernels.program_value``).
 - :func:`run`: ``timestep.coupled.integrate_coupled`` and its ``Stepper`` compiled, the same
   algorithm step for step: generalized-alpha, modified Newton on the kept Jacobian with the
   one refresh rule (``timestep.reuse``, a kernel) and the redo with a Jacobian at every
@@ -32,11 +32,11 @@ import math
 
 import numpy as np
 
-from flexdyn.input import expr_program as ep
 from flexdyn.input.expr import parse
 from flexdyn.input.scene import GROUND
 from flexdyn.kinematics.vectors import cross_matrix
 from flexdyn.models import coupled_hinge as ch
+from flexdyn.models.expr_kernels import program_value, programs
 from flexdyn.timestep.control import (GROWTH, error_ratio, local_error, next_factor,
                                       retry_factor, tolerance)
 from flexdyn.timestep.coupled import (MAX_ITERATIONS, NEWTON_RTOL, REFRESH_AFTER, REFRESH_RATIO,
@@ -49,237 +49,13 @@ from flexdyn.timestep.reuse import refresh_due
 _own = ch._own
 
 
-# --- expression programs ---------------------------------------------------------------
-
-
-@float_kernel
-def _times(a, b):
-    """a b with an exact zero winning (``jets.times``: a zero derivative is structural)."""
-    return 0.0 if a == 0.0 or b == 0.0 else a * b
-
-
-@float_kernel
-def _chain(S, k, f, f1):
-    """The top of the stack becomes F(g): value f, derivatives F'(g) g' (f1 = F'(g))."""
-    S[k, 0], S[k, 1], S[k, 2] = f, _times(f1, S[k, 1]), _times(f1, S[k, 2])
-
-
-@float_kernel
-def _unary(op, S, k):
-    x = S[k, 0]
-    if op == ep.NEG:
-        S[k, 0], S[k, 1], S[k, 2] = -x, -S[k, 1], -S[k, 2]
-    elif op == ep.SIN:
-        _chain(S, k, math.sin(x), math.cos(x))
-    elif op == ep.COS:
-        _chain(S, k, math.cos(x), -math.sin(x))
-    elif op == ep.TAN:
-        v = math.tan(x)
-        _chain(S, k, v, 1.0 + v * v)
-    elif op == ep.EXP:
-        v = math.exp(x)
-        _chain(S, k, v, v)
-    elif op == ep.LOG:
-        _chain(S, k, math.log(x) if x > 0 else (-math.inf if x == 0 else math.nan), 1.0 / x)
-    elif op == ep.SQRT:
-        r = math.sqrt(x) if x >= 0 else math.nan
-        _chain(S, k, r, 0.5 / r if r != 0 else math.inf)
-    else:                                        # ABS
-        s = -1.0 if x < 0 else 1.0
-        S[k, 0], S[k, 1], S[k, 2] = s * x, s * S[k, 1], s * S[k, 2]
-
-
-@float_kernel
-def _binary(op, S, k):
-    """S[k] = S[k] op S[k + 1]."""
-    a, da1, da2, b, db1, db2 = S[k, 0], S[k, 1], S[k, 2], S[k + 1, 0], S[k + 1, 1], S[k + 1, 2]
-    if op == ep.ADD:
-        S[k, 0], S[k, 1], S[k, 2] = a + b, da1 + db1, da2 + db2
-    elif op == ep.SUB:
-        S[k, 0], S[k, 1], S[k, 2] = a - b, da1 - db1, da2 - db2
-    elif op == ep.MUL:
-        S[k, 0] = a * b
-        S[k, 1], S[k, 2] = _times(da1, b) + _times(a, db1), _times(da2, b) + _times(a, db2)
-    elif op == ep.DIV:                            # a * (1 / b)
-        r = 1.0 / b
-        i1, i2 = _times(-r * r, db1), _times(-r * r, db2)
-        S[k, 0], S[k, 1], S[k, 2] = a * r, _times(da1, r) + _times(a, i1), \
-            _times(da2, r) + _times(a, i2)
-    elif op == ep.POW:                            # exp(b log a)
-        la = math.log(a) if a > 0 else (-math.inf if a == 0 else math.nan)
-        g1 = _times(db1, la) + _times(b, _times(1.0 / a, da1))
-        g2 = _times(db2, la) + _times(b, _times(1.0 / a, da2))
-        v = math.exp(b * la)
-        S[k, 0], S[k, 1], S[k, 2] = v, _times(v, g1), _times(v, g2)
-    elif op == ep.MIN or op == ep.MAX:
-        keep = a <= b if op == ep.MIN else a >= b
-        if not keep:
-            S[k, 0], S[k, 1], S[k, 2] = b, db1, db2
-    else:                                        # COMPARE is dispatched with its argument
-        S[k, 0], S[k, 1], S[k, 2] = math.nan, 0.0, 0.0
-
-
-@float_kernel
-def _compare(which, a, b):
-    if which == 0:
-        return a < b
-    if which == 1:
-        return a <= b
-    if which == 2:
-        return a > b
-    if which == 3:
-        return a >= b
-    if which == 4:
-        return a == b
-    return a != b
-
-
-@float_kernel
-def program_value(code, start, stop, numbers, t, th, thd, S, out):
-    """out = (f, df/dtheta, df/dtheta_dot) of the program code[start:stop] (``expr_program``)
-    at (t, theta, theta_dot); S a (depth, 3) stack."""
-    k = -1
-    for c in range(start, stop, 2):
-        op, arg = code[c], code[c + 1]
-        if op <= ep.THETA_DOT:
-            k += 1
-            S[k, 0], S[k, 1], S[k, 2] = numbers[arg], 0.0, 0.0
-            if op == ep.TIME:
-                S[k, 0] = t
-            elif op == ep.THETA:
-                S[k, 0], S[k, 1] = th, 1.0
-            elif op == ep.THETA_DOT:
-                S[k, 0], S[k, 2] = thd, 1.0
-        elif op == ep.POWC:
-            x, e = S[k, 0], numbers[arg]
-            _chain(S, k, x ** e, e * x ** (e - 1.0) if e != 0.0 else 0.0)
-        elif op >= ep.NEG and op <= ep.ABS:
-            _unary(op, S, k)
-        elif op == ep.COMPARE:
-            k -= 1
-            S[k, 0] = 1.0 if _compare(arg, S[k, 0], S[k + 1, 0]) else 0.0
-            S[k, 1], S[k, 2] = 0.0, 0.0
-        elif op == ep.WHERE:
-            k -= 2
-            j = k + 1 if S[k, 0] != 0 else k + 2
-            S[k, 0], S[k, 1], S[k, 2] = S[j, 0], S[j, 1], S[j, 2]
-        else:
-            k -= 1
-            _binary(op, S, k)
-    out[0], out[1], out[2] = S[0, 0], S[0, 1], S[0, 2]
-
-
-def programs(expressions) -> tuple:
-    """(code, numbers, starts) of expressions in one array each: expression i is
-    code[starts[i]:starts[i + 1]], its constants' indices into the shared numbers."""
-    code, numbers, starts = [], [], [0]
-    for e in expressions:
-        c, n = ep.program(e)
-        c = c.copy()
-        constants = np.isin(c[::2], (ep.CONST, ep.POWC))
-        c[1::2][constants] += len(numbers)
-        code.extend(c.tolist())
-        numbers.extend(n.tolist())
-        starts.append(len(code))
-    depth = max([ep.depth(ep.program(e)[0]) for e in expressions] + [1])
-    return (np.array(code, dtype=np.int64), np.array(numbers + [0.0]),
-            np.array(starts, dtype=np.int64), depth)
-
-
 # --- the residual and its Jacobian ----------------------------------------------------
 
 
-@kernel
-def _axial_into(X, c, out):
-    """out += c ax(X), ax(X) = (X23 - X32, X31 - X13, X12 - X21)."""
-    out[0] += c * (X[1, 2] - X[2, 1])
-    out[1] += c * (X[2, 0] - X[0, 2])
-    out[2] += c * (X[0, 1] - X[1, 0])
-
-
-@kernel
-def _rate_into(X, w, c, out):
-    """out += c (tr X w - X^T w)."""
-    tr = X[0, 0] + X[1, 1] + X[2, 2]
-    for x in range(3):
-        out[x] += c * (tr * w[x] - (X[0, x] * w[0] + X[1, x] * w[1] + X[2, x] * w[2]))
-
-
-@kernel
-def _inertia_into(X, w, al, out):
-    """out -= J al + w x J w, J = tr X I - X (the pair moment's inertia term in X)."""
-    tr = X[0, 0] + X[1, 1] + X[2, 2]
-    Jw, t1 = np.empty(3), np.empty(3)
-    for x in range(3):
-        Jw[x] = tr * w[x] - (X[x, 0] * w[0] + X[x, 1] * w[1] + X[x, 2] * w[2])
-    ch._cross_into(w, Jw, t1)
-    for x in range(3):
-        out[x] -= tr * al[x] - (X[x, 0] * al[0] + X[x, 1] * al[1] + X[x, 2] * al[2]) + t1[x]
-
-
-@kernel
-def _pair_gradients(P, w, al, q, qd, q_acc, alpha_R, gq, gqd, gqdd):
-    """The mode-pair moment's gradients (``coupled_hinge._pair_moment``, linear in each
-    N(x, y) = sum_ij x_i y_j P_ij) added to rows 3..5 of gq, gqd, gqdd (6, m)."""
-    m = q.shape[0]
-    A, B, D, G = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
-    dM = np.empty(3)
-    for j in range(m):
-        A[:, :], B[:, :], D[:, :], G[:, :] = 0.0, 0.0, 0.0, 0.0
-        for i in range(m):
-            for x in range(3):
-                for y in range(3):
-                    A[x, y] += q[i] * P[i, j, x, y]               # N(q, e_j)
-                    B[x, y] += q_acc[i] * P[j, i, x, y]           # N(e_j, q_acc)
-                    D[x, y] += qd[i] * P[j, i, x, y]              # N(e_j, q')
-                    G[x, y] += q[i] * (P[j, i, x, y] + P[i, j, x, y])   # d N(q, q)
-        dM[:] = 0.0                                  # d/dq_acc_j (= d/dq''_j)
-        _axial_into(A, -1.0, dM)
-        for x in range(3):
-            gqdd[3 + x, j] += dM[x]
-            gqd[3 + x, j] += alpha_R * dM[x]
-        dM[:] = 0.0                                  # d/dq'_j directly
-        _rate_into(A, w, -2.0, dM)
-        for x in range(3):
-            gqd[3 + x, j] += dM[x]
-        dM[:] = 0.0                                  # d/dq_j
-        _axial_into(B, -1.0, dM)
-        _rate_into(D, w, -2.0, dM)
-        _inertia_into(G, w, al, dM)
-        for x in range(3):
-            gq[3 + x, j] += dM[x]
-
-
-@kernel
-def clamp_gradients(s, w, q, qd, qdd, load_rigid, load_qddot, load_q, load_qdot,
-                    applied_rigid, applied_q, alpha_R, P, gq, gqd, gqdd):
-    """d y / d (q, q', q'') (6, n) each of a panel's clamp load y (``coupled_hinge._axis_moment``
-    before its transport; ``loads.clamp_load_gradients``) at one row of motion (w, s)."""
-    n, L = q.shape[0], s.shape[0] - 12
-    for i in range(6):
-        for j in range(n):
-            x, y = 0.0, 0.0
-            for c in range(12):
-                x += s[c] * load_q[c, i, j]
-            for c in range(L):
-                x += s[12 + c] * applied_q[c, i, j]
-            for k in range(3):
-                y += w[k] * load_qdot[k, i, j]
-            gq[i, j], gqd[i, j] = x, y + alpha_R * load_qddot[i, j]
-            gqdd[i, j] = load_qddot[i, j]
-    if P.shape[0] > 0:
-        acc = np.empty(n)
-        for i in range(n):
-            acc[i] = qdd[i] + alpha_R * qd[i]
-        _pair_gradients(P, w, s[3:6], q, qd, acc, alpha_R, gq, gqd, gqdd)
-
-
-# a hinge on ground in one float array (a tuple of a dozen arrays costs ~0.2 ms to pass):
-# C0, N, NN (3 x 3 each), axis, omega_P, alpha_P, a_P, origin (3 each), mass, centre (3),
-# inertia (3 x 3), then the index of theta
-
-
 def pack_hinge(C0, N, NN, axis, w_p, al_p, a_p, origin, mass, center, inertia, x):
+    """A hinge on ground in one float array (a tuple of a dozen arrays costs ~0.2 ms to pass
+    to a kernel): C0, N, NN (3 x 3 each), axis, omega_P, alpha_P, a_P, origin (3 each),
+    mass, centre (3), inertia (3 x 3), then the index of theta."""
     return np.concatenate([np.ravel(np.asarray(z, dtype=float))
                            for z in (C0, N, NN, axis, w_p, al_p, a_p, origin, mass, center,
                                      inertia, x)])
@@ -337,8 +113,8 @@ def _panel_columns(J, want, w, s, q, qd, qdd, loads, P, weight, lo, hi, x, Cb, K
     n = hi - lo
     g = np.empty((3, 6, n))
     load_rigid, load_qddot, load_q, load_qdot, applied_rigid, applied_q, alpha_R = loads
-    clamp_gradients(s, w, q, qd, qdd, load_rigid, load_qddot, load_q, load_qdot,
-                    applied_rigid, applied_q, alpha_R, P, g[2], g[1], g[0])
+    ch.clamp_gradients(s, w, q, qd, qdd, load_rigid, load_qddot, load_q, load_qdot,
+                       applied_rigid, applied_q, alpha_R, P, g[2], g[1], g[0])
     for i in range(n):
         J[0, lo + i, lo + i] = 1.0
         for j in range(n):
