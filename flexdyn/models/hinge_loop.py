@@ -470,11 +470,11 @@ def prepare() -> None:
     """``coupled_hinge.prepare``, and :func:`evaluate` and :func:`run` loaded, with the
     panels' list type, outside the timed online stage (compiled once per machine, about two
     minutes: numba caches them)."""
-    from numba.typed import List
-
     ch.prepare()
     if not ch.compiled():
         return
+    from numba.typed import List
+
     n, z3, e3, axis = 2, np.zeros(3), np.eye(3), np.array([0.0, 0.0, 1.0])
     loads = (np.zeros((12, 6)), np.zeros((6, n)), np.zeros((12, 6, n)), np.zeros((3, 6, n)),
              np.zeros((0, 6)), np.zeros((0, 6, n)), 0.0)
