@@ -150,7 +150,7 @@ class ModifiedNewton:
         s, p = self.settings, self.problem
         p.set_step(motion, dt)
         refresh = self.jac_dt is None or self.jac_dt != dt or s.full_newton
-        on_this_jacobian, previous = 0, None
+        on_this_jacobian, previous = 0, 0.0      # previous: 0 after a refresh
         x = p.unknown()
         mixer = self.mixer
         mixer.reset()
@@ -158,7 +158,7 @@ class ModifiedNewton:
             R = p.residual()
             if refresh:
                 self.factorize(motion, dt)
-                on_this_jacobian, previous, refresh = 0, None, False
+                on_this_jacobian, previous, refresh = 0, 0.0, False
                 mixer.reset()
             self._solve_linear(R)
             on_this_jacobian += 1
@@ -170,8 +170,7 @@ class ModifiedNewton:
             if du_norm <= s.rtol * u_norm + self.atol:
                 self.last_increment = du_norm
                 return
-            refresh = s.full_newton or refresh_due(du_norm, previous or 0.0,
-                                                   s.rtol * u_norm + self.atol,
+            refresh = s.full_newton or refresh_due(du_norm, previous, s.rtol * u_norm + self.atol,
                                                    on_this_jacobian, s.refactor_ratio,
                                                    s.refactor_after)
             previous = du_norm

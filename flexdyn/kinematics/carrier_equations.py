@@ -63,11 +63,15 @@ class HingeCoordinates:
         else:
             f, f_th, f_thd = float(torque.state_value(t, d[0], v[0])), None, None
         if not np.isfinite(f):
-            raise FloatingPointError(f"the torque of hinge {self.frame} is not finite (NaN "
-                                     f"or Inf) at theta = {d[0]:.6g} rad")
+            raise FloatingPointError(self.not_finite(d[0]))
         if not partials:
             return np.array([f]), None, None
         return np.array([f]), np.array([[f_th]]), np.array([[f_thd]])
+
+    def not_finite(self, theta: float) -> str:
+        """The cause of a failure where the torque is not finite."""
+        return f"the torque of hinge {self.frame} is not finite (NaN or Inf) at theta = " \
+            f"{theta:.6g} rad"
 
     def accept(self, d) -> None:
         """Nothing to carry from step to step."""

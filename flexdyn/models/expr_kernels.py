@@ -55,7 +55,7 @@ def _unary(op, S, k):
 
 @float_kernel
 def _binary(op, S, k):
-    """S[k] = S[k] op S[k + 1]."""
+    """S[k] = S[k] op S[k + 1] (op: ADD, SUB, MUL, DIV, POW, MIN or MAX)."""
     a, da1, da2, b, db1, db2 = S[k, 0], S[k, 1], S[k, 2], S[k + 1, 0], S[k + 1, 1], S[k + 1, 2]
     if op == ep.ADD:
         S[k, 0], S[k, 1], S[k, 2] = a + b, da1 + db1, da2 + db2
@@ -75,12 +75,8 @@ def _binary(op, S, k):
         g2 = _times(db2, la) + _times(b, _times(1.0 / a, da2))
         v = math.exp(b * la)
         S[k, 0], S[k, 1], S[k, 2] = v, _times(v, g1), _times(v, g2)
-    elif op == ep.MIN or op == ep.MAX:
-        keep = a <= b if op == ep.MIN else a >= b
-        if not keep:
-            S[k, 0], S[k, 1], S[k, 2] = b, db1, db2
-    else:                                        # COMPARE is dispatched with its argument
-        S[k, 0], S[k, 1], S[k, 2] = math.nan, 0.0, 0.0
+    elif not (a <= b if op == ep.MIN else a >= b):     # MIN, MAX: ties keep the first
+        S[k, 0], S[k, 1], S[k, 2] = b, db1, db2
 
 
 @float_kernel
@@ -134,17 +130,17 @@ def program_value(code, start, stop, numbers, t, th, thd, S, out):
 
 
 def programs(expressions) -> tuple:
-    """(code, numbers, starts) of expressions in one array each: expression i is
-    code[starts[i]:starts[i + 1]], its constants' indices into the shared numbers."""
-    code, numbers, starts = [], [], [0]
+    """(code, numbers, starts, depth) of expressions in one array each: expression i is
+    code[starts[i]:starts[i + 1]], its constants' indices into the shared numbers; depth the
+    largest stack any needs."""
+    code, numbers, starts, depth = [], [], [0], 1
     for e in expressions:
         c, n = ep.program(e)
-        c = c.copy()
+        depth = max(depth, ep.depth(c))
         constants = np.isin(c[::2], (ep.CONST, ep.POWC))
         c[1::2][constants] += len(numbers)
         code.extend(c.tolist())
         numbers.extend(n.tolist())
         starts.append(len(code))
-    depth = max([ep.depth(ep.program(e)[0]) for e in expressions] + [1])
     return (np.array(code, dtype=np.int64), np.array(numbers + [0.0]),
             np.array(starts, dtype=np.int64), depth)

@@ -32,6 +32,7 @@ import math
 
 import numpy as np
 
+from flexdyn.input.attached import unit_expressions
 from flexdyn.input.expr import parse
 from flexdyn.input.scene import GROUND
 from flexdyn.kinematics.vectors import cross_matrix
@@ -39,7 +40,8 @@ from flexdyn.models import coupled_hinge as ch
 from flexdyn.models.expr_kernels import program_value, programs
 from flexdyn.timestep.control import (GROWTH, error_ratio, local_error, next_factor,
                                       retry_factor, tolerance)
-from flexdyn.timestep.coupled import (MAX_ITERATIONS, NEWTON_RTOL, REFRESH_AFTER, REFRESH_RATIO,
+from flexdyn.timestep.coupled import (ACCELERATIONS_NOT_FINITE, MAX_ITERATIONS, NEWTON_RTOL,
+                                      NOT_CONVERGED, NOT_FINITE, REFRESH_AFTER, REFRESH_RATIO,
                                       CoupledTrajectory, StepFailure, output_times)
 from flexdyn.timestep.grid import step_count
 from flexdyn.timestep.hermite import hermite_into
@@ -156,7 +158,10 @@ def evaluate(mode, hinge, panels, tq, t, d, v, a, r, J, f3):
     if mode == 2:
         Z[2, 1, x] += 1.0
     R = np.empty((count, N))
-    J[:, :, :] = 0.0
+    if mode == 1:
+        J[:, :, :] = 0.0
+    elif mode == 2:
+        J[0, :, :] = 0.0
     _evaluate(hinge, panels, t, Z[0], Z[1], Z[2], R, J, mode)
     for w in range(count - 1):
         k = 2 - w if mode == 1 else 0
@@ -272,10 +277,10 @@ def run(hinge, panels, tq, coef, scale, t_end, h_grid, rtol, atol, d0, v0, out, 
     d, v, a, d1, v1, a1 = d0.copy(), v0.copy(), np.zeros(N), np.empty(N), np.empty(N), \
         np.empty(N)
     parts, J_inv, kept, peaks = np.zeros((3, N, N)), np.empty((N, N)), np.zeros(4), np.zeros(2)
-    ends = (d, v, a, d1, v1, a1)
+    ends, work = (d, v, a, d1, v1, a1), (np.empty(N), np.zeros((3, N, N)), np.empty(3))
     fail[:], stats[:] = 0.0, 0.0
     stats[3] = math.inf
-    k = _outputs(hinge, panels, tq, out, times, 0, 0.0, 1.0, ends, fail, True)
+    k = _outputs(hinge, panels, tq, out, times, 0, 0.0, 1.0, ends, fail, True, work)
     a[:] = out[3][0]
     t, h, r_prev, ratio = 0.0, h_grid, 1.0, 0.0
     while fail[1] == 0.0 and k < times.shape[0]:
@@ -296,7 +301,7 @@ def run(hinge, panels, tq, coef, scale, t_end, h_grid, rtol, atol, d0, v0, out, 
                 stats[2] += 1
                 h *= retry_factor(ratio)
                 continue
-        k = _outputs(hinge, panels, tq, out, times, k, t, h, ends, fail, False)
+        k = _outputs(hinge, panels, tq, out, times, k, t, h, ends, fail, False, work)
         if fail[1] != 0.0:
             break
         stats[1] += 1
@@ -310,13 +315,13 @@ def run(hinge, panels, tq, coef, scale, t_end, h_grid, rtol, atol, d0, v0, out, 
 
 
 @kernel
-def _outputs(hinge, panels, tq, out, times, k, t, h, ends, fail, first):
+def _outputs(hinge, panels, tq, out, times, k, t, h, ends, fail, first, work):
     """The output rows in (t, t + h] (``first``: row 0, the state d, v) from the step's
     ends (Hermite), each with its consistent acceleration (``timestep.coupled._Outputs``);
-    the next row's index (on a failure, fail set, the failed row's)."""
+    the next row's index (on a failure, fail set, the failed row's). work = (r, J, f3)."""
     T, D, V, A, A_step = out
-    N, x = ends[0].shape[0], int(hinge[-1])
-    r, J, f3 = np.empty(N), np.zeros((3, N, N)), np.empty(3)
+    x = int(hinge[-1])
+    r, J, f3 = work
     while k < times.shape[0] and (first or times[k] <= t + h * (1 + 1e-12)):
         if first:
             D[k], V[k], A_step[k] = ends[0], ends[1], 0.0
@@ -342,9 +347,8 @@ def _outputs(hinge, panels, tq, out, times, k, t, h, ends, fail, first):
 
 # --- the Python side ------------------------------------------------------------------
 
-_CAUSES = {_NOT_FINITE: "Newton's iterates are not finite",
-           _NOT_CONVERGED: f"Newton did not converge in {MAX_ITERATIONS} iterations",
-           _ACCELERATION: "the accelerations are not finite"}
+_CAUSES = {_NOT_FINITE: NOT_FINITE, _NOT_CONVERGED: NOT_CONVERGED,
+           _ACCELERATION: ACCELERATIONS_NOT_FINITE}
 
 
 class GroundHinge(ch.HingeSystem):
@@ -362,8 +366,10 @@ class GroundHinge(ch.HingeSystem):
                                  self.x.start)
         self._list = List()
         for name, sl in self.slices.items():
-            self._list.append(_pack(self._panels[name], systems[name].kernel,
-                                    self._W[name][0], sl))
+            pp = self._panels[name]
+            self._list.append(_pack(pp.equations, systems[name].kernel, pp.loads, pp.P, pp.Cp,
+                                    pp.op, self._W[name][0], sl,
+                                    unit_expressions(pp.panel, pp.names)))
         code, numbers, _, depth = programs([scene.frames[group.frame].hinge.torque])
         self._torque = (code, numbers, depth)
         self._kept = None       # the last Jacobian's state and residual (Newton asks next)
@@ -377,8 +383,7 @@ class GroundHinge(ch.HingeSystem):
         state = tuple(np.ascontiguousarray(z, dtype=float) for z in (d, v, a))
         if not evaluate(mode, self._hinge, self._list, self._torque, float(t), *state, r, J,
                         f3):
-            self.applied(t, d, v)            # raises the torque's StepFailure
-            raise StepFailure(t, f"the torque of hinge {self.frame} is not finite")
+            raise StepFailure(t, self.carrier.not_finite(float(d[self.x.start])))
         return r, J
 
     def integrate(self, t_end: float, dt: float, d0, v0, *, rho_inf: float,
@@ -405,9 +410,8 @@ class GroundHinge(ch.HingeSystem):
         t, d, v, a, a_step = (z[:k].copy() for z in out)
         failure = None
         if fail[1]:
-            failure = StepFailure(float(fail[0]), _CAUSES.get(float(fail[1])) or (
-                f"the torque of hinge {self.frame} is not finite (NaN or Inf) at theta = "
-                f"{fail[2]:.6g} rad"))
+            failure = StepFailure(float(fail[0]), _CAUSES.get(float(fail[1]))
+                                  or self.carrier.not_finite(float(fail[2])))
         info = {"steps": int(stats[1]), "rejected_steps": int(stats[2]),
                 "smallest_step": float(stats[3]), "largest_step": float(stats[4]),
                 "tolerance": rtol, "newton_iterations": int(stats[5]),
@@ -438,17 +442,15 @@ _NO_NL = (np.zeros((0, 0)), *(np.zeros((0, 0, 0)),) * 3, np.zeros((0, 0)), np.ze
           np.zeros(0, dtype=np.int64), 0.0)
 
 
-def _pack(pp, kind: str, weight, sl) -> tuple:
-    """A panel's tuple for the loop: its equations (those of its kind, 0 modal, 1 nl),
-    clamp-load operators, pair inertia, place on H, hinge-row weight, coordinates' slice,
-    applied-load programs and kind."""
-    from flexdyn.input.attached import unit_expressions
-
-    code, numbers, starts, depth = programs(unit_expressions(pp.panel, pp.names))
+def _pack(equations, kind: str, loads, P, Cp, op, weight, sl, applied) -> tuple:
+    """A panel's tuple for the loop, the one layout of its type: its equations (those of its
+    kind, 0 modal, 1 nl), clamp-load operators, pair inertia, place on H, hinge-row weight,
+    coordinates' slice, applied-load programs (of the expressions ``applied``) and kind."""
+    code, numbers, starts, depth = programs(applied)
     modal = kind == "modal"
-    eq = (*pp.equations, *_NO_NL) if modal else (*_NO_MODAL, *pp.equations)
-    return (eq, pp.loads, pp.P, pp.Cp, pp.op, _own(weight), int(sl.start), int(sl.stop), code,
-            numbers, starts, int(depth), 0 if modal else 1)
+    eq = (*equations, *_NO_NL) if modal else (*_NO_MODAL, *equations)
+    return (eq, loads, P, Cp, op, _own(weight), int(sl.start), int(sl.stop), code, numbers,
+            starts, int(depth), 0 if modal else 1)
 
 
 def ground_case(scene, group, systems: dict) -> bool:
@@ -479,10 +481,9 @@ def prepare() -> None:
     loads = (np.zeros((12, 6)), np.zeros((6, n)), np.zeros((12, 6, n)), np.zeros((3, 6, n)),
              np.zeros((0, 6)), np.zeros((0, 6, n)), 0.0)
     modal = (np.zeros((n, n)), np.zeros((15, n, n)), np.zeros((4, n, n)), np.zeros((12, n)))
-    code, numbers, starts, depth = programs([])
     panels = List()
-    panels.append(((*modal, *_NO_NL), loads, np.zeros((0, 0, 3, 3)), e3, z3, np.zeros(6), 0, n,
-                   code, numbers, starts, depth, 0))
+    panels.append(_pack(modal, "modal", loads, np.zeros((0, 0, 3, 3)), e3, z3, np.zeros(6),
+                        slice(0, n), []))
     N = cross_matrix(axis)
     hinge = pack_hinge(e3, N, N @ N, axis, z3, z3, z3, z3, 1.0, z3, e3, n)
     code, numbers, _, depth = programs([parse("0", "prepare")])

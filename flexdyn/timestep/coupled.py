@@ -72,6 +72,10 @@ class StepFailure(Exception):
 
 NEWTON_RTOL = 1e-10
 MAX_ITERATIONS = 30
+# the causes of a StepFailure, worded once (also the compiled loop's, ``models.hinge_loop``)
+NOT_FINITE = "Newton's iterates are not finite"
+NOT_CONVERGED = f"Newton did not converge in {MAX_ITERATIONS} iterations"
+ACCELERATIONS_NOT_FINITE = "the accelerations are not finite"
 # the shared refresh rule's numbers (``timestep.reuse``): a Jacobian costs a few residuals
 REFRESH_RATIO = 0.2     # an iteration contracting more slowly than this refreshes J
 REFRESH_AFTER = 8       # ... as does one predicting more iterations than this on it
@@ -87,7 +91,7 @@ def consistent_acceleration(system: ImplicitSystem, t: float, d: np.ndarray, v: 
     Ra = system.mass_jacobian(t, d, v, a)
     a = a - np.linalg.solve(Ra, system.residual(t, d, v, a))
     if not np.isfinite(a).all():
-        raise StepFailure(t, "the accelerations are not finite")
+        raise StepFailure(t, ACCELERATIONS_NOT_FINITE)
     return a
 
 
@@ -144,7 +148,7 @@ class Stepper:
         vp = v + h * (1.0 - gamma) * a
         tm = t + (1.0 - af) * h
         a1 = a.copy()
-        previous, on_jacobian, reused = None, 0, False
+        previous, on_jacobian, reused = 0.0, 0, False   # previous: 0 after a refresh
         for _ in range(MAX_ITERATIONS):
             d1, v1 = dp + h * h * beta * a1, vp + h * gamma * a1
             args = (tm, (1 - af) * d1 + af * d, (1 - af) * v1 + af * v, (1 - am) * a1 + am * a)
@@ -153,7 +157,7 @@ class Stepper:
                 if fresh:
                     self._parts = sys.jacobians(*args)
                     self.factorizations += 1
-                    previous, on_jacobian = None, 0
+                    previous, on_jacobian = 0.0, 0
                 if fresh or self._h != h:
                     self._J_inv = np.linalg.inv(self._matrix(h))
                 reused = reused or not fresh
@@ -170,18 +174,18 @@ class Stepper:
             if not (np.isfinite(size) and np.isfinite(a1).all()):
                 if reused and not every:
                     raise _Stalled
-                raise StepFailure(tm, "Newton's iterates are not finite")
+                raise StepFailure(tm, NOT_FINITE)
             tol = NEWTON_RTOL * (_norm(d1 * sys.scale) + 1e-300)
             if size <= tol:
                 return dp + h * h * beta * a1, vp + h * gamma * a1, a1
-            if not every and previous is not None and size > previous:
+            if not every and previous > 0.0 and size > previous:
                 raise _Stalled               # it stopped contracting on a reused Jacobian
-            if refresh_due(size, previous or 0.0, tol, on_jacobian, REFRESH_RATIO, REFRESH_AFTER):
+            if refresh_due(size, previous, tol, on_jacobian, REFRESH_RATIO, REFRESH_AFTER):
                 self._parts = None
             previous = size
         if reused and not every:
             raise _Stalled
-        raise StepFailure(tm, f"Newton did not converge in {MAX_ITERATIONS} iterations")
+        raise StepFailure(tm, NOT_CONVERGED)
 
 
 @dataclass
