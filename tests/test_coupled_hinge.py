@@ -96,16 +96,23 @@ def systems(scene, model: str) -> tuple:
     return group, out
 
 
+def random_states(system, seed: int, times: tuple):
+    """(t, d, v, a) at each of the times: small random panel coordinates, the hinge at
+    theta = 0.7, theta' = -1.3, theta'' = 2.1."""
+    rng = np.random.default_rng(seed)
+    for t in times:
+        d, v, a = (rng.normal(size=system.size) * 1e-3 for _ in range(3))
+        d[system.x], v[system.x], a[system.x] = 0.7, -1.3, 2.1
+        yield t, d, v, a
+
+
 @pytest.mark.parametrize("model", ["kg", "linear", "nl"])
 def test_compiled_residual_and_jacobians_equal_the_general_path(scene, model):
     group, sys_ = systems(scene, model)
     assert coupled_hinge.compiled_case(scene, group, sys_)
     general = CoupledSystem(scene, group, sys_)
     compiled = coupled_hinge.HingeSystem(scene, group, sys_)
-    rng = np.random.default_rng(1)
-    for t in (0.0, 0.37, 1.2):
-        d, v, a = (rng.normal(size=general.size) * 1e-3 for _ in range(3))
-        d[general.x], v[general.x], a[general.x] = 0.7, -1.3, 2.1
+    for t, d, v, a in random_states(general, 1, (0.0, 0.37, 1.2)):
         r = general.residual(t, d, v, a)
         assert np.abs(compiled.residual(t, d, v, a) - r).max() <= 1e-12 * np.abs(r).max()
         # R_a's carrier column is a difference of residuals (affine in a, step 1): exact to

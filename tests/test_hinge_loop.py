@@ -20,7 +20,7 @@ from flexdyn.models import coupled_hinge, expr_kernels, hinge_loop
 from flexdyn.models.coupled import CoupledSystem
 from flexdyn.models.driver import RunOptions
 from flexdyn.timestep.jit import JIT
-from test_coupled_hinge import SCENE, run_history, systems
+from test_coupled_hinge import SCENE, random_states, run_history, systems
 
 pytestmark = pytest.mark.skipif(JIT is None, reason="the compiled path needs numba")
 
@@ -63,10 +63,7 @@ def test_one_call_equals_the_assembled_kernels(scene, model):
     ground = hinge_loop.GroundHinge(scene, group, sys_)
     assembled = coupled_hinge.HingeSystem(scene, group, sys_)
     general = CoupledSystem(scene, group, sys_)
-    rng = np.random.default_rng(2)
-    for t in (0.0, 0.41, 1.2):
-        d, v, a = (rng.normal(size=ground.size) * 1e-3 for _ in range(3))
-        d[ground.x], v[ground.x], a[ground.x] = 0.7, -1.3, 2.1
+    for t, d, v, a in random_states(ground, 2, (0.0, 0.41, 1.2)):
         r = assembled.residual(t, d, v, a)
         assert np.abs(ground.residual(t, d, v, a) - r).max() <= 1e-13 * np.abs(r).max()
         Ra = assembled.mass_jacobian(t, d, v, a)
