@@ -35,7 +35,8 @@ from flexdyn.kinematics.motion import MotionScalars, frame_motion
 from flexdyn.kinematics.vectors import cross_matrix
 from flexdyn.models.coupled import CoupledSystem
 from flexdyn.timestep.adaptive import assemble
-from flexdyn.timestep.cubic import internal_force, linear_operators
+from flexdyn.timestep.cubic import (internal_force, linear_forces, linear_operators,
+                                    linear_products, matvec_into)
 from flexdyn.timestep.jit import JIT, kernel
 
 
@@ -129,33 +130,40 @@ def _panel_motion(omega, alpha, acc, Cp, op, f, w, s, mo):
 
 
 @kernel
+def _pair_products(P, x, U):
+    """U (m, 3, 3) = sum_i x_i P_i., so that N(x, y) = sum_j y_j U_j: one pass over P."""
+    m = x.shape[0]
+    Pf, Uf = P.reshape(m, 9 * m), U.reshape(9 * m)
+    Uf[:] = 0.0
+    for i in range(m):
+        xi, row = x[i], Pf[i]
+        for k in range(9 * m):
+            Uf[k] += xi * row[k]
+
+
+@kernel
+def _weighted(U, y, N):
+    """N (3, 3) = sum_j y_j U_j."""
+    N[:, :] = 0.0
+    for j in range(y.shape[0]):
+        for a in range(3):
+            for b in range(3):
+                N[a, b] += y[j] * U[j, a, b]
+
+
+@kernel
 def _pair_moment(P, w, al, q, qd, q_acc, M):
     """M += the clamp moment of second order in q of a basis with mode-pair inertia P
     (m, m, 3, 3) (``pair_inertia.clamp_moment``): -ax N(q, q_acc) - 2 (tr N_r w - N_r^T w)
     - (J2 al + w x J2 w), N_r = N(q, q'), J2 = tr N(q, q) I - N(q, q)."""
-    m = q.shape[0]
-    Na, Nr, N = np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 3))
-    for i in range(m):
-        for j in range(m):
-            ca, cr, cq = q[i] * q_acc[j], q[i] * qd[j], q[i] * q[j]
-            for x in range(3):
-                for y in range(3):
-                    pij = P[i, j, x, y]
-                    Na[x, y] += ca * pij
-                    Nr[x, y] += cr * pij
-                    N[x, y] += cq * pij
-    tr_r, tr = Nr[0, 0] + Nr[1, 1] + Nr[2, 2], N[0, 0] + N[1, 1] + N[2, 2]
-    Jw, Ja, t1 = np.empty(3), np.empty(3), np.empty(3)
-    for x in range(3):
-        Jw[x] = tr * w[x] - (N[x, 0] * w[0] + N[x, 1] * w[1] + N[x, 2] * w[2])
-        Ja[x] = tr * al[x] - (N[x, 0] * al[0] + N[x, 1] * al[1] + N[x, 2] * al[2])
-    _cross_into(w, Jw, t1)
-    M[0] += -(Na[1, 2] - Na[2, 1])
-    M[1] += -(Na[2, 0] - Na[0, 2])
-    M[2] += -(Na[0, 1] - Na[1, 0])
-    for x in range(3):
-        M[x] += -2.0 * (tr_r * w[x] - (Nr[0, x] * w[0] + Nr[1, x] * w[1] + Nr[2, x] * w[2]))
-        M[x] += -(Ja[x] + t1[x])
+    U, N = np.empty((q.shape[0], 3, 3)), np.empty((3, 3))
+    _pair_products(P, q, U)
+    _weighted(U, q_acc, N)
+    _axial_into(N, -1.0, M)
+    _weighted(U, qd, N)
+    _rate_into(N, w, -2.0, M)
+    _weighted(U, q, N)
+    _inertia_into(N, w, al, M)
 
 
 @kernel
@@ -169,20 +177,19 @@ def _axis_moment(s, w, q, qd, qdd, load_rigid, load_qddot, load_q, load_qdot, ap
     F, M, t1 = np.empty(3), np.empty(3), np.empty(3)
     for i in range(n):
         acc_q[i] = qdd[i] + alpha_R * qd[i]
+    LQ, LV, LA, AQ = np.empty((12, 6)), np.empty((3, 6)), np.empty(6), np.empty((L, 6))
+    matvec_into(load_q.reshape(72, n), q, LQ.reshape(72))     # the operators' products,
+    matvec_into(load_qdot.reshape(18, n), qd, LV.reshape(18))  # then weighed by the motion
+    matvec_into(load_qddot, acc_q, LA)
+    matvec_into(applied_q.reshape(6 * L, n), q, AQ.reshape(6 * L))
     for i in range(6):
-        x = 0.0
+        x = LA[i]
         for c in range(12):
-            x += s[c] * load_rigid[c, i]
-        for j in range(n):
-            x += load_qddot[i, j] * acc_q[j]
-            for c in range(12):
-                x += s[c] * load_q[c, i, j] * q[j]
-            for k in range(3):
-                x += w[k] * load_qdot[k, i, j] * qd[j]
+            x += s[c] * (load_rigid[c, i] + LQ[c, i])
+        for k in range(3):
+            x += w[k] * LV[k, i]
         for c in range(L):
-            x += s[12 + c] * applied_rigid[c, i]
-            for j in range(n):
-                x += s[12 + c] * applied_q[c, i, j] * q[j]
+            x += s[12 + c] * (applied_rigid[c, i] + AQ[c, i])
         y[i] = x
     if P.shape[0] > 0:
         for x in range(3):
@@ -228,19 +235,22 @@ def _inertia_into(X, w, al, out):
 @kernel
 def _pair_gradients(P, w, al, q, qd, q_acc, alpha_R, gq, gqd, gqdd):
     """The mode-pair moment's gradients (:func:`_pair_moment`, linear in each
-    N(x, y) = sum_ij x_i y_j P_ij) added to rows 3..5 of gq, gqd, gqdd (6, m)."""
+    N(x, y) = sum_ij x_i y_j P_ij) added to rows 3..5 of gq, gqd, gqdd (6, m); with
+    P_ji = P_ij^T, N(e_j, y) = (sum_i y_i P_ij)^T."""
     m = q.shape[0]
-    A, B, D, G = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    Uq, Ua, Ud = np.empty((m, 3, 3)), np.empty((m, 3, 3)), np.empty((m, 3, 3))
+    _pair_products(P, q, Uq)
+    _pair_products(P, q_acc, Ua)
+    _pair_products(P, qd, Ud)
+    B, D, G = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
     dM = np.empty(3)
     for j in range(m):
-        A[:, :], B[:, :], D[:, :], G[:, :] = 0.0, 0.0, 0.0, 0.0
-        for i in range(m):
-            for x in range(3):
-                for y in range(3):
-                    A[x, y] += q[i] * P[i, j, x, y]               # N(q, e_j)
-                    B[x, y] += q_acc[i] * P[j, i, x, y]           # N(e_j, q_acc)
-                    D[x, y] += qd[i] * P[j, i, x, y]              # N(e_j, q')
-                    G[x, y] += q[i] * (P[j, i, x, y] + P[i, j, x, y])   # d N(q, q)
+        A = Uq[j]                                    # N(q, e_j)
+        for x in range(3):
+            for y in range(3):
+                B[x, y] = Ua[j, y, x]                # N(e_j, q_acc)
+                D[x, y] = Ud[j, y, x]                # N(e_j, q')
+                G[x, y] = Uq[j, x, y] + Uq[j, y, x]  # d N(q, q)
         dM[:] = 0.0                                  # d/dq_acc_j (= d/dq''_j)
         _axial_into(A, -1.0, dM)
         for x in range(3):
@@ -311,7 +321,7 @@ def _modal_rows(omega, alpha, acc, f, Cp, op, Q, Qd, Qdd, k0, ks, cs, qs, load_r
             for j in range(n):
                 x += C[i, j] * Qd[r, j] + K[i, j] * Q[r, j]
             res[r, i] = x
-        if r == 0:
+        if r == 0 and C0.shape[0] > 0:
             C0[:, :] = C
             K0[:, :] = K
         moment_axis[r] = _axis_moment(S[r], W[r], Q[r], Qd[r], Qdd[r], load_rigid,
@@ -325,28 +335,35 @@ def _nl_rows(omega, alpha, acc, f, Cp, op, Q, Qd, Qdd, K, G, Sk, Wk, Qc, D, Bp, 
              alpha_R, P, axis, res, moment_axis, W, S, C0, K0):
     """An nl panel: as :func:`_modal_rows` with ``nl.NonlinearPanel.balance``'s equations,
     q'' + (C + beta K_t) q' + K_l q + B(q, q) + C(q, q, q) - Q (the compiled loop's
-    ``cubic.linear_operators`` and ``cubic.internal_force``), dE/dq' = C + beta K_t,
-    dE/dq = K_l + K_t, and the clamp moment's pair terms."""
+    ``cubic.linear_operators`` applied by ``cubic.linear_forces``, and
+    ``cubic.internal_force``), dE/dq' = C + beta K_t, dE/dq = K_l + K_t (where C0 is not
+    empty), and the clamp moment's pair terms. Rows that differ in the hinge's state alone
+    (a Jacobian's difference rows) share the force and the operators' products."""
     rows, m = Q.shape
     Cg, Kl, Kt, Bd, Td = (np.empty((m, m)), np.empty((m, m)), np.empty((m, m)),
                           np.empty((m, m)), np.empty((m, m)))
-    Qv, fint, wp = np.empty(m), np.empty(m), np.empty(pi.shape[0])
-    mo, q = np.empty(9 + f.shape[0]), np.empty(m)
+    Qv, fint, wp, lin, ktv = np.empty(m), np.empty(m), np.empty(pi.shape[0]), np.empty(m), \
+        np.zeros(m)
+    mo, q, qd = np.empty(9 + f.shape[0]), np.empty(m), np.empty(m)
+    Xq, Xv = np.empty((10, m)), np.empty((3 + D.shape[0], m))
     for r in range(rows):
         _panel_motion(omega[r], alpha[r], acc[r], Cp, op, f, W[r], S[r], mo)
-        linear_operators(mo, K, G, Sk, Wk, Qc, D, Cg, Kl, Qv)
-        same = r > 0
+        same_q, same_v = r > 0, r > 0
         for i in range(m):
-            same = same and Q[r, i] == q[i]
-            q[i] = Q[r, i]
-        if not same:            # rows shifted in the hinge's state alone share the force
+            same_q = same_q and Q[r, i] == q[i]
+            same_v = same_v and Qd[r, i] == qd[i]
+            q[i], qd[i] = Q[r, i], Qd[r, i]
+        if not same_q:
             internal_force(Bp, Cpk, pi, pj, q, wp, Bd, Td, fint, Kt)
+        if not (same_q and same_v):
+            linear_products(K, G, Sk, Wk, D, q, qd, Xq, Xv)
+            if beta != 0.0:
+                matvec_into(Kt, qd, ktv)
+        linear_forces(S[r], W[r], Qc, Xq, Xv, lin)
         for i in range(m):
-            x = Qdd[r, i] + fint[i] - Qv[i]
-            for j in range(m):
-                x += (Cg[i, j] + beta * Kt[i, j]) * Qd[r, j] + Kl[i, j] * q[j]
-            res[r, i] = x
-        if r == 0:
+            res[r, i] = Qdd[r, i] + fint[i] + lin[i] + beta * ktv[i]
+        if r == 0 and C0.shape[0] > 0:
+            linear_operators(mo, K, G, Sk, Wk, Qc, D, Cg, Kl, Qv)
             for i in range(m):
                 for j in range(m):
                     C0[i, j] = Cg[i, j] + beta * Kt[i, j]

@@ -90,7 +90,8 @@ def _evaluate(hinge, panels, t, D, V, A, R, J, want):
             program_value(code, starts[c], starts[c + 1], numbers, t, 0.0, 0.0, S3, v3)
             f[c] = v3[0]
         W, S = np.empty((rows, 3)), np.empty((rows, 12 + L))
-        Cb, Kb, res = np.empty((n, n)), np.empty((n, n)), np.empty((rows, n))
+        k = n if want == 1 else 0                 # C, K of the first row where wanted
+        Cb, Kb, res = np.empty((k, k)), np.empty((k, k)), np.empty((rows, n))
         Q, Qd, Qdd = D[:, lo:hi].copy(), V[:, lo:hi].copy(), A[:, lo:hi].copy()
         if kind == 0:
             ch._modal_rows(omega, alpha, acc, f, Cp, op, Q, Qd, Qdd, eq[0], eq[1], eq[2], eq[3],

@@ -44,6 +44,50 @@ def _dot(a, b):  # pragma: no cover - compiled by numba
 
 
 @kernel
+def motion_scalars(mo, s):  # pragma: no cover - compiled by numba
+    """The scalars s (12 + L) that weigh the operators (MotionScalars order: a_O, alpha, the
+    omega-pair products, then the applied loads' histories) from the motion row ``mo``."""
+    for c in range(_OMEGA0):                    # a_O and alpha: the same columns
+        s[c] = mo[c]
+    for p in range(6):                          # the omega-pair products, PAIRS order
+        s[_OMEGA0 + p] = mo[_OMEGA0 + _PAIRS[p, 0]] * mo[_OMEGA0 + _PAIRS[p, 1]]
+    for c in range(12, s.shape[0]):             # the applied loads' histories
+        s[c] = mo[c - 3]
+
+
+@kernel
+def linear_products(K, G, S, W, D, q, qd, Xq, Xv):  # pragma: no cover - compiled by numba
+    """The linear operators' products with a state, which :func:`linear_forces` weighs at
+    any motion: Xq (10, m) = [K q, S_k q, W_p q], Xv (3 + len(D), m) = [G_k q', D_c q']."""
+    matvec_into(K, q, Xq[0])
+    for k in range(3):
+        matvec_into(S[k], q, Xq[1 + k])
+        matvec_into(G[k], qd, Xv[k])
+    for p in range(6):
+        matvec_into(W[p], q, Xq[4 + p])
+    for c in range(D.shape[0]):
+        matvec_into(D[c], qd, Xv[3 + c])
+
+
+@kernel
+def linear_forces(s, w, Qc, Xq, Xv, out):  # pragma: no cover - compiled by numba
+    """out = [K + K_alpha + K_omega] q + [G(t) + D(t)] q' - Q(t) (:func:`linear_operators`'
+    operators applied to the state of the products Xq, Xv, ``linear_products``) at the
+    motion scalars s and omega w: m (22 + L) multiply-adds instead of m^2 (25 + L)."""
+    for i in range(out.shape[0]):
+        x = Xq[0, i] + Xv[3, i]
+        for c in range(Qc.shape[0]):
+            x -= s[c] * Qc[c, i]
+        for k in range(3):
+            x += s[3 + k] * Xq[1 + k, i] + w[k] * Xv[k, i]
+        for p in range(6):
+            x += s[6 + p] * Xq[4 + p, i]
+        for c in range(Xv.shape[0] - 4):
+            x += s[c] * Xv[4 + c, i]
+        out[i] = x
+
+
+@kernel
 def linear_operators(mo, K, G, S, W, Qc, D, Cg, Kl, Q):  # pragma: no cover - compiled by numba
     """G(t) + D(t), K + K_alpha + K_omega and Q(t) from the motion (a_O, alpha, omega) ``mo``
     and, after its 9 columns, the applied loads' histories f_l(t): Qc (12 + L, m) holds the
@@ -55,31 +99,64 @@ def linear_operators(mo, K, G, S, W, Qc, D, Cg, Kl, Q):  # pragma: no cover - co
     quasi-static stress (the centrifugal tension), which does not damp (``_newton``)."""
     m = K.shape[0]
     s = np.empty(Qc.shape[0])
-    for c in range(_OMEGA0):                    # a_O and alpha: the same columns
-        s[c] = mo[c]
-    for p in range(6):                          # the omega-pair products, PAIRS order
-        s[_OMEGA0 + p] = mo[_OMEGA0 + _PAIRS[p, 0]] * mo[_OMEGA0 + _PAIRS[p, 1]]
-    for c in range(12, Qc.shape[0]):            # the applied loads' histories
-        s[c] = mo[c - 3]
+    motion_scalars(mo, s)
     w = mo[_OMEGA0:_OMEGA0 + 3]
-    for i in range(m):
-        acc = 0.0
+    dr = np.empty(m)
+    for i in range(m):                          # row by row, each sum in the order of
+        acc = 0.0                               # its terms (the inner loops vectorize)
         for c in range(Qc.shape[0]):
             acc += s[c] * Qc[c, i]
         Q[i] = acc
+        kr, cr = Kl[i], Cg[i]
+        kr[:] = K[i]
+        cr[:] = 0.0
+        for k in range(3):
+            for j in range(m):
+                cr[j] += w[k] * G[k, i, j]
+            for j in range(m):
+                kr[j] += s[3 + k] * S[k, i, j]
+        for p in range(6):
+            for j in range(m):
+                kr[j] += s[6 + p] * W[p, i, j]
+        dr[:] = D[0, i]
+        for c in range(D.shape[0] - 1):         # none without beta or a stressing load
+            for j in range(m):
+                dr[j] += s[c] * D[1 + c, i, j]
         for j in range(m):
-            kij = K[i, j]
-            cij = 0.0
-            for k in range(3):
-                cij += w[k] * G[k, i, j]
-                kij += s[3 + k] * S[k, i, j]
-            for p in range(6):
-                kij += s[6 + p] * W[p, i, j]
-            dij = D[0, i, j]
-            for c in range(D.shape[0] - 1):     # none without beta or a stressing load
-                dij += s[c] * D[1 + c, i, j]
-            Cg[i, j] = cij + dij
-            Kl[i, j] = kij
+            cr[j] += dr[j]
+
+
+@fast_kernel
+def _rows8(A, p, x):  # pragma: no cover - compiled by numba
+    """The products of rows p .. p + 7 of A with x: one pass over x for eight rows, which
+    loads x once per eight multiply-adds (1.8x a row at a time at P = 276)."""
+    a0, a1, a2, a3, a4, a5, a6, a7 = A[p], A[p + 1], A[p + 2], A[p + 3], A[p + 4], A[p + 5], \
+        A[p + 6], A[p + 7]
+    y0 = y1 = y2 = y3 = y4 = y5 = y6 = y7 = 0.0
+    for i in range(x.shape[0]):
+        xi = x[i]
+        y0 += a0[i] * xi
+        y1 += a1[i] * xi
+        y2 += a2[i] * xi
+        y3 += a3[i] * xi
+        y4 += a4[i] * xi
+        y5 += a5[i] * xi
+        y6 += a6[i] * xi
+        y7 += a7[i] * xi
+    return y0, y1, y2, y3, y4, y5, y6, y7
+
+
+@kernel
+def matvec_into(A, x, y):  # pragma: no cover - compiled by numba
+    """y = A x for a C-contiguous A, eight rows at a time (``_rows8``)."""
+    n, p = A.shape[0], 0
+    while p + 8 <= n:
+        y[p], y[p + 1], y[p + 2], y[p + 3], y[p + 4], y[p + 5], y[p + 6], y[p + 7] = \
+            _rows8(A, p, x)
+        p += 8
+    while p < n:
+        y[p] = _dot(A[p], x)
+        p += 1
 
 
 @kernel
@@ -92,10 +169,13 @@ def internal_force(Bp, Cp, pi, pj, d, w, Bd, Td, f, Kt):  # pragma: no cover - n
     P = pi.shape[0]
     for p in range(P):
         w[p] = d[pi[p]] * d[pj[p]] * (1.0 if pi[p] == pj[p] else 2.0)
+    tw, bd = np.empty(P), np.empty(P)
+    matvec_into(Cp, w, tw)                      # the m^4 / 4 part
+    matvec_into(Bp, d, bd)
     for p in range(P):
         i, j = pi[p], pj[p]
-        Td[i, j] = Td[j, i] = _dot(Cp[p], w)     # the m^4 / 4 part
-        Bd[i, j] = Bd[j, i] = _dot(Bp[p], d)
+        Td[i, j] = Td[j, i] = tw[p]
+        Bd[i, j] = Bd[j, i] = bd[p]
     for i in range(m):
         fi = 0.0
         for j in range(m):
