@@ -152,59 +152,6 @@ def _weighted(U, y, N):
 
 
 @kernel
-def _pair_moment(P, w, al, q, qd, q_acc, M):
-    """M += the clamp moment of second order in q of a basis with mode-pair inertia P
-    (m, m, 3, 3) (``pair_inertia.clamp_moment``): -ax N(q, q_acc) - 2 (tr N_r w - N_r^T w)
-    - (J2 al + w x J2 w), N_r = N(q, q'), J2 = tr N(q, q) I - N(q, q)."""
-    U, N = np.empty((q.shape[0], 3, 3)), np.empty((3, 3))
-    _pair_products(P, q, U)
-    _weighted(U, q_acc, N)
-    _axial_into(N, -1.0, M)
-    _weighted(U, qd, N)
-    _rate_into(N, w, -2.0, M)
-    _weighted(U, q, N)
-    _inertia_into(N, w, al, M)
-
-
-@kernel
-def _axis_moment(s, w, q, qd, qdd, load_rigid, load_qddot, load_q, load_qdot, applied_rigid,
-                 applied_q, alpha_R, P, Cp, op, axis):
-    """n . the moment about H's origin of a panel's clamp load at one row
-    (``loads.clamp_loads``; with the pair terms where P is not empty)."""
-    n = q.shape[0]
-    L = s.shape[0] - 12
-    y, acc_q = np.empty(6), np.empty(n)
-    F, M, t1 = np.empty(3), np.empty(3), np.empty(3)
-    for i in range(n):
-        acc_q[i] = qdd[i] + alpha_R * qd[i]
-    LQ, LV, LA, AQ = np.empty((12, 6)), np.empty((3, 6)), np.empty(6), np.empty((L, 6))
-    matvec_into(load_q.reshape(72, n), q, LQ.reshape(72))     # the operators' products,
-    matvec_into(load_qdot.reshape(18, n), qd, LV.reshape(18))  # then weighed by the motion
-    matvec_into(load_qddot, acc_q, LA)
-    matvec_into(applied_q.reshape(6 * L, n), q, AQ.reshape(6 * L))
-    for i in range(6):
-        x = LA[i]
-        for c in range(12):
-            x += s[c] * (load_rigid[c, i] + LQ[c, i])
-        for k in range(3):
-            x += w[k] * LV[k, i]
-        for c in range(L):
-            x += s[12 + c] * (applied_rigid[c, i] + AQ[c, i])
-        y[i] = x
-    if P.shape[0] > 0:
-        for x in range(3):
-            M[x] = y[3 + x]
-        _pair_moment(P, w, s[3:6], q, qd, acc_q, M)
-        for x in range(3):
-            y[3 + x] = M[x]
-    for i in range(3):
-        F[i] = Cp[i, 0] * y[0] + Cp[i, 1] * y[1] + Cp[i, 2] * y[2]
-        M[i] = Cp[i, 0] * y[3] + Cp[i, 1] * y[4] + Cp[i, 2] * y[5]
-    _cross_into(op, F, t1)
-    return axis[0] * (M[0] + t1[0]) + axis[1] * (M[1] + t1[1]) + axis[2] * (M[2] + t1[2])
-
-
-@kernel
 def _axial_into(X, c, out):
     """out += c ax(X), ax(X) = (X23 - X32, X31 - X13, X12 - X21)."""
     out[0] += c * (X[1, 2] - X[2, 1])
@@ -230,6 +177,81 @@ def _inertia_into(X, w, al, out):
     _cross_into(w, Jw, t1)
     for x in range(3):
         out[x] -= tr * al[x] - (X[x, 0] * al[0] + X[x, 1] * al[1] + X[x, 2] * al[2]) + t1[x]
+
+
+@kernel
+def _load_products(q, qd, qdd, load_qddot, load_q, load_qdot, applied_q, alpha_R, P, X):
+    """The clamp-load operators' products with a panel's state, which :func:`_axis_moment`
+    weighs at any motion, into X = (LQ (12, 6), LV (3, 6), LA (6), AQ (L, 6), NP (3, 3, 3)):
+    load_q q, load_qdot q', load_qddot (q'' + alpha_R q'), applied_q q and, where P is not
+    empty, the mode-pair products N(q, q'' + alpha_R q'), N(q, q'), N(q, q)."""
+    LQ, LV, LA, AQ, NP = X
+    n, L = q.shape[0], AQ.shape[0]
+    acc_q = np.empty(n)
+    for i in range(n):
+        acc_q[i] = qdd[i] + alpha_R * qd[i]
+    matvec_into(load_q.reshape(72, n), q, LQ.reshape(72))
+    matvec_into(load_qdot.reshape(18, n), qd, LV.reshape(18))
+    matvec_into(load_qddot, acc_q, LA)
+    matvec_into(applied_q.reshape(6 * L, n), q, AQ.reshape(6 * L))
+    if P.shape[0] > 0:
+        U = np.empty((n, 3, 3))
+        _pair_products(P, q, U)
+        _weighted(U, acc_q, NP[0])
+        _weighted(U, qd, NP[1])
+        _weighted(U, q, NP[2])
+
+
+@kernel
+def _axis_moment(s, w, load_rigid, applied_rigid, X, pairs, Cp, op, axis):
+    """n . the moment about H's origin of a panel's clamp load at one row of motion (s, w)
+    (``loads.clamp_loads``) from its state's products X (:func:`_load_products`); with the
+    mode-pair moment (``pair_inertia.clamp_moment``) where ``pairs``: -ax N(q, q_acc)
+    - 2 (tr N_r w - N_r^T w) - (J2 al + w x J2 w), N_r = N(q, q'), J2 = tr N I - N,
+    N = N(q, q)."""
+    LQ, LV, LA, AQ, NP = X
+    y, F, M, t1 = np.empty(6), np.empty(3), np.empty(3), np.empty(3)
+    for i in range(6):
+        x = LA[i]
+        for c in range(12):
+            x += s[c] * (load_rigid[c, i] + LQ[c, i])
+        for k in range(3):
+            x += w[k] * LV[k, i]
+        for c in range(AQ.shape[0]):
+            x += s[12 + c] * (applied_rigid[c, i] + AQ[c, i])
+        y[i] = x
+    if pairs:
+        for x in range(3):
+            M[x] = y[3 + x]
+        _axial_into(NP[0], -1.0, M)
+        _rate_into(NP[1], w, -2.0, M)
+        _inertia_into(NP[2], w, s[3:6], M)
+        for x in range(3):
+            y[3 + x] = M[x]
+    for i in range(3):
+        F[i] = Cp[i, 0] * y[0] + Cp[i, 1] * y[1] + Cp[i, 2] * y[2]
+        M[i] = Cp[i, 0] * y[3] + Cp[i, 1] * y[4] + Cp[i, 2] * y[5]
+    _cross_into(op, F, t1)
+    return axis[0] * (M[0] + t1[0]) + axis[1] * (M[1] + t1[1]) + axis[2] * (M[2] + t1[2])
+
+
+@kernel
+def _products_workspace(L):
+    return (np.empty((12, 6)), np.empty((3, 6)), np.empty(6), np.empty((L, 6)),
+            np.zeros((3, 3, 3)))
+
+
+@kernel
+def _same_state(r, Q, Qd, Qdd, q, qd, qdd):
+    """Whether row r's panel state is row r - 1's, which q, qd, qdd hold (then set to row
+    r's): (the same q; the same q and q'; the same q, q' and q'')."""
+    sq, sv, sa = r > 0, r > 0, r > 0
+    for i in range(q.shape[0]):
+        sq = sq and Q[r, i] == q[i]
+        sv = sv and Qd[r, i] == qd[i]
+        sa = sa and Qdd[r, i] == qdd[i]
+        q[i], qd[i], qdd[i] = Q[r, i], Qd[r, i], Qdd[r, i]
+    return sq, sq and sv, sq and sv and sa
 
 
 @kernel
@@ -306,6 +328,7 @@ def _modal_rows(omega, alpha, acc, f, Cp, op, Q, Qd, Qdd, k0, ks, cs, qs, load_r
     nk, nq = ks.shape[0], qs.shape[0]
     K, C, Qv = np.empty((n, n)), np.empty((n, n)), np.empty(n)
     w, mo = np.empty(nk + 4 + nq), np.empty(9 + f.shape[0])
+    q, qd, qdd, X = np.empty(n), np.empty(n), np.empty(n), _products_workspace(S.shape[1] - 12)
     for r in range(rows):
         _panel_motion(omega[r], alpha[r], acc[r], Cp, op, f, W[r], S[r], mo)
         for j in range(3):                      # kc: MotionScalars.stiffness_coefficients
@@ -324,9 +347,10 @@ def _modal_rows(omega, alpha, acc, f, Cp, op, Q, Qd, Qdd, k0, ks, cs, qs, load_r
         if r == 0 and C0.shape[0] > 0:
             C0[:, :] = C
             K0[:, :] = K
-        moment_axis[r] = _axis_moment(S[r], W[r], Q[r], Qd[r], Qdd[r], load_rigid,
-                                      load_qddot, load_q, load_qdot, applied_rigid, applied_q,
-                                      alpha_R, P, Cp, op, axis)
+        if not _same_state(r, Q, Qd, Qdd, q, qd, qdd)[2]:
+            _load_products(q, qd, qdd, load_qddot, load_q, load_qdot, applied_q, alpha_R, P, X)
+        moment_axis[r] = _axis_moment(S[r], W[r], load_rigid, applied_rigid, X, P.shape[0] > 0,
+                                      Cp, op, axis)
 
 
 @kernel
@@ -344,18 +368,15 @@ def _nl_rows(omega, alpha, acc, f, Cp, op, Q, Qd, Qdd, K, G, Sk, Wk, Qc, D, Bp, 
                           np.empty((m, m)), np.empty((m, m)))
     Qv, fint, wp, lin, ktv = np.empty(m), np.empty(m), np.empty(pi.shape[0]), np.empty(m), \
         np.zeros(m)
-    mo, q, qd = np.empty(9 + f.shape[0]), np.empty(m), np.empty(m)
-    Xq, Xv = np.empty((10, m)), np.empty((3 + D.shape[0], m))
+    mo, q, qd, qdd = np.empty(9 + f.shape[0]), np.empty(m), np.empty(m), np.empty(m)
+    Xq, Xv, X = np.empty((10, m)), np.empty((3 + D.shape[0], m)), \
+        _products_workspace(S.shape[1] - 12)
     for r in range(rows):
         _panel_motion(omega[r], alpha[r], acc[r], Cp, op, f, W[r], S[r], mo)
-        same_q, same_v = r > 0, r > 0
-        for i in range(m):
-            same_q = same_q and Q[r, i] == q[i]
-            same_v = same_v and Qd[r, i] == qd[i]
-            q[i], qd[i] = Q[r, i], Qd[r, i]
+        same_q, same_v, same = _same_state(r, Q, Qd, Qdd, q, qd, qdd)
         if not same_q:
             internal_force(Bp, Cpk, pi, pj, q, wp, Bd, Td, fint, Kt)
-        if not (same_q and same_v):
+        if not same_v:
             linear_products(K, G, Sk, Wk, D, q, qd, Xq, Xv)
             if beta != 0.0:
                 matvec_into(Kt, qd, ktv)
@@ -368,9 +389,10 @@ def _nl_rows(omega, alpha, acc, f, Cp, op, Q, Qd, Qdd, K, G, Sk, Wk, Qc, D, Bp, 
                 for j in range(m):
                     C0[i, j] = Cg[i, j] + beta * Kt[i, j]
                     K0[i, j] = Kl[i, j] + Kt[i, j]
-        moment_axis[r] = _axis_moment(S[r], W[r], q, Qd[r], Qdd[r], load_rigid, load_qddot,
-                                      load_q, load_qdot, applied_rigid, applied_q, alpha_R,
-                                      P, Cp, op, axis)
+        if not same:
+            _load_products(q, qd, qdd, load_qddot, load_q, load_qdot, applied_q, alpha_R, P, X)
+        moment_axis[r] = _axis_moment(S[r], W[r], load_rigid, applied_rigid, X, P.shape[0] > 0,
+                                      Cp, op, axis)
 
 
 _NONE = np.zeros(0)

@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
+import shutil
 import sys
+from pathlib import Path
+
+_KEEP = 3     # source versions whose compiled kernels are kept (checkouts, branches)
 
 
 def numba_jit():
@@ -19,7 +24,33 @@ def numba_jit():
         import numba
     except ImportError:
         return None
+    _cache_by_source(numba)
     return numba.njit(cache=True, nogil=True)
+
+
+def _cache_by_source(numba) -> None:
+    """numba's cache in a directory of flexdyn's source (under ``$XDG_CACHE_HOME`` or
+    ``~/.cache``, ``flexdyn/numba/<digest>``), unless ``NUMBA_CACHE_DIR`` is set. numba checks
+    only a kernel's own file, while a compiled kernel holds the code of every kernel it
+    calls: after an edit or an update of another module it would run the old code. Keyed by
+    every source file of the package, a change anywhere compiles anew; the latest few
+    versions are kept."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return
+    root = Path(__file__).resolve().parents[1]
+    digest = hashlib.sha1()
+    for path in sorted(root.rglob("*.py")):
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "flexdyn" / "numba"
+    here = base / digest.hexdigest()[:16]
+    try:
+        here.mkdir(parents=True, exist_ok=True)
+        os.utime(here)
+        for old in sorted(base.iterdir(), key=lambda p: p.stat().st_mtime)[:-_KEEP]:
+            shutil.rmtree(old, ignore_errors=True)
+    except OSError:              # no writable cache: numba's own place, beside the sources
+        return
+    numba.config.CACHE_DIR = str(here)
 
 
 JIT = numba_jit()
