@@ -45,6 +45,7 @@ from flexdyn.models.full_loads import AttachedLoad
 from flexdyn.timestep.control import carrier_atol, default_atol, newton_noise
 from flexdyn.timestep.coupled import step_ratio
 from flexdyn.timestep.hermite import hermite_into
+from flexdyn.timestep.reuse import refresh_due
 
 
 class LoadFunctional:
@@ -235,12 +236,12 @@ class CarrierStepper:
         for st in self.steppers.values():
             st.problem.predict(dt)
         z = self.state[2].copy()
-        refresh, previous, on_this = self.schur is None or self._dt != dt, None, 0
+        refresh, previous, on_this = self.schur is None or self._dt != dt, 0.0, 0
         for _ in range(s.max_iterations):
             R, g = self._evaluate(t_m, z, dt)
             if refresh:
                 self._border(t_m, z, dt, R, g)
-                refresh, previous, on_this = False, None, 0
+                refresh, previous, on_this = False, 0.0, 0
             c, x2, S = self.schur
             x1, rhs = {}, -g.copy()
             for n, st in self.steppers.items():
@@ -272,8 +273,9 @@ class CarrierStepper:
                 self.increments = (math.sqrt(sum(x.norm() ** 2 for x in x1.values())),
                                    float(np.linalg.norm(dz)) * self.coeffs.beta * dt * dt)
                 return z
-            refresh = ((previous is not None and worst > s.refactor_ratio * previous)
-                       or on_this >= s.refactor_after)
+            # the one refresh rule, on the worst increment in units of its tolerance
+            refresh = refresh_due(worst, previous, 1.0, on_this, s.refactor_ratio,
+                                  s.refactor_after)
             previous = worst
         raise NewtonFailure(f"{s.max_iterations} iterations of the bordered system")
 

@@ -1,6 +1,7 @@
 """When a modified Newton refreshes its Jacobian: the one rule of the full model's steps
-(:mod:`flexdyn.fem.newton`) and of the coupled steps of a carrier that answers back
-(:mod:`flexdyn.timestep.coupled`).
+(:mod:`flexdyn.fem.newton`), of the coupled steps of a carrier that answers back
+(:mod:`flexdyn.timestep.coupled`, its compiled copy ``models.hinge_loop``) and of the full
+model's bordered steps under such a carrier (``models.full_carrier``).
 
 A Newton kept on an old Jacobian converges linearly: each increment is about the ratio
 ||du_k|| / ||du_k-1|| of the one before. The Jacobian is refreshed when that ratio exceeds
