@@ -9,8 +9,9 @@ effective tangent stiffness (buckling). One numba-compiled function runs a whole
 
 C(q, q, q) is contracted once per Newton iteration using its symmetry: packed over index
 pairs (i <= j, k <= l), C(d, d, .) is one dense (P x P) matrix-vector product,
-P = m (m + 1) / 2, i.e. m^4 / 4 multiply-adds in a loop the compiler vectorizes, and it
-gives both the force and the tangent K + 2 B(d, .) + 3 C(d, d, .).
+P = m (m + 1) / 2, i.e. m^4 / 4 multiply-adds in a loop the compiler vectorizes, eight rows
+per pass over the vector (``matvec_into``: ~10 us at m = 23), and it gives both the force
+and the tangent K + 2 B(d, .) + 3 C(d, d, .).
 """
 
 from __future__ import annotations
