@@ -131,7 +131,7 @@ def _panel_motion(omega, alpha, acc, Cp, op, f, w, s, mo):
 
 @kernel
 def _pair_products(P, x, U):
-    """U (m, 3, 3) = sum_i x_i P_i., so that N(x, y) = sum_j y_j U_j: one pass over P."""
+    """U (m, 3, 3) = sum_i x_i P[i], so that N(x, y) = sum_j y_j U_j: one pass over P."""
     m = x.shape[0]
     Pf, Uf = P.reshape(m, 9 * m), U.reshape(9 * m)
     Uf[:] = 0.0
