@@ -76,7 +76,12 @@ compiled, ``models/hinge_loop.py``; one run, 230 s): kg 0.21 / 0.14 / 0.14 s (32
 2.7e-6 rad/s in the hub rate and 5.8e-6 of the tip's peak over the 30 s at fixed 5 ms steps
 (bit for bit to 1 s, 4e-10 at 2 s, then growing about tenfold every 5 s, while H3 and E
 agree to 9e-9 and 2e-8: the Newton tolerance's residue carried by the ringing beam), the
-scale of nl's agreement with full here. Every other column as above. What it shows:
+scale of nl's agreement with full here. At df21e69 (nl's evaluations 1.5-1.7x cheaper,
+``cubic.matvec_into`` and the operators' products; full's bordered Newton refreshing by
+``timestep.reuse``; one run, 308 s): kg 0.13 / 0.12 / 0.12 s (416x / 419x / 469x), nl 0.31 /
+0.33 / 0.34 s (173x / 152x / 162x), linear 0.13 s (425x) at 2 rad/s, full 53 / 51 / 56 s;
+nl's w-w_full 3.5e-7 / 1.1e-6 / 1.5e-6 rad/s (its sums in another order: the same
+residue). Every other column as above. What it shows:
 
 - Rigid wings follow theta_ref to 2e-9 rad. With this drive the flexible beam moves the
   hub by at most 2.6e-3 rad from them and its rate by 1.4e-3 rad/s (0.023 % of Omega).
@@ -103,7 +108,7 @@ scale of nl's agreement with full here. Every other column as above. What it sho
   1.2e-3 in ``linear`` and ``kg`` (their carrier equations first order in q, their energy
   second: this grows with the deflection). For ``linear`` at 4 and 6 rad/s these numbers
   are its divergence.
-- Cost (before the compiled run; now 329-594x and 88-149x, above): on a torque-driven hub
+- Cost (before the compiled run; now 416-469x and 152-173x, above): on a torque-driven hub
   the reduced models were 9-13x (kg) and 4-7x (nl) faster than ``full`` online; with the prescribed rate they are 416x (kg) and 97x (nl) faster,
   8 modes (demos/spinup_beam/expected). Their coupled steps cost 1.1-1.6 ms (kg) and 2-4
   ms (nl) against full's 11-15 ms (CPU time over the first 10 s at Omega = 4: kg 1.1-1.3
