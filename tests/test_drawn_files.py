@@ -213,7 +213,7 @@ def test_brep_strip_is_the_box(tmp_path):
     """A 1 x 0.1 m rectangle drawn with OpenCASCADE, written as .brep, its clamp named in a
     .geo that merges it, extruded to 10 mm: the built-in 10 x 2 x 1 box's cells, so its
     frequencies to round-off (1e-9). The .geo's cache key follows the .brep's content."""
-    from flexdyn.fem.drawing_file import file_digest
+    from flexdyn.input.drawing_file import file_digest
     from flexdyn.fem.mesh import mesh_key
 
     write_occ(tmp_path / "strip.brep", lambda occ: occ.addRectangle(0, -0.05, 0, 1.0, 0.1))

@@ -23,7 +23,7 @@ A point force P is spread the same way: its virtual work P . v_bar(X_k).
 
 Tractions and pressures are UFL integrals over a facet group (``ds``): a box's faces by
 name (located geometrically), a drawing's physical groups and a surface drawing's ``top``
-and ``bottom`` by their mesh tags (:func:`flexdyn.fem.drawn.face_groups`).
+and ``bottom`` by their mesh tags (:func:`flexdyn.input.drawing.face_groups`).
 Every applied load is dead (panel axes; a pressure along minus the undeformed normal).
 """
 

@@ -28,8 +28,8 @@ import numpy as np
 
 from flexdyn.errors import InputError
 from flexdyn.fem.drawn import GeometryError, build_drawn
-from flexdyn.fem.mesh_file import CLAMPED_TAG, VOLUME_TAG, CellQuality, file_cell_quality, \
-    start_gmsh
+from flexdyn.fem.mesh_file import CellQuality, file_cell_quality
+from flexdyn.input.drawing_file import CLAMPED_TAG, VOLUME_TAG, start_gmsh
 from flexdyn.output import atomic_path, mpi_world
 from flexdyn.input.scene import Panel
 

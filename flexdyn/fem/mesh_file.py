@@ -2,9 +2,9 @@
 written in, the cells' validity before a drawing's is written (``invalid_cells``) and the
 shape of its cells read back from it.
 
-A mesh file holds one volume group ``VOLUME_TAG`` (the body) and facet groups that do not
-overlap: ``CLAMPED_TAG`` (held by the frame), and for an extruded surface drawing
-``TOP_TAG`` and ``BOTTOM_TAG`` (the faces x3 = +-t/2).
+Its physical groups (``VOLUME_TAG``, ``CLAMPED_TAG``, ``TOP_TAG``, ``BOTTOM_TAG``) and the gmsh
+session (``start_gmsh``) are :mod:`flexdyn.input.drawing_file`'s, which a scene's drawings
+are read by too.
 """
 
 from __future__ import annotations
@@ -14,10 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-CLAMPED_TAG = 1
-VOLUME_TAG = 1
-TOP_TAG = 2
-BOTTOM_TAG = 3
+from flexdyn.input.drawing_file import start_gmsh
+
 
 # corner edges and, per corner, its three neighbours in right-handed order (gmsh's node
 # order of tetrahedra and hexahedra; higher-order cells start with the same corners)
@@ -28,17 +26,6 @@ _TET_CORNERS = [(0, 1, 2, 3), (1, 2, 0, 3), (2, 0, 1, 3), (3, 0, 2, 1)]
 _HEX_CORNERS = [(0, 1, 3, 4), (1, 2, 0, 5), (2, 3, 1, 6), (3, 0, 2, 7),
                 (4, 7, 5, 0), (5, 4, 6, 1), (6, 5, 7, 2), (7, 6, 4, 3)]
 _TETRAHEDRA = (4, 11)      # gmsh types of 4- and 10-node tetrahedra (else hexahedra 5, 12)
-
-
-def start_gmsh() -> None:
-    """Initialize gmsh as every mesh is written and read: quiet, one thread, complete
-    second-order cells (27-node hexahedra)."""
-    import gmsh
-
-    gmsh.initialize()
-    gmsh.option.setNumber("General.Terminal", 0)
-    gmsh.option.setNumber("General.NumThreads", 1)
-    gmsh.option.setNumber("Mesh.SecondOrderIncomplete", 0)
 
 
 @dataclass(frozen=True)

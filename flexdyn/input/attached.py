@@ -20,7 +20,7 @@ import numpy as np
 from flexdyn.input.expr import Expr
 from flexdyn.input.loc import _did_you_mean
 
-# facet groups of a box by name (a drawing's are its physical groups: ``drawn.face_groups``);
+# facet groups of a box by name (a drawing's are its physical groups: ``drawing.face_groups``);
 # the clamp's names are refused for loads unless a drawing has a loadable group of the name
 BOX_FACES = ("tip", "top", "bottom", "side_neg", "side_pos")
 CLAMP_NAMES = ("clamp", "root")
@@ -56,7 +56,7 @@ class PointLoad:
 class FaceLoad:
     """A dead load on the facet group ``on``: a traction (N/m^2, panel axes, components
     functions of t) or a pressure p(t) (N/m^2) along minus the undeformed outward normal.
-    ``tags``: on a drawing, the mesh's facet tags of the group (``drawn.face_groups``);
+    ``tags``: on a drawing, the mesh's facet tags of the group (``drawing.face_groups``);
     None on a box, whose faces are found by name."""
 
     name: str
@@ -68,7 +68,7 @@ class FaceLoad:
 
 
 # the facet groups a load may name on a box, as ``read_applied`` takes them (found by name:
-# no mesh tags); a drawing's come from the drawing (``drawn.face_groups``)
+# no mesh tags); a drawing's come from the drawing (``drawing.face_groups``)
 BOX_FACE_GROUPS = {name: None for name in BOX_FACES}
 
 
@@ -109,7 +109,7 @@ def read_applied(values: dict, faces: dict, box: tuple | None, loc) -> dict:
     """The panel's ``applied`` loads (checked values of ``schema.APPLIED``) as
     :class:`PointLoad` / :class:`FaceLoad`; ``faces`` the facet groups a load may take,
     name -> mesh tags (None: found by name) or why not (a string): a box's
-    ``BOX_FACE_GROUPS``, a drawing's ``drawn.face_groups``."""
+    ``BOX_FACE_GROUPS``, a drawing's ``drawing.face_groups``."""
     out = {}
     for name, v in (values or {}).items():
         where = loc.child(name)

@@ -3,8 +3,8 @@
 Every problem is an :class:`~flexdyn.errors.InputError` whose ``where`` is
 ``"FILE: dotted.key"`` (``"FILE"`` for file-level problems) and whose reason is one line.
 A panel drawn in gmsh (``geometry = "FILE"``) has its keys checked against the drawing
-(:func:`flexdyn.fem.drawn.inspect_geometry`, imported when such a panel is read), its length
-scale, default mesh and monitor from it (:func:`drawn_panel`).
+(:func:`flexdyn.input.drawing.inspect_geometry`), its length scale, default mesh and
+monitor from it (:func:`drawn_panel`).
 """
 
 from __future__ import annotations
@@ -20,6 +20,8 @@ from typing import Any
 import numpy as np
 
 from flexdyn.input import attached, schema
+from flexdyn.input.drawing import inspect_geometry
+from flexdyn.input.drawing_file import GeometryError, file_digest
 from flexdyn.input.frames import GROUND, Frame, read_frames
 from flexdyn.input.loc import Loc, _did_you_mean, _frozen, _key_text, only_with, zeros_factory
 from flexdyn.input.values import check_table
@@ -72,7 +74,7 @@ class MeshSpec:
 
 @dataclass(frozen=True, eq=False)
 class Geometry:
-    """A panel drawn in gmsh (``geometry = "FILE"``, :func:`flexdyn.fem.drawn.inspect_geometry`).
+    """A panel drawn in gmsh (``geometry = "FILE"``, :func:`flexdyn.input.drawing.inspect_geometry`).
 
     ``path`` is resolved, ``digest`` the sha256 of its content (the mesh cache key),
     ``clamp`` and ``body`` the physical groups named in the scene, ``kind`` "surface"
@@ -217,21 +219,17 @@ def _child(loc: Loc, dotted: str) -> Loc:
 @functools.lru_cache(maxsize=64)
 def _inspect(path: str, digest: str, clamp: tuple, body: str | None,
              thickness: float | None, size: float | None, points: tuple, layers: int):
-    """``drawn.inspect_geometry`` once per drawing and keys (scenes are loaded again and
+    """``drawing.inspect_geometry`` once per drawing and keys (scenes are loaded again and
     again by sweeps); ``digest`` keys a changed file."""
-    from flexdyn.fem.drawn import inspect_geometry
-
     return inspect_geometry(Path(path), clamp, body, thickness, size,
                                  {k: np.array(p) for k, p in points}, layers)
 
 
 def drawn_panel(name: str, values: dict[str, Any], materials: dict[str, Material],
                  loc: Loc, base: Path) -> Panel:
-    """A panel drawn in gmsh: its keys checked against the drawing (``drawn.inspect_geometry``,
+    """A panel drawn in gmsh: its keys checked against the drawing (``drawing.inspect_geometry``,
     the errors naming the key at fault), its length scale and default monitor from it, its
-    applied loads' facet groups among the drawing's (``drawn.face_groups``)."""
-    from flexdyn.fem.drawing_file import GeometryError, file_digest
-
+    applied loads' facet groups among the drawing's (``drawing.face_groups``)."""
     only_with(values, ("length", "width"), loc, "with `geometry` (the drawing gives the "
                "panel's shape; its length scale is its largest distance from the clamp)")
     mesh_values, mesh_loc = values["mesh"], loc.child("mesh")

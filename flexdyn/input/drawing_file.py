@@ -1,6 +1,10 @@
 """A panel's drawing file (``geometry = "FILE"``): the kinds flexdyn reads, its content's
 digest (the mesh cache key, with the files a .geo merges or includes), and opening it in
-gmsh (STEP/BREP in metres), for :mod:`flexdyn.fem.drawn`.
+gmsh (STEP/BREP in metres), in the one gmsh session of every mesh (``start_gmsh``), for
+:mod:`flexdyn.input.drawing` and :mod:`flexdyn.fem.drawn`; and the physical groups every
+panel mesh file has: one volume group ``VOLUME_TAG`` (the body) and facet groups that do not
+overlap, ``CLAMPED_TAG`` (held by the frame) and for an extruded surface drawing ``TOP_TAG``
+and ``BOTTOM_TAG`` (the faces x3 = +-t/2; a drawn panel's loads name them).
 """
 
 from __future__ import annotations
@@ -13,6 +17,24 @@ GEOMETRY_SUFFIXES = (".geo", ".msh", ".step", ".stp", ".brep")
 CAD_SUFFIXES = (".step", ".stp", ".brep")
 # what a .geo reads from other files: Merge "f"; Include "f"; ShapeFromFile("f")
 _REFERENCE = re.compile(r'\b(?:Merge|Include|ShapeFromFile)\s*\(?\s*"([^"]+)"')
+
+CLAMPED_TAG = 1
+VOLUME_TAG = 1
+TOP_TAG = 2
+BOTTOM_TAG = 3
+
+
+def start_gmsh() -> None:
+    """Initialize gmsh as every mesh is written and read: quiet, one thread, complete
+    second-order cells (27-node hexahedra)."""
+    import gmsh
+
+    gmsh.initialize()
+    gmsh.option.setNumber("General.Terminal", 0)
+    gmsh.option.setNumber("General.NumThreads", 1)
+    gmsh.option.setNumber("Mesh.SecondOrderIncomplete", 0)
+
+
 
 
 class GeometryError(ValueError):

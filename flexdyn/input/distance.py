@@ -1,5 +1,5 @@
 """Distances of points from meshed curves and surfaces (a drawn panel's length scale: its
-body points against the clamp's segments or triangles, :mod:`flexdyn.fem.drawn`). Points go
+body points against the clamp's segments or triangles, :mod:`flexdyn.input.drawing`). Points go
 in chunks, so that the (points, elements) temporaries stay small."""
 
 from __future__ import annotations
