@@ -93,10 +93,13 @@ def test_run_equals_the_assembled_path(scene, tmp_path, monkeypatch, model, rtol
     peak = np.abs(assembled).max(axis=0)
     moving = peak > 1e-9 * peak.max()
     diff = np.abs(ground - assembled).max(axis=0)
-    # error control: the step sequence follows the Newton residue (~1e-10), amplified
-    within = 1e-6 if rtol else 1e-8
+    # error control: the step sequence follows the Newton residue (~1e-10), amplified, and
+    # the clamp loads hold the consistent accelerations, which carry the stiff coordinates'
+    # (nl's membrane enrichment) differences times their omega^2
+    within = 1e-5 if rtol else 1e-8
     assert (diff[moving] <= within * peak[moving]).all(), \
-        [(c, d / p) for c, d, p, m in zip(["t"] + columns, diff, peak, moving) if m]
+        [(c, d / p) for c, d, p, m in zip(["t"] + columns, diff, peak, moving)
+         if m and d > within * p]
     assert np.ptp(ground[:, 1 + columns.index("hub.theta")]) > 0.03
     if rtol:
         steps = [json.loads((tmp_path / label / "summary.json").read_text())["time_steps"]

@@ -41,9 +41,10 @@ from flexdyn.models import coupled_hinge as ch
 from flexdyn.models.expr_kernels import program_value, programs
 from flexdyn.timestep.control import (GROWTH, error_ratio, local_error, next_factor,
                                       retry_factor, tolerance)
-from flexdyn.timestep.coupled import (ACCELERATIONS_NOT_FINITE, MAX_ITERATIONS, NEWTON_RTOL,
-                                      NOT_CONVERGED, NOT_FINITE, REFRESH_AFTER, REFRESH_RATIO,
-                                      CoupledTrajectory, StepFailure, output_times)
+from flexdyn.timestep.coupled import (ACCELERATIONS_NOT_FINITE, MAX_ITERATIONS, NOT_CONVERGED,
+                                      NOT_FINITE, REFRESH_AFTER, REFRESH_RATIO, REFRESH_START,
+                                      CoupledTrajectory, StepFailure, increment_ratio,
+                                      output_times)
 from flexdyn.timestep.grid import step_count
 from flexdyn.timestep.hermite import hermite_into
 from flexdyn.timestep.jit import float_kernel, kernel
@@ -187,20 +188,12 @@ _OK, _STALLED, _FAILED = 0, 1, 2
 
 
 @kernel
-def _scaled_norm(x, scale):
-    s = 0.0
-    for i in range(x.shape[0]):
-        s += (x[i] * scale[i]) ** 2
-    return math.sqrt(s)
-
-
-@kernel
 def _newton(hinge, panels, tq, coef, scale, t, h, d, v, a, every, kept, parts, J_inv, d1, v1,
             a1, fail):
     """One step's Newton from its predictor, ``timestep.coupled.Stepper._newton`` compiled:
     _OK, _STALLED (on a Jacobian of another iterate it stopped contracting or failed: the
     caller redoes the step with ``every``) or _FAILED (fail set); kept = [a Jacobian kept,
-    the h of J_inv, Jacobians, iterations]."""
+    the h of J_inv, Jacobians, iterations, the last step's iterations]."""
     am, af, beta, gamma = coef[0], coef[1], coef[2], coef[3]
     x, N = int(hinge[-1]), d.shape[0]
     dp = d + h * v + h * h * (0.5 - beta) * a
@@ -234,18 +227,17 @@ def _newton(hinge, panels, tq, coef, scale, t, h, d, v, a, every, kept, parts, J
         a1 += da
         kept[3] += 1
         on_jacobian += 1
-        size = _scaled_norm(da, scale) * beta * h * h
+        size = increment_ratio(da, d1, scale, x, beta * h * h)
         if not (math.isfinite(size) and np.isfinite(a1).all()):
             fail[0], fail[1] = tm, _NOT_FINITE
             return _STALLED if reused and not every else _FAILED
-        tol = NEWTON_RTOL * (_scaled_norm(d1, scale) + 1e-300)
-        if size <= tol:
+        if size <= 1.0:
             d1[:] = dp + h * h * beta * a1
             v1[:] = vp + h * gamma * a1
             return _OK
         if not every and previous > 0.0 and size > previous:
             return _STALLED
-        if refresh_due(size, previous, tol, on_jacobian, REFRESH_RATIO, REFRESH_AFTER):
+        if refresh_due(size, previous, 1.0, on_jacobian, REFRESH_RATIO, REFRESH_AFTER):
             kept[0] = 0.0
         previous = size
     fail[0], fail[1] = tm, _NOT_CONVERGED
@@ -278,7 +270,7 @@ def run(hinge, panels, tq, coef, scale, t_end, h_grid, rtol, atol, d0, v0, out, 
     times, N, x = out[0].copy(), d0.shape[0], int(hinge[-1])
     d, v, a, d1, v1, a1 = d0.copy(), v0.copy(), np.zeros(N), np.empty(N), np.empty(N), \
         np.empty(N)
-    parts, J_inv, kept, peaks = np.zeros((3, N, N)), np.empty((N, N)), np.zeros(4), np.zeros(2)
+    parts, J_inv, kept, peaks = np.zeros((3, N, N)), np.empty((N, N)), np.zeros(5), np.zeros(2)
     ends, work = (d, v, a, d1, v1, a1), (np.empty(N), np.zeros((3, N, N)), np.empty(3))
     fail[:], stats[:] = 0.0, 0.0
     stats[3] = math.inf
@@ -288,6 +280,9 @@ def run(hinge, panels, tq, coef, scale, t_end, h_grid, rtol, atol, d0, v0, out, 
     while fail[1] == 0.0 and k < times.shape[0]:
         if rtol > 0:
             h = min(h, t_end - t)
+        start = kept[3]
+        if kept[4] >= REFRESH_START:
+            kept[0] = 0.0
         status = _newton(hinge, panels, tq, coef, scale, t, h, d, v, a, False, kept, parts,
                          J_inv, d1, v1, a1, fail)
         if status == _STALLED:
@@ -295,6 +290,7 @@ def run(hinge, panels, tq, coef, scale, t_end, h_grid, rtol, atol, d0, v0, out, 
             kept[0], fail[:] = 0.0, 0.0
             status = _newton(hinge, panels, tq, coef, scale, t, h, d, v, a, True, kept, parts,
                              J_inv, d1, v1, a1, fail)
+        kept[4] = kept[3] - start
         if status != _OK:
             break
         if rtol > 0:

@@ -6,7 +6,14 @@ The balance holds at t_{k+1-alpha_f} with d, v weighted by alpha_f and a by alph
 (:mod:`flexdyn.timestep.alpha`); each step solves for a_{k+1} by modified Newton with the
 Jacobian (1 - alpha_m) R_a + (1 - alpha_f) (gamma h R_v + beta h^2 R_d), kept across
 iterations and steps and refreshed by the full model's rule (:mod:`flexdyn.timestep.reuse`:
-an iteration that contracts slowly, or predicts too many iterations on it). Where the
+an iteration that contracts slowly, or predicts too many iterations on it), and at the start
+of a step after one that took ``REFRESH_START`` iterations or more (a kept Jacobian that
+old costs more iterations than a fresh one). Newton has converged when the increment of
+every block (the panels', the carrier's) is below ``NEWTON_RTOL`` of that block's size, as
+the full model's Newton measures each panel against itself (:func:`increment_ratio`): a
+norm of the whole state, which the carrier's angle dominates, would leave the panels'
+coordinates a tolerance hundreds of times theirs, an error each step leaves with the same
+sign. Where the
 iteration on a Jacobian of another iterate stops contracting (an increment larger than the
 one before), does not converge or leaves the finite numbers, the step is redone from its
 predictor by Newton with the Jacobian refreshed at every iterate, before it fails: within
@@ -32,6 +39,7 @@ from flexdyn.timestep.control import (GROWTH, error_ratio, local_error, next_fac
                                       retry_factor, tolerance)
 from flexdyn.timestep.grid import step_count
 from flexdyn.timestep.hermite import hermite_into
+from flexdyn.timestep.jit import kernel
 from flexdyn.timestep.reuse import refresh_due
 
 
@@ -71,6 +79,7 @@ class StepFailure(Exception):
 
 
 NEWTON_RTOL = 1e-10
+NEWTON_FLOOR = 1e-4     # a block's size counts at least this fraction of the whole state's
 MAX_ITERATIONS = 30
 # the causes of a StepFailure, worded once (also the compiled loop's, ``models.hinge_loop``)
 NOT_FINITE = "Newton's iterates are not finite"
@@ -79,6 +88,28 @@ ACCELERATIONS_NOT_FINITE = "the accelerations are not finite"
 # the shared refresh rule's numbers (``timestep.reuse``): a Jacobian costs a few residuals
 REFRESH_RATIO = 0.2     # an iteration contracting more slowly than this refreshes J
 REFRESH_AFTER = 8       # ... as does one predicting more iterations than this on it
+REFRESH_START = 3       # a step that took this many iterations refreshes J at the next one
+
+
+@kernel
+def increment_ratio(da, d1, scale, split, factor):
+    """Newton's increment in units of its tolerance: the largest over the two blocks, the
+    panels' [0, split) and the carrier's [split, N), of |factor da_b scale_b| /
+    (NEWTON_RTOL (|d1_b scale_b| + NEWTON_FLOOR |d1 scale|)), factor = beta h^2 (the
+    displacement of an increment da of the accelerations); converged at 1 or below. The
+    floor keeps a block at rest from asking for round-off."""
+    whole, sizes, steps = 0.0, np.zeros(2), np.zeros(2)
+    for i in range(d1.shape[0]):
+        b = 0 if i < split else 1
+        x, y = d1[i] * scale[i], da[i] * scale[i] * factor
+        whole += x * x
+        sizes[b] += x * x
+        steps[b] += y * y
+    ratio = 0.0
+    for b in range(2):
+        tol = NEWTON_RTOL * (math.sqrt(sizes[b]) + NEWTON_FLOOR * math.sqrt(whole)) + 1e-300
+        ratio = max(ratio, math.sqrt(steps[b]) / tol)
+    return ratio
 
 
 def consistent_acceleration(system: ImplicitSystem, t: float, d: np.ndarray, v: np.ndarray,
@@ -93,11 +124,6 @@ def consistent_acceleration(system: ImplicitSystem, t: float, d: np.ndarray, v: 
     if not np.isfinite(a).all():
         raise StepFailure(t, ACCELERATIONS_NOT_FINITE)
     return a
-
-
-def _norm(x: np.ndarray) -> float:
-    """The 2-norm of a vector (np.linalg.norm's overhead is most of a small system's)."""
-    return math.sqrt(float(x @ x))
 
 
 class _Stalled(Exception):
@@ -118,19 +144,31 @@ class Stepper:
     _J_inv: np.ndarray | None = field(default=None, repr=False)  # their combination's
     # inverse for _h (a few coordinates: one product per iteration instead of a solve)
     _h: float | None = field(default=None, repr=False)
+    _last: int = field(default=0, repr=False)    # the last step's iterations
 
     def step(self, t: float, h: float, d, v, a) -> tuple:
         """(d1, v1, a1) after the step t -> t + h: modified Newton on the Jacobian kept from
         earlier iterations (``reuse.refresh_due`` refreshes it; a new h combines its kept
         partials anew); when the iteration stops contracting or does not converge on a
         Jacobian of another iterate, the step again from its predictor with the Jacobian
-        refreshed at every iterate, before a failure."""
+        refreshed at every iterate, before a failure; the Jacobian refreshed first after a
+        step of ``REFRESH_START`` iterations or more."""
+        start = self.iterations
+        if self._last >= REFRESH_START:
+            self._parts = None
         try:
-            return self._newton(t, h, d, v, a, every=False)
+            out = self._newton(t, h, d, v, a, every=False)
         except _Stalled:
             self.retries += 1
             self._parts = None
-            return self._newton(t, h, d, v, a, every=True)
+            out = self._newton(t, h, d, v, a, every=True)
+        self._last = self.iterations - start
+        return out
+
+    @property
+    def _split(self) -> int:
+        """Where the carrier's block starts (``system.blocks``: the panels', the carrier's)."""
+        return int(self.system.blocks[1][0])
 
     def _matrix(self, h: float) -> np.ndarray:
         """(1 - alpha_m) R_a + (1 - alpha_f) (gamma h R_v + beta h^2 R_d) of the kept parts."""
@@ -170,17 +208,16 @@ class Stepper:
             a1 = a1 + da
             self.iterations += 1
             on_jacobian += 1
-            size = _norm(da * sys.scale) * beta * h * h
+            size = increment_ratio(da, d1, sys.scale, self._split, beta * h * h)
             if not (np.isfinite(size) and np.isfinite(a1).all()):
                 if reused and not every:
                     raise _Stalled
                 raise StepFailure(tm, NOT_FINITE)
-            tol = NEWTON_RTOL * (_norm(d1 * sys.scale) + 1e-300)
-            if size <= tol:
+            if size <= 1.0:
                 return dp + h * h * beta * a1, vp + h * gamma * a1, a1
             if not every and previous > 0.0 and size > previous:
                 raise _Stalled               # it stopped contracting on a reused Jacobian
-            if refresh_due(size, previous, tol, on_jacobian, REFRESH_RATIO, REFRESH_AFTER):
+            if refresh_due(size, previous, 1.0, on_jacobian, REFRESH_RATIO, REFRESH_AFTER):
                 self._parts = None
             previous = size
         if reused and not every:
