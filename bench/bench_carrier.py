@@ -81,7 +81,12 @@ scale of nl's agreement with full here. At df21e69 (nl's evaluations 1.5-1.7x ch
 ``timestep.reuse``; one run, 308 s): kg 0.13 / 0.12 / 0.12 s (416x / 419x / 469x), nl 0.31 /
 0.33 / 0.34 s (173x / 152x / 162x), linear 0.13 s (425x) at 2 rad/s, full 53 / 51 / 56 s;
 nl's w-w_full 3.5e-7 / 1.1e-6 / 1.5e-6 rad/s (its sums in another order: the same
-residue). Every other column as above. What it shows:
+residue). At fc75c8a (the reduced models' Newton converged block by block, the panels
+against their own size, ``timestep.coupled.increment_ratio``; one run, 162 s): nl's
+w-w_full 6.7e-10 / 1.4e-8 / 7.9e-8 rad/s, the "residue" above having been that Newton's
+(converged in a norm of the whole state, which the hub's angle dominates); kg 0.15 / 0.16
+/ 0.16 s (325x / 321x / 360x), nl 0.35 / 0.36 / 0.36 s (140x / 140x / 155x), linear 0.15
+s (323x) at 2 rad/s, full 50 / 51 / 56 s. Every other column as above. What it shows:
 
 - Rigid wings follow theta_ref to 2e-9 rad. With this drive the flexible beam moves the
   hub by at most 2.6e-3 rad from them and its rate by 1.4e-3 rad/s (0.023 % of Omega).
@@ -108,7 +113,7 @@ residue). Every other column as above. What it shows:
   1.2e-3 in ``linear`` and ``kg`` (their carrier equations first order in q, their energy
   second: this grows with the deflection). For ``linear`` at 4 and 6 rad/s these numbers
   are its divergence.
-- Cost (before the compiled run; now 416-469x and 152-173x, above): on a torque-driven hub
+- Cost (before the compiled run; now 321-360x and 140-155x, above): on a torque-driven hub
   the reduced models were 9-13x (kg) and 4-7x (nl) faster than ``full`` online; with the prescribed rate they are 416x (kg) and 97x (nl) faster,
   8 modes (demos/spinup_beam/expected). Their coupled steps cost 1.1-1.6 ms (kg) and 2-4
   ms (nl) against full's 11-15 ms (CPU time over the first 10 s at Omega = 4: kg 1.1-1.3
