@@ -14,8 +14,10 @@ Jacobian are each one numba call (:func:`evaluate`), and whose run is one more
   programs (``input.expr_program``, evaluated by ``expr_kernels.program_value``).
 - :func:`run`: ``timestep.coupled.integrate_coupled`` and its ``Stepper`` compiled, the same
   algorithm step for step: generalized-alpha, modified Newton on the kept Jacobian with the
-  one refresh rule (``timestep.reuse``, a kernel) and the redo with a Jacobian at every
-  iterate when it stalls, the one error control (``timestep.control``'s kernels) per block,
+  one refresh rule (``timestep.reuse``, a kernel; and at a step's start after a step of
+  ``REFRESH_START`` iterations), converged block by block (``timestep.coupled.
+  increment_ratio``), the redo with a Jacobian at every iterate when it stalls, the one
+  error control (``timestep.control``'s kernels) per block,
   Hermite outputs with their consistent accelerations. It is a second writing of that
   loop, for a case whose every evaluation is compiled: ``tests/test_hinge_loop.py`` holds
   its histories and step sequences equal to the Python loop's.
