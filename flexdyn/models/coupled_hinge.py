@@ -255,29 +255,32 @@ def _same_state(r, Q, Qd, Qdd, q, qd, qdd):
 
 
 @kernel
-def _pair_gradients(P, w, al, q, qd, q_acc, alpha_R, gq, gqd, gqdd):
-    """The mode-pair moment's gradients (:func:`_pair_moment`, linear in each
-    N(x, y) = sum_ij x_i y_j P_ij) added to rows 3..5 of gq, gqd, gqdd (6, m); with
-    P_ji = P_ij^T, N(e_j, y) = (sum_i y_i P_ij)^T."""
+def _pair_gradients(P, w, al, q, qd, q_acc, alpha_R, gq, gqd, gqdd, mass_only):
+    """The mode-pair moment's gradients (:func:`_axis_moment`'s pair terms, linear in each
+    N(x, y) = sum_ij x_i y_j P_ij) added to rows 3..5 of gq, gqd, gqdd (6, m), or of gqdd
+    alone (``mass_only``); with P_ji = P_ij^T, N(e_j, y) = (sum_i y_i P_ij)^T."""
     m = q.shape[0]
     Uq, Ua, Ud = np.empty((m, 3, 3)), np.empty((m, 3, 3)), np.empty((m, 3, 3))
     _pair_products(P, q, Uq)
-    _pair_products(P, q_acc, Ua)
-    _pair_products(P, qd, Ud)
+    if not mass_only:
+        _pair_products(P, q_acc, Ua)
+        _pair_products(P, qd, Ud)
     B, D, G = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
     dM = np.empty(3)
     for j in range(m):
         A = Uq[j]                                    # N(q, e_j)
-        for x in range(3):
-            for y in range(3):
-                B[x, y] = Ua[j, y, x]                # N(e_j, q_acc)
-                D[x, y] = Ud[j, y, x]                # N(e_j, q')
-                G[x, y] = Uq[j, x, y] + Uq[j, y, x]  # d N(q, q)
         dM[:] = 0.0                                  # d/dq_acc_j (= d/dq''_j)
         _axial_into(A, -1.0, dM)
         for x in range(3):
             gqdd[3 + x, j] += dM[x]
+        if mass_only:
+            continue
+        for x in range(3):
             gqd[3 + x, j] += alpha_R * dM[x]
+            for y in range(3):
+                B[x, y] = Ua[j, y, x]                # N(e_j, q_acc)
+                D[x, y] = Ud[j, y, x]                # N(e_j, q')
+                G[x, y] = Uq[j, x, y] + Uq[j, y, x]  # d N(q, q)
         dM[:] = 0.0                                  # d/dq'_j directly
         _rate_into(A, w, -2.0, dM)
         for x in range(3):
@@ -292,13 +295,17 @@ def _pair_gradients(P, w, al, q, qd, q_acc, alpha_R, gq, gqd, gqdd):
 
 @kernel
 def clamp_gradients(s, w, q, qd, qdd, load_rigid, load_qddot, load_q, load_qdot,
-                    applied_rigid, applied_q, alpha_R, P, gq, gqd, gqdd):
+                    applied_rigid, applied_q, alpha_R, P, gq, gqd, gqdd, mass_only):
     """d y / d (q, q', q'') (6, n) each of a panel's clamp load y (:func:`_axis_moment`
     before its transport; the compiled writing of ``loads.clamp_load_gradients`` with
-    ``pair_inertia.clamp_moment_gradients``) at one row of motion (w, s)."""
+    ``pair_inertia.clamp_moment_gradients``) at one row of motion (w, s); d y / d q''
+    alone where ``mass_only`` (R_a's row: an output's consistent acceleration)."""
     n, L = q.shape[0], s.shape[0] - 12
     for i in range(6):
         for j in range(n):
+            gqdd[i, j] = load_qddot[i, j]
+            if mass_only:
+                continue
             x, y = 0.0, 0.0
             for c in range(12):
                 x += s[c] * load_q[c, i, j]
@@ -307,12 +314,11 @@ def clamp_gradients(s, w, q, qd, qdd, load_rigid, load_qddot, load_q, load_qdot,
             for k in range(3):
                 y += w[k] * load_qdot[k, i, j]
             gq[i, j], gqd[i, j] = x, y + alpha_R * load_qddot[i, j]
-            gqdd[i, j] = load_qddot[i, j]
     if P.shape[0] > 0:
         acc = np.empty(n)
         for i in range(n):
             acc[i] = qdd[i] + alpha_R * qd[i]
-        _pair_gradients(P, w, s[3:6], q, qd, acc, alpha_R, gq, gqd, gqdd)
+        _pair_gradients(P, w, s[3:6], q, qd, acc, alpha_R, gq, gqd, gqdd, mass_only)
 
 
 @kernel

@@ -121,7 +121,7 @@ def _panel_columns(J, want, w, s, q, qd, qdd, loads, P, weight, lo, hi, x, Cb, K
     g = np.empty((3, 6, n))
     load_rigid, load_qddot, load_q, load_qdot, applied_rigid, applied_q, alpha_R = loads
     ch.clamp_gradients(s, w, q, qd, qdd, load_rigid, load_qddot, load_q, load_qdot,
-                       applied_rigid, applied_q, alpha_R, P, g[2], g[1], g[0])
+                       applied_rigid, applied_q, alpha_R, P, g[2], g[1], g[0], want == 2)
     for i in range(n):
         J[0, lo + i, lo + i] = 1.0
         for j in range(n):

@@ -98,18 +98,16 @@ def increment_ratio(da, d1, scale, split, factor):
     (NEWTON_RTOL (|d1_b scale_b| + NEWTON_FLOOR |d1 scale|)), factor = beta h^2 (the
     displacement of an increment da of the accelerations); converged at 1 or below. The
     floor keeps a block at rest from asking for round-off."""
-    whole, sizes, steps = 0.0, np.zeros(2), np.zeros(2)
+    size_p, step_p, size_c, step_c = 0.0, 0.0, 0.0, 0.0
     for i in range(d1.shape[0]):
-        b = 0 if i < split else 1
         x, y = d1[i] * scale[i], da[i] * scale[i] * factor
-        whole += x * x
-        sizes[b] += x * x
-        steps[b] += y * y
-    ratio = 0.0
-    for b in range(2):
-        tol = NEWTON_RTOL * (math.sqrt(sizes[b]) + NEWTON_FLOOR * math.sqrt(whole)) + 1e-300
-        ratio = max(ratio, math.sqrt(steps[b]) / tol)
-    return ratio
+        if i < split:
+            size_p, step_p = size_p + x * x, step_p + y * y
+        else:
+            size_c, step_c = size_c + x * x, step_c + y * y
+    floor = NEWTON_FLOOR * math.sqrt(size_p + size_c)
+    return max(math.sqrt(step_p) / (NEWTON_RTOL * (math.sqrt(size_p) + floor) + 1e-300),
+               math.sqrt(step_c) / (NEWTON_RTOL * (math.sqrt(size_c) + floor) + 1e-300))
 
 
 def consistent_acceleration(system: ImplicitSystem, t: float, d: np.ndarray, v: np.ndarray,

@@ -102,29 +102,24 @@ def linear_operators(mo, K, G, S, W, Qc, D, Cg, Kl, Q):  # pragma: no cover - co
     s = np.empty(Qc.shape[0])
     motion_scalars(mo, s)
     w = mo[_OMEGA0:_OMEGA0 + 3]
-    dr = np.empty(m)
-    for i in range(m):                          # row by row, each sum in the order of
-        acc = 0.0                               # its terms (the inner loops vectorize)
+    for i in range(m):
+        acc = 0.0
         for c in range(Qc.shape[0]):
             acc += s[c] * Qc[c, i]
         Q[i] = acc
-        kr, cr = Kl[i], Cg[i]
-        kr[:] = K[i]
-        cr[:] = 0.0
-        for k in range(3):
-            for j in range(m):
-                cr[j] += w[k] * G[k, i, j]
-            for j in range(m):
-                kr[j] += s[3 + k] * S[k, i, j]
-        for p in range(6):
-            for j in range(m):
-                kr[j] += s[6 + p] * W[p, i, j]
-        dr[:] = D[0, i]
-        for c in range(D.shape[0] - 1):         # none without beta or a stressing load
-            for j in range(m):
-                dr[j] += s[c] * D[1 + c, i, j]
         for j in range(m):
-            cr[j] += dr[j]
+            kij = K[i, j]
+            cij = 0.0
+            for k in range(3):
+                cij += w[k] * G[k, i, j]
+                kij += s[3 + k] * S[k, i, j]
+            for p in range(6):
+                kij += s[6 + p] * W[p, i, j]
+            dij = D[0, i, j]
+            for c in range(D.shape[0] - 1):     # none without beta or a stressing load
+                dij += s[c] * D[1 + c, i, j]
+            Cg[i, j] = cij + dij
+            Kl[i, j] = kij
 
 
 @fast_kernel
