@@ -22,9 +22,9 @@ Jacobian are each one numba call (:func:`evaluate`), and whose run is one more
   loop, for a case whose every evaluation is compiled: ``tests/test_hinge_loop.py`` holds
   its histories and step sequences equal to the Python loop's.
 
-A kg step of the slew demo costs ~0.06 ms (0.36 ms in the Python loop); an nl step ~0.45 ms,
-about five evaluations of ~57 us, half of each the two wings' cubic forces (23 coordinates,
-``cubic.internal_force``: ~13 us each). The kernels compile once per machine (about
+A kg step of the slew demo costs ~0.06 ms (0.36 ms in the Python loop); an nl step 0.3-0.4
+ms, four to five evaluations of ~57 us, half of each the two wings' cubic forces (23
+coordinates, ``cubic.internal_force``: ~13 us each). The kernels compile once per machine (about
 two minutes, in the offline stage: :func:`prepare`; numba caches them). A hinge on a moving
 parent takes :class:`HingeSystem` and the Python loop.
 """
